@@ -1,0 +1,179 @@
+"""Opponent pools: storage that executes nothing, clear errors, and members that differ."""
+
+from __future__ import annotations
+
+import json
+import pickle
+import shutil
+from pathlib import Path
+
+import pytest
+import torch
+
+from vom_torchrl.envs import make_env
+from vom_torchrl.errors import VomError
+from vom_torchrl.opponents import OpponentPool
+from vom_torchrl.opponents.pool import SHIPPED_POOLS, write_scripted_pools
+from vom_torchrl.tasks import TASKS
+
+
+def _visited_opponent_obs(task: str, steps: int = 50) -> torch.Tensor:
+    """Opponent observations [N, n_opp, obs] from rollouts with a random learner and sampled opponents."""
+    torch.manual_seed(0)
+    env = make_env(task, "vmas", num_envs=16, seed=0)
+    return env.rollout(steps, break_when_any_done=False)["opponent", "observation"].flatten(0, 1)
+
+
+def test_shipped_pools_are_what_the_command_writes(task: str, tmp_path: Path) -> None:
+    write_scripted_pools(tmp_path)
+    for suffix in (".json", ".safetensors"):
+        name = f"scripted{suffix}"
+        assert (tmp_path / task / name).read_bytes() == (SHIPPED_POOLS / task / name).read_bytes()
+
+
+def test_save_load_round_trip(task: str, tmp_path: Path) -> None:
+    pool = OpponentPool.scripted(task)
+    loaded = OpponentPool.load(pool.save(tmp_path), task=task)
+    assert loaded.manifest() == pool.manifest()
+    assert all(torch.equal(loaded.params[k], v) for k, v in pool.params.items())
+
+
+def test_members_are_deterministic_and_measurably_different(task: str) -> None:
+    pool = OpponentPool.shipped(task)
+    assert len(pool) == 5
+    obs = _visited_opponent_obs(task)
+    actions = []
+    for member in range(len(pool)):
+        ids = torch.full(obs.shape[:1], member)
+        first = pool.act(obs, ids)
+        assert torch.equal(first, pool.act(obs.clone(), ids)), f"member {member} is not deterministic"
+        actions.append(first)
+    for i in range(len(pool)):
+        for j in range(i + 1, len(pool)):
+            disagree = (actions[i] != actions[j]).any(-1).float().mean().item()
+            assert disagree > 0.2, f"members {i} and {j} act alike on {1 - disagree:.0%} of visited states"
+
+
+def test_mixed_ids_are_vectorised(task: str) -> None:
+    pool = OpponentPool.shipped(task)
+    obs = _visited_opponent_obs(task, steps=5)
+    ids = torch.arange(obs.shape[0]) % len(pool)
+    mixed = pool.act(obs, ids)
+    for member in range(len(pool)):
+        rows = ids == member
+        assert torch.equal(mixed[rows], pool.act(obs[rows], ids[rows]))
+
+
+def _noop(td):
+    action = torch.zeros(td.batch_size + (1, 5))
+    action[..., 0] = 1
+    td["agent", "action"] = action
+    return td
+
+
+@pytest.mark.parametrize("member", range(5))
+def test_spread_teams_cover_two_distinct_landmarks(member: int) -> None:
+    env = make_env("spread", "vmas", num_envs=40, seed=0, opponent_id=member)
+    last = env.rollout(25, _noop)[:, -1]["next", "opponent", "observation"]
+    dist = last[..., 4:10].unflatten(-1, (3, 2)).norm(dim=-1)  # [N, 2 opponents, 3 landmarks]
+    covered = (dist.min(-1).values < 0.2).all(-1) & (dist.argmin(-1)[:, 0] != dist.argmin(-1)[:, 1])
+    assert covered.float().mean() > 0.8
+
+
+@pytest.mark.parametrize("member", range(5))
+def test_double_speaker_partner_reaches_the_landmark_its_code_decodes(member: int) -> None:
+    code = OpponentPool.shipped("double_speaker_listener").params["code"][member]
+
+    def speak_partner_code(td):
+        symbol = code[td["agent", "observation"][..., 8:11].argmax(-1)]
+        move = torch.zeros_like(symbol)
+        td["agent", "action"] = torch.cat([torch.eye(5)[move], torch.eye(5)[symbol]], -1)
+        return td
+
+    env = make_env("double_speaker_listener", "vmas", num_envs=40, seed=0, opponent_id=member)
+    td = env.rollout(25, speak_partner_code)[:, -1]
+    goal = td["agent", "observation"][..., 8:11].argmax(-1)  # the partner's goal colour
+    landmarks = td["next", "opponent", "observation"][..., 2:8].unflatten(-1, (3, 2))
+    dist = landmarks.gather(-2, goal[..., None, None].expand(-1, 1, 1, 2)).norm(dim=-1)
+    assert (dist < 0.2).float().mean() > 0.8
+
+
+@pytest.mark.parametrize("member", range(5))
+def test_predator_teams_close_in_on_a_standing_prey(member: int) -> None:
+    env = make_env("predator_prey", "vmas", num_envs=40, seed=0, opponent_id=member)
+    obs = env.rollout(25, _noop)["agent", "observation"]
+    nearest = obs[..., 8:14].unflatten(-1, (3, 2)).norm(dim=-1).min(-1).values
+    assert nearest[:, -1].mean() < 0.75 * nearest[:, 0].mean()
+
+
+def test_speaker_codes_are_distinct_for_every_colour() -> None:
+    pool = OpponentPool.shipped("speaker_listener")
+    colours = torch.eye(3)[:, None, :]  # 3 observations, one speaker
+    for colour in range(3):
+        said = [pool.act(colours[colour : colour + 1], torch.tensor([m])).argmax(-1).item() for m in range(5)]
+        assert sorted(said) == list(range(5))
+
+
+# ------------------------------------------------------------------------------------ bad input
+@pytest.fixture
+def saved(tmp_path: Path) -> Path:
+    return OpponentPool.scripted("spread").save(tmp_path)
+
+
+def _edit_manifest(path: Path, **changes) -> None:
+    manifest = json.loads(path.read_text())
+    manifest.update(changes)
+    path.write_text(json.dumps(manifest))
+
+
+def test_missing_files(saved: Path) -> None:
+    saved.with_suffix(".safetensors").unlink()
+    with pytest.raises(VomError, match="opponent pool file not found: .*scripted.safetensors"):
+        OpponentPool.load(saved)
+    with pytest.raises(VomError, match="opponent pool file not found"):
+        OpponentPool.load(saved.parent / "other.json")
+
+
+def test_corrupt_files(saved: Path) -> None:
+    saved.write_text("{not json")
+    with pytest.raises(VomError, match="corrupt opponent pool manifest"):
+        OpponentPool.load(saved)
+
+
+def test_a_pickle_is_never_unpickled(saved: Path) -> None:
+    class Boom:
+        def __reduce__(self):
+            return (shutil.rmtree, ("/nonexistent-vom-test",))
+
+    saved.with_suffix(".safetensors").write_bytes(pickle.dumps(Boom()))
+    with pytest.raises(VomError, match="corrupt opponent pool tensors"):
+        OpponentPool.load(saved)
+
+
+def test_pool_of_another_task_or_dims(saved: Path) -> None:
+    with pytest.raises(VomError, match="made for task spread, not predator_prey"):
+        OpponentPool.load(saved, task="predator_prey")
+    _edit_manifest(saved, opponent_obs_dim=17)
+    with pytest.raises(VomError, match="does not fit task spread"):
+        OpponentPool.load(saved)
+
+
+def test_unknown_kind_and_format(saved: Path) -> None:
+    _edit_manifest(saved, kind="exec_this")
+    with pytest.raises(VomError, match="unknown opponent policy kind 'exec_this'"):
+        OpponentPool.load(saved)
+    _edit_manifest(saved, format="something-else")
+    with pytest.raises(VomError, match="is not an opponent pool manifest"):
+        OpponentPool.load(saved)
+
+
+def test_act_checks_shapes_and_ids() -> None:
+    pool = OpponentPool.shipped("spread")
+    spec = TASKS["spread"]
+    obs = torch.zeros(4, spec.n_opponents, spec.opponent_obs_dim)
+    with pytest.raises(VomError, match="opponent id out of range"):
+        pool.act(obs, torch.tensor([0, 1, 2, 5]))
+    with pytest.raises(VomError, match=r"expects opponent observations \[..., 2, 18\]"):
+        pool.act(torch.zeros(4, 3, 18), torch.zeros(4, dtype=torch.long))
+    with pytest.raises(VomError, match="do not match the batch"):
+        pool.act(obs, torch.zeros(3, dtype=torch.long))

@@ -1,0 +1,5 @@
+"""vom-torchrl: variational opponent modelling as modular TorchRL components."""
+
+from __future__ import annotations
+
+__version__ = "0.1.0"

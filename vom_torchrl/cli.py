@@ -1,0 +1,82 @@
+"""The ``vom`` command."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from vom_torchrl.errors import VomError
+
+
+def _cmd_tasks(args: argparse.Namespace) -> None:
+    from vom_torchrl.tasks import TASKS
+
+    print("| task | learner | opponents | learner obs | learner action heads | opponent obs | opponent action heads | steps |")
+    print("|---|---|---|---|---|---|---|---|")
+    for t in TASKS.values():
+        print(
+            f"| {t.name} | {t.learner} | {', '.join(t.opponents)} | {t.learner_obs_dim} | "
+            f"{'+'.join(map(str, t.learner_action_heads))} | {t.opponent_obs_dim} | "
+            f"{'+'.join(map(str, t.opponent_action_heads))} | {t.episode_length} |"
+        )
+    print()
+    for t in TASKS.values():
+        print(f"{t.name}: {t.description}")
+
+
+def _cmd_tour(args: argparse.Namespace) -> None:
+    from vom_torchrl.config import load_config
+    from vom_torchrl.tour import TourConfig, returns_table, run_tour
+
+    config = load_config(TourConfig(), args.config, args.overrides)
+    rows = run_tour(config)
+    print()
+    print("Mean return of a random learner (± 2 standard errors) against each pool member")
+    print()
+    print(returns_table(rows), end="")
+
+
+def _cmd_make_scripted_pools(args: argparse.Namespace) -> None:
+    from vom_torchrl.opponents.pool import SHIPPED_POOLS, write_scripted_pools
+
+    for path in write_scripted_pools(args.directory or SHIPPED_POOLS):
+        print(f"wrote {path}")
+
+
+def _cmd_pools(args: argparse.Namespace) -> None:
+    from vom_torchrl.opponents.pool import SHIPPED_POOLS, OpponentPool
+
+    for manifest in sorted(SHIPPED_POOLS.glob("*/*.json")):
+        pool = OpponentPool.load(manifest)
+        print(f"{pool.task.name}/{pool.name}: {len(pool)} members, kind {pool.kind}, made by `{pool.command}`")
+        for member in pool.members:
+            print(f"  {member['id']}: {member['description']}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="vom", description="Variational opponent modelling on TorchRL")
+    sub = parser.add_subparsers(dest="command", required=True)
+    sub.add_parser("tasks", help="print the task registry").set_defaults(run=_cmd_tasks)
+    tour = sub.add_parser("tour", help="random learner vs every pool member, every task and backend")
+    tour.add_argument("--config", help="a recipe YAML (e.g. recipes/tour.yaml)")
+    tour.add_argument("overrides", nargs="*", help="key=value overrides, e.g. episodes_per_opponent=2")
+    tour.set_defaults(run=_cmd_tour)
+    sub.add_parser("pools", help="list the shipped opponent pools").set_defaults(run=_cmd_pools)
+    make = sub.add_parser("make-scripted-pools", help="regenerate the shipped scripted pools")
+    make.add_argument("--directory", help="write here instead of the package's pools folder")
+    make.set_defaults(run=_cmd_make_scripted_pools)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        args.run(args)
+    except VomError as err:
+        print(f"vom: error: {err}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,50 @@
+"""Recipe loading: a YAML file merged over a typed default, with one-line errors for bad keys.
+
+Every job has a dataclass of defaults (the small embedded default the README runs); a recipe in
+``recipes/`` or ``key=value`` overrides change only what they name, and a key that the dataclass
+does not have stops the job before it starts.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, TypeVar
+
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from vom_torchrl.errors import VomError
+
+T = TypeVar("T")
+
+
+def load_config(default: T, path: str | Path | None = None, overrides: list[str] | None = None) -> T:
+    """``default`` updated by the recipe at ``path`` and then by ``key=value`` overrides."""
+    config = OmegaConf.structured(default)
+    layers = []
+    if path is not None:
+        if not Path(path).is_file():
+            raise VomError(f"recipe not found: {path}")
+        try:
+            layers.append(OmegaConf.load(path))
+        except (OmegaConfBaseException, OSError, ValueError) as err:
+            raise VomError(f"cannot read recipe {path}: {_first_line(err)}") from None
+    if overrides:
+        bad = [o for o in overrides if "=" not in o]
+        if bad:
+            raise VomError(f"overrides must look like key=value, got {' '.join(bad)}")
+        layers.append(OmegaConf.from_dotlist(overrides))
+    for layer in layers:
+        try:
+            config = OmegaConf.merge(config, layer)
+        except OmegaConfBaseException as err:
+            raise VomError(f"bad config: {_first_line(err)}") from None
+    return OmegaConf.to_object(config)  # type: ignore[return-value]
+
+
+def to_dict(config: Any) -> dict[str, Any]:
+    return OmegaConf.to_container(OmegaConf.structured(config))  # type: ignore[return-value]
+
+
+def _first_line(err: Exception) -> str:
+    return str(err).strip().splitlines()[0]

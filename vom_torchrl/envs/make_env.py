@@ -1,0 +1,134 @@
+"""``make_env``: the learner's TorchRL env for a task, a backend and a pool of opponents."""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from functools import partial
+from pathlib import Path
+
+from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs.libs.pettingzoo import PettingZooWrapper
+
+from vom_torchrl.envs.opponent_sampling import LEARNER, OPPONENT, OpponentSampling
+from vom_torchrl.errors import VomError
+from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.tasks import TaskSpec, get_task
+
+BACKENDS = ("mpe2", "vmas")
+BATCHING = ("serial", "parallel", "none")
+
+
+def group_map(task: TaskSpec) -> dict[str, list[str]]:
+    """The learner alone in group ``agent``, the opponents together in group ``opponent``."""
+    return {LEARNER: [task.learner], OPPONENT: list(task.opponents)}
+
+
+def _mpe2_env(task: str) -> EnvBase:
+    from vom_torchrl.envs.mpe2_scenarios import parallel_env
+
+    spec = get_task(task)
+    with warnings.catch_warnings():
+        # TorchRL warns that it was tested with pettingzoo 1.24; mpe2 needs 1.27, which we test here.
+        warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
+        return PettingZooWrapper(
+            parallel_env(task, max_cycles=spec.episode_length),
+            group_map=group_map(spec),
+            categorical_actions=False,
+        )
+
+
+def _vmas_env(task: str, num_envs: int, seed: int) -> EnvBase:
+    try:
+        from torchrl.envs.libs.vmas import VmasEnv
+
+        from vom_torchrl.envs.vmas_scenarios import make_scenario
+    except ImportError as err:
+        raise VomError(f"the vmas backend needs the optional extra: pip install 'vom-torchrl[vmas]' ({err})") from None
+    return VmasEnv(
+        scenario=make_scenario(task),
+        num_envs=num_envs,
+        continuous_actions=True,
+        group_map=group_map(get_task(task)),
+        seed=seed,
+    )
+
+
+def resolve_pool(task: str, pool: str | Path | OpponentPool) -> OpponentPool:
+    """A pool object from a pool, the name of a shipped pool, or a manifest path."""
+    if isinstance(pool, OpponentPool):
+        if pool.task.name != get_task(task).name:
+            raise VomError(f"opponent pool {pool.name!r} was made for task {pool.task.name}, not {task}")
+        return pool
+    text = str(pool)
+    if text.endswith(".json") or Path(text).suffix:
+        return OpponentPool.load(text, task=task)
+    return OpponentPool.shipped(task, text)
+
+
+def make_env(
+    task: str,
+    backend: str = "mpe2",
+    num_envs: int = 1,
+    pool: str | Path | OpponentPool = "scripted",
+    seed: int = 0,
+    batching: str = "serial",
+    opponent_id: int | Sequence[int] | None = None,
+    opponent_probs: Sequence[float] | None = None,
+) -> TransformedEnv:
+    """The learner's view of ``task``: only the learner acts; an opponent is drawn per episode.
+
+    Args:
+        task: a name from :data:`vom_torchrl.tasks.TASKS`.
+        backend: ``"mpe2"`` (PettingZoo, batched with ``SerialEnv``/``ParallelEnv``) or ``"vmas"``
+            (natively batched; needs the ``vmas`` extra).
+        num_envs: sub-environments; the env's batch size is ``[num_envs]``.
+        pool: an :class:`OpponentPool`, the name of a shipped pool, or a manifest path.
+        seed: seeds the simulator and the opponent schedule.
+        batching: mpe2 only: ``"serial"``, ``"parallel"`` (one process per sub-env), or
+            ``"none"`` for one unbatched env (``num_envs`` must be 1; batch size ``[]``).
+        opponent_id: always play this pool member, or one member per sub-environment.
+        opponent_probs: draw members with these probabilities.
+
+    Examples:
+        >>> env = make_env("predator_prey", num_envs=2)
+        >>> env.action_spec.shape
+        torch.Size([2, 1, 5])
+        >>> env.rollout(3)["next", "agent", "reward"].shape
+        torch.Size([2, 3, 1, 1])
+    """
+    spec = get_task(task)
+    if backend not in BACKENDS:
+        raise VomError(f"unknown backend {backend!r}; known backends: {', '.join(BACKENDS)}")
+    if not isinstance(num_envs, int) or num_envs < 1:
+        raise VomError(f"num_envs must be a positive integer, got {num_envs!r}")
+    if batching not in BATCHING:
+        raise VomError(f"unknown batching {batching!r}; choose one of {', '.join(BATCHING)}")
+    if batching == "none" and num_envs != 1:
+        raise VomError(f"batching='none' builds one unbatched env, but num_envs={num_envs}")
+    opponents = resolve_pool(spec.name, pool)
+    if backend == "vmas":
+        base = _vmas_env(spec.name, num_envs, seed)
+    elif batching == "none":
+        base = _mpe2_env(spec.name)
+    else:
+        batched = SerialEnv if batching == "serial" else ParallelEnv
+        base = batched(num_envs, partial(_mpe2_env, spec.name))
+    transforms = [
+        OpponentSampling(opponents, opponent_id=opponent_id, probs=opponent_probs, seed=seed),
+        InitTracker(),
+    ]
+    if backend == "mpe2":
+        base.set_seed(seed)
+    else:
+        # VMAS has no horizon of its own here: the step counter truncates episodes as mpe2 does.
+        transforms.insert(0, StepCounter(max_steps=spec.episode_length))
+    return TransformedEnv(base, Compose(*transforms))
+
+
+def opponent_sampling(env: TransformedEnv) -> OpponentSampling:
+    """The :class:`OpponentSampling` transform inside an env built by :func:`make_env`."""
+    for transform in env.transform:
+        if isinstance(transform, OpponentSampling):
+            return transform
+    raise VomError("this env has no OpponentSampling transform; build it with vom_torchrl.envs.make_env")

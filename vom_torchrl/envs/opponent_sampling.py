@@ -1,0 +1,150 @@
+"""The transform that turns a multi-agent env into the learner's env against a pool of opponents.
+
+At every reset (partial resets included) it draws an opponent id per sub-environment; after every
+reset and step it computes all opponents' next actions from the pool, vectorised over
+sub-environments that hold different ids. The opponents' action is therefore part of what the
+learner's env *observes* at time t (``("opponent", "action")``, what TOM and Grover consume), and
+the base env reads it back as an input on the next step. The learner's action spec shows only the
+learner's action, as one-hot heads.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+from tensordict import TensorDictBase
+from torchrl.data import Categorical, Composite, MultiOneHot, OneHot, TensorSpec
+from torchrl.envs.transforms import Transform
+
+from vom_torchrl.errors import VomError
+from vom_torchrl.opponents.pool import OpponentPool
+
+LEARNER = "agent"
+OPPONENT = "opponent"
+LEARNER_ACTION = (LEARNER, "action")
+OPPONENT_OBS = (OPPONENT, "observation")
+OPPONENT_ACTION = (OPPONENT, "action")
+OPPONENT_ID = "opponent_id"
+
+
+def one_hot_spec(heads: Sequence[int], shape: Sequence[int]) -> TensorSpec:
+    """A float one-hot spec for ``heads`` (one head: ``OneHot``; several: ``MultiOneHot``)."""
+    full = torch.Size([*shape, sum(heads)])
+    if len(heads) == 1:
+        return OneHot(heads[0], shape=full, dtype=torch.float32)
+    return MultiOneHot(list(heads), shape=full, dtype=torch.float32)
+
+
+class OpponentSampling(Transform):
+    """Draw an opponent from ``pool`` per sub-environment and play its actions.
+
+    Args:
+        pool: the opponents; its task fixes the keys' shapes.
+        opponent_id: play only this member (evaluation against one opponent), or a sequence with
+            one member per sub-environment (evaluation against every member side by side).
+        probs: draw members with these probabilities instead of uniformly.
+        seed: seed of the transform's own generator, so that the opponent schedule is
+            reproducible and independent of the policy's randomness.
+
+    Examples:
+        >>> from vom_torchrl.envs import make_env
+        >>> env = make_env("speaker_listener", num_envs=4, seed=0)
+        >>> td = env.reset()
+        >>> td["opponent_id"].shape, td["opponent", "action"].shape
+        (torch.Size([4, 1]), torch.Size([4, 1, 5]))
+    """
+
+    def __init__(
+        self,
+        pool: OpponentPool,
+        opponent_id: int | Sequence[int] | None = None,
+        probs: Sequence[float] | None = None,
+        seed: int = 0,
+    ) -> None:
+        super().__init__(in_keys=[OPPONENT_OBS], out_keys=[OPPONENT_ACTION, OPPONENT_ID])
+        if opponent_id is not None and probs is not None:
+            raise VomError("give either a fixed opponent_id or sampling probs, not both")
+        self.pool = pool
+        self.opponent_id = None if opponent_id is None else torch.as_tensor(opponent_id, dtype=torch.long)
+        if self.opponent_id is not None:
+            pool.check_ids(self.opponent_id)
+        self.probs = None if probs is None else _check_probs(probs, len(pool))
+        self.generator = torch.Generator().manual_seed(seed)
+
+    def seed(self, seed: int) -> None:
+        """Restart the opponent schedule from ``seed``."""
+        self.generator.manual_seed(seed)
+
+    # ----------------------------------------------------------------------------------- sampling
+    def sample_ids(self, batch_shape: torch.Size) -> torch.Tensor:
+        """Opponent ids ``[*batch_shape, 1]`` drawn by the configured rule."""
+        shape = torch.Size([*batch_shape, 1])
+        if self.opponent_id is not None:
+            if self.opponent_id.ndim and self.opponent_id.shape != batch_shape:
+                raise VomError(
+                    f"{self.opponent_id.numel()} fixed opponent ids given for a batch of {list(batch_shape)} sub-envs"
+                )
+            return self.opponent_id.expand(batch_shape).reshape(shape).clone()
+        n = shape.numel()
+        if self.probs is None:
+            ids = torch.randint(len(self.pool), (n,), generator=self.generator)
+        else:
+            ids = torch.multinomial(self.probs, n, replacement=True, generator=self.generator)
+        return ids.view(shape)
+
+    def _play(self, tensordict: TensorDictBase, ids: torch.Tensor) -> None:
+        obs = tensordict.get(OPPONENT_OBS)
+        tensordict.set(OPPONENT_ID, ids)
+        tensordict.set(OPPONENT_ACTION, self.pool.act(obs, ids.squeeze(-1)).to(obs.dtype))
+
+    # ------------------------------------------------------------------------------------- hooks
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        # Ids are drawn for every sub-env; after this hook TorchRL keeps the previous values
+        # (ids and actions) of the sub-envs that were not reset.
+        self._play(tensordict_reset, self.sample_ids(tensordict_reset.batch_size))
+        return tensordict_reset
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        self._play(next_tensordict, tensordict.get(OPPONENT_ID))
+        return next_tensordict
+
+    def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
+        action = tensordict.get(LEARNER_ACTION, None)
+        task = self.pool.task
+        if action is None:
+            raise VomError(f"the learner's action {LEARNER_ACTION} is missing from the tensordict")
+        if action.shape[-1] != task.learner_action_dim:
+            raise VomError(
+                f"learner action for {task.name} must end in {task.learner_action_dim} "
+                f"(one-hot heads {list(task.learner_action_heads)}), got shape {list(action.shape)}"
+            )
+        return tensordict.set(LEARNER_ACTION, action.to(torch.float32))
+
+    # -------------------------------------------------------------------------------------- specs
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        task = self.pool.task
+        batch = observation_spec.shape
+        observation_spec[OPPONENT_ACTION] = one_hot_spec(
+            task.opponent_action_heads, (*batch, task.n_opponents)
+        )
+        observation_spec[OPPONENT_ID] = Categorical(len(self.pool), shape=(*batch, 1), dtype=torch.long)
+        return observation_spec
+
+    def transform_input_spec(self, input_spec: Composite) -> Composite:
+        task = self.pool.task
+        actions = input_spec["full_action_spec"]
+        opponent = actions[OPPONENT]
+        del opponent["action"]
+        if not opponent.keys():
+            del actions[OPPONENT]
+        batch = actions.shape
+        actions[LEARNER_ACTION] = one_hot_spec(task.learner_action_heads, (*batch, 1))
+        return input_spec
+
+
+def _check_probs(probs: Sequence[float], size: int) -> torch.Tensor:
+    p = torch.as_tensor(probs, dtype=torch.float64)
+    if p.shape != (size,) or (p < 0).any() or not torch.isclose(p.sum(), torch.tensor(1.0, dtype=torch.float64)):
+        raise VomError(f"opponent probs must be {size} non-negative numbers summing to 1, got {list(probs)}")
+    return p.float()

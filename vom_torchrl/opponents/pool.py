@@ -1,0 +1,203 @@
+"""An :class:`OpponentPool`: M fixed policies for one task, acting for all opponents at once.
+
+On disk a pool is two files side by side: ``NAME.safetensors`` (the members' parameters, each
+tensor with a leading member dimension) and ``NAME.json`` (the manifest: task, opponent agents,
+dims, the policy kind, how each member was made and by which command). Loading reads tensors with
+safetensors and JSON with :mod:`json`, so a pool file can never execute code.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+from vom_torchrl.errors import VomError
+from vom_torchrl.io import atomic_write, atomic_write_text
+from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_family
+from vom_torchrl.tasks import TaskSpec, get_task
+
+FORMAT = "vom-torchrl/opponent-pool"
+FORMAT_VERSION = 1
+SHIPPED_POOLS = Path(__file__).parent / "pools"
+SCRIPTED_COMMAND = "vom make-scripted-pools"
+
+
+class OpponentPool:
+    """Fixed opponent policies for one task; member ``i`` is chosen per sub-environment by id.
+
+    Args:
+        task: the task the members play.
+        kind: the policy kind, a key of :data:`vom_torchrl.opponents.scripted.SCRIPTED_KINDS`.
+        params: tensors with a leading dimension of size M, one slice per member.
+        members: one manifest entry per member (at least a ``description``).
+        command: the command that regenerates this pool.
+
+    Examples:
+        >>> pool = OpponentPool.shipped("speaker_listener")
+        >>> obs = torch.eye(3)[None, :1].expand(4, 1, 3)      # goal colour red, 4 sub-envs
+        >>> pool.act(obs, torch.tensor([0, 1, 2, 3])).argmax(-1).squeeze(-1)
+        tensor([0, 1, 2, 3])
+    """
+
+    def __init__(
+        self,
+        task: str,
+        kind: str,
+        params: Mapping[str, torch.Tensor],
+        members: list[dict[str, Any]],
+        command: str,
+        name: str = "pool",
+    ) -> None:
+        self.task: TaskSpec = get_task(task)
+        if kind not in SCRIPTED_KINDS:
+            raise VomError(f"unknown opponent policy kind {kind!r}; known kinds: {', '.join(SCRIPTED_KINDS)}")
+        sizes = {k: v.shape[0] for k, v in params.items()}
+        if set(sizes.values()) != {len(members)}:
+            raise VomError(f"pool {name!r}: parameter member counts {sizes} do not match {len(members)} members")
+        self.kind = kind
+        self.params = {k: v.contiguous() for k, v in params.items()}
+        self.members = members
+        self.command = command
+        self.name = name
+        self._act = SCRIPTED_KINDS[kind]
+
+    def __len__(self) -> int:
+        return len(self.members)
+
+    def __repr__(self) -> str:
+        return f"OpponentPool(task={self.task.name!r}, name={self.name!r}, kind={self.kind!r}, size={len(self)})"
+
+    # ------------------------------------------------------------------------------------ acting
+    def act(self, obs: torch.Tensor, ids: torch.Tensor) -> torch.Tensor:
+        """Actions ``[*B, n_opp, act]`` (concatenated one-hot heads) of member ``ids[b]`` in sub-env b."""
+        task = self.task
+        expected = (task.n_opponents, task.opponent_obs_dim)
+        if tuple(obs.shape[-2:]) != expected:
+            raise VomError(
+                f"pool for {task.name} expects opponent observations [..., {expected[0]}, {expected[1]}], "
+                f"got {list(obs.shape)}"
+            )
+        if ids.shape != obs.shape[:-2]:
+            raise VomError(f"opponent ids of shape {list(ids.shape)} do not match the batch {list(obs.shape[:-2])}")
+        self.check_ids(ids)
+        gathered = {k: v[ids] for k, v in self.params.items()}
+        return self._act(obs, gathered)
+
+    def check_ids(self, ids: torch.Tensor) -> None:
+        if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= len(self)):
+            raise VomError(
+                f"opponent id out of range: got ids in [{int(ids.min())}, {int(ids.max())}], "
+                f"pool {self.name!r} has {len(self)} members (0..{len(self) - 1})"
+            )
+
+    # ----------------------------------------------------------------------------------- storage
+    def manifest(self) -> dict[str, Any]:
+        task = self.task
+        return {
+            "format": FORMAT,
+            "version": FORMAT_VERSION,
+            "name": self.name,
+            "task": task.name,
+            "kind": self.kind,
+            "opponent_agents": list(task.opponents),
+            "opponent_obs_dim": task.opponent_obs_dim,
+            "opponent_action_heads": list(task.opponent_action_heads),
+            "size": len(self),
+            "command": self.command,
+            "members": self.members,
+        }
+
+    def save(self, directory: str | Path) -> Path:
+        """Write ``NAME.safetensors`` and ``NAME.json`` atomically; returns the manifest path."""
+        directory = Path(directory)
+        directory.mkdir(parents=True, exist_ok=True)
+        tensors = directory / f"{self.name}.safetensors"
+        manifest = directory / f"{self.name}.json"
+        atomic_write(tensors, lambda p: save_file(self.params, str(p)))
+        atomic_write_text(manifest, json.dumps(self.manifest(), indent=2) + "\n")
+        return manifest
+
+    @classmethod
+    def load(cls, path: str | Path, task: str | None = None) -> OpponentPool:
+        """Load a pool from its manifest path (``.json``; the ``.safetensors`` beside it).
+
+        With ``task`` given, a pool made for another task, or with other dims, is refused.
+        """
+        manifest_path = Path(path).with_suffix(".json")
+        tensors_path = manifest_path.with_suffix(".safetensors")
+        for p in (manifest_path, tensors_path):
+            if not p.is_file():
+                raise VomError(f"opponent pool file not found: {p}")
+        try:
+            manifest = json.loads(manifest_path.read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError) as err:
+            raise VomError(f"corrupt opponent pool manifest {manifest_path}: {err}") from None
+        try:
+            params = load_file(str(tensors_path))
+        except (SafetensorError, OSError, ValueError) as err:
+            raise VomError(f"corrupt opponent pool tensors {tensors_path}: {err}") from None
+        _check_manifest(manifest, manifest_path, task)
+        return cls(
+            task=manifest["task"],
+            kind=manifest["kind"],
+            params=params,
+            members=manifest["members"],
+            command=manifest["command"],
+            name=manifest["name"],
+        )
+
+    @classmethod
+    def shipped(cls, task: str, name: str = "scripted") -> OpponentPool:
+        """A pool that ships with the package (``vom_torchrl/opponents/pools/TASK/NAME``)."""
+        spec = get_task(task)
+        path = SHIPPED_POOLS / spec.name / f"{name}.json"
+        if not path.is_file():
+            available = sorted(p.stem for p in (SHIPPED_POOLS / spec.name).glob("*.json"))
+            raise VomError(f"no shipped pool {name!r} for task {spec.name}; available: {', '.join(available) or 'none'}")
+        return cls.load(path, task=spec.name)
+
+    @classmethod
+    def scripted(cls, task: str) -> OpponentPool:
+        """Build the scripted pool of a task from code (what ``vom make-scripted-pools`` writes)."""
+        family = scripted_family(task)
+        members = [
+            {"id": i, "description": d, "made_by": "scripted", "command": SCRIPTED_COMMAND}
+            for i, d in enumerate(family.descriptions)
+        ]
+        return cls(family.task, family.kind, family.params, members, SCRIPTED_COMMAND, name="scripted")
+
+
+def _check_manifest(manifest: Any, path: Path, task: str | None) -> None:
+    required = ("format", "version", "name", "task", "kind", "opponent_agents", "opponent_obs_dim",
+                "opponent_action_heads", "size", "command", "members")
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise VomError(f"{path} is not an opponent pool manifest (format must be {FORMAT!r})")
+    missing = [k for k in required if k not in manifest]
+    if missing:
+        raise VomError(f"opponent pool manifest {path} lacks {', '.join(missing)}")
+    if manifest["version"] != FORMAT_VERSION:
+        raise VomError(f"opponent pool {path} has format version {manifest['version']}, this library reads {FORMAT_VERSION}")
+    spec = get_task(manifest["task"])
+    if task is not None and get_task(task).name != spec.name:
+        raise VomError(f"opponent pool {path} was made for task {spec.name}, not {get_task(task).name}")
+    found = (list(manifest["opponent_agents"]), manifest["opponent_obs_dim"], list(manifest["opponent_action_heads"]))
+    wanted = (list(spec.opponents), spec.opponent_obs_dim, list(spec.opponent_action_heads))
+    if found != wanted:
+        raise VomError(
+            f"opponent pool {path} does not fit task {spec.name}: agents/obs dim/action heads {found}, task has {wanted}"
+        )
+    if manifest["size"] != len(manifest["members"]):
+        raise VomError(f"opponent pool {path}: size {manifest['size']} but {len(manifest['members'])} members")
+
+
+def write_scripted_pools(directory: str | Path = SHIPPED_POOLS) -> list[Path]:
+    """Regenerate every task's scripted pool under ``directory/TASK/`` (``vom make-scripted-pools``)."""
+    from vom_torchrl.tasks import TASKS
+
+    return [OpponentPool.scripted(task).save(Path(directory) / task) for task in TASKS]

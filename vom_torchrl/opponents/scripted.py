@@ -1,0 +1,186 @@
+"""Scripted opponent behaviours, one family per task, each member a different parameter value.
+
+A member is never code stored in a file: a pool names its *kind* (a function defined here or in
+:mod:`vom_torchrl.opponents.mlp`) and stores only tensors, so loading a pool executes nothing.
+
+Every kind acts on a whole batch of sub-environments at once: ``obs`` is ``[*B, n_opp, obs_dim]``
+and the parameters come already gathered per sub-environment (``[*B, ...]``), so sub-environments
+that hold different members are handled in one vectorised call.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+import torch.nn.functional as F
+
+from vom_torchrl.opponents.control import move_towards
+from vom_torchrl.tasks import THESIS_SYMBOLS, get_task
+
+Params = dict[str, torch.Tensor]
+ActFn = Callable[[torch.Tensor, Params], torch.Tensor]
+
+POOL_SIZE = 5
+N_COLOURS = 3
+
+
+def _cyclic_codes(n_members: int = POOL_SIZE) -> torch.Tensor:
+    """Member ``m`` sends symbol ``(colour + m) mod 5``: for any colour, all five members disagree."""
+    colours = torch.arange(N_COLOURS)
+    return torch.stack([(colours + m) % THESIS_SYMBOLS for m in range(n_members)])
+
+
+def _decoders(codes: torch.Tensor) -> torch.Tensor:
+    """Inverse of each code: symbol -> colour (landmark) index, -1 for symbols a code never uses."""
+    decode = torch.full((codes.shape[0], THESIS_SYMBOLS), -1, dtype=torch.long)
+    decode.scatter_(1, codes, torch.arange(N_COLOURS).expand_as(codes).contiguous())
+    return decode
+
+
+# ----------------------------------------------------------------------------- speaker-listener
+def speaker_code(obs: torch.Tensor, params: Params) -> torch.Tensor:
+    """The speaker sees the goal colour (3) and says the symbol its code assigns to it."""
+    colour = obs.argmax(-1)  # [*B, 1]
+    symbol = params["code"].unsqueeze(-2).expand(*colour.shape, N_COLOURS).gather(-1, colour[..., None])
+    return F.one_hot(symbol.squeeze(-1), THESIS_SYMBOLS).to(obs.dtype)
+
+
+# ----------------------------------------------------------------------- double speaker-listener
+# agent_1's observation: vel 0:2, landmarks (relative) 2:8, learner's goal colour 8:11, comm 11:16
+def partner_code(obs: torch.Tensor, params: Params) -> torch.Tensor:
+    """Says the learner's goal colour in its own code; moves where the learner's symbol points.
+
+    The partner reads the learner's symbol with the inverse of its own code. Until it hears a symbol
+    that its code uses, it waits at the centroid of the landmarks, the best guess without a message.
+    """
+    vel, landmarks = obs[..., 0:2], obs[..., 2:8].unflatten(-1, (N_COLOURS, 2))
+    colour, heard = obs[..., 8:11].argmax(-1), obs[..., 11:16]
+    code = params["code"].unsqueeze(-2).expand(*colour.shape, N_COLOURS)
+    say = code.gather(-1, colour[..., None]).squeeze(-1)
+    decode = params["decode"].unsqueeze(-2).expand(*colour.shape, THESIS_SYMBOLS)
+    target = decode.gather(-1, heard.argmax(-1, keepdim=True)).squeeze(-1)
+    understood = (heard.sum(-1) > 0.5) & (target >= 0)
+    goal = landmarks.gather(-2, target.clamp(min=0)[..., None, None].expand(*target.shape, 1, 2))
+    rel = torch.where(understood[..., None], goal.squeeze(-2), landmarks.mean(-2))
+    return torch.cat([move_towards(rel, vel), F.one_hot(say, THESIS_SYMBOLS).to(obs.dtype)], -1)
+
+
+# --------------------------------------------------------------------------------- predator-prey
+# predator observation: vel 0:2, pos 2:4, obstacles (relative) 4:8, other predators 8:12,
+# prey (relative) 12:14, prey velocity 14:16
+PURSUIT_STRATEGIES = ("chase", "intercept", "surround", "herd", "zone")
+
+
+def _pursuit_targets(obs: torch.Tensor) -> torch.Tensor:
+    """Relative targets ``[len(PURSUIT_STRATEGIES), *B, 3, 2]`` of every strategy for every predator."""
+    pos, obstacles = obs[..., 2:4], obs[..., 4:8].unflatten(-1, (2, 2))
+    prey, prey_vel = obs[..., 12:14], obs[..., 14:16]
+    n_pred = obs.shape[-2]
+    angle = torch.arange(n_pred, dtype=obs.dtype) * (2 * math.pi / n_pred)
+    ring = 0.25 * torch.stack([angle.cos(), angle.sin()], -1)  # [3, 2]
+    first = torch.zeros(n_pred, 1, dtype=torch.bool)
+    first[0] = True
+    prey_abs = pos + prey
+    # herd: predator 0 chases, the others cut the prey off from the centre of the arena
+    herd = torch.where(first, prey, 0.5 * prey_abs - pos)
+    # zone: each predator guards a post (origin, then each obstacle) and leaves it for a close prey
+    posts = torch.stack([-pos[..., 0, :], obstacles[..., 1, 0, :], obstacles[..., 2, 1, :]], -2)
+    zone = torch.where(prey.norm(dim=-1, keepdim=True) < 0.6, prey, posts)
+    return torch.stack([prey, prey + 0.5 * prey_vel, prey + ring, herd, zone])
+
+
+def pursuit(obs: torch.Tensor, params: Params) -> torch.Tensor:
+    """Each member is one pursuit strategy of :data:`PURSUIT_STRATEGIES`, shared by its 3 predators."""
+    targets = _pursuit_targets(obs)  # [K, *B, 3, 2]
+    pick = params["strategy"][None, ..., None, None].expand(1, *targets.shape[1:])
+    return move_towards(targets.gather(0, pick).squeeze(0), obs[..., 0:2])
+
+
+# ----------------------------------------------------------------------------------------- spread
+# observation: vel 0:2, pos 2:4, landmarks (relative) 4:10, learner (relative) 10:12,
+# the other opponent (relative) 12:14, comm 14:18 (silent agents: zeros)
+ASSIGNMENT_RULES = ("by_index", "by_index_rotated", "greedy_nearest", "left_to_right", "leave_learner_nearest")
+
+
+def _assignments(me: torch.Tensor, mate: torch.Tensor, learner: torch.Tensor, lm: torch.Tensor, first: torch.Tensor) -> torch.Tensor:
+    """Landmark index ``[K, *B]`` that each rule gives this agent; ``first`` says it is agent_1.
+
+    Every input is absolute and recovered from the agent's own observation, so both team members
+    compute the same assignment without talking.
+    """
+    a1 = torch.where(first[..., None], me, mate)
+    a2 = torch.where(first[..., None], mate, me)
+    d1 = (lm - a1[..., None, :]).norm(dim=-1)  # [*B, 3]
+    d2 = (lm - a2[..., None, :]).norm(dim=-1)
+    shape = first.shape
+
+    def pick(l1: torch.Tensor, l2: torch.Tensor) -> torch.Tensor:
+        return torch.where(first, l1, l2)
+
+    by_index = pick(torch.full(shape, 1), torch.full(shape, 2))
+    rotated = pick(torch.full(shape, 2), torch.full(shape, 0))
+    g1 = d1.argmin(-1)
+    g2 = d2.scatter(-1, g1[..., None], math.inf).argmin(-1)
+    order = lm[..., 0].argsort(-1)
+    left_right = pick(order[..., 0], order[..., 2])
+    # leave the learner its nearest landmark; split the other two to minimise the team's distance
+    skip = (lm - learner[..., None, :]).norm(dim=-1).argmin(-1, keepdim=True)
+    rest = torch.arange(3).expand(*shape, 3)[(torch.arange(3) != skip)].view(*shape, 2)
+    r0, r1 = rest[..., 0], rest[..., 1]
+    keep = d1.gather(-1, r0[..., None]) + d2.gather(-1, r1[..., None]) <= d1.gather(-1, r1[..., None]) + d2.gather(-1, r0[..., None])
+    keep = keep.squeeze(-1)
+    leave = pick(torch.where(keep, r0, r1), torch.where(keep, r1, r0))
+    return torch.stack([by_index, rotated, pick(g1, g2), left_right, leave])
+
+
+def assignment(obs: torch.Tensor, params: Params) -> torch.Tensor:
+    """Each member is one landmark-assignment rule of :data:`ASSIGNMENT_RULES`."""
+    pos = obs[..., 2:4]
+    lm = pos[..., None, :] + obs[..., 4:10].unflatten(-1, (3, 2))
+    learner, mate = pos + obs[..., 10:12], pos + obs[..., 12:14]
+    first = torch.zeros(obs.shape[:-1], dtype=torch.bool)
+    first[..., 0] = True
+    choice = _assignments(pos, mate, learner, lm, first)  # [K, *B, n_opp]
+    chosen = choice.gather(0, params["rule"][None, ..., None].expand(1, *choice.shape[1:])).squeeze(0)
+    goal = lm.gather(-2, chosen[..., None, None].expand(*chosen.shape, 1, 2)).squeeze(-2)
+    return move_towards(goal - pos, obs[..., 0:2])
+
+
+# --------------------------------------------------------------------------------------- registry
+@dataclass(frozen=True)
+class ScriptedFamily:
+    """The scripted pool of one task: its policy kind and one parameter set and description per member."""
+
+    task: str
+    kind: str
+    params: Params
+    descriptions: tuple[str, ...]
+
+
+def scripted_family(task: str) -> ScriptedFamily:
+    """The five scripted members of a task's shipped pool."""
+    name = get_task(task).name
+    codes = _cyclic_codes()
+    if name == "speaker_listener":
+        return ScriptedFamily(name, "speaker_code", {"code": codes}, tuple(
+            f"speaker with code colour c -> symbol (c + {m}) mod 5" for m in range(POOL_SIZE)))
+    if name == "double_speaker_listener":
+        return ScriptedFamily(name, "partner_code", {"code": codes, "decode": _decoders(codes)}, tuple(
+            f"partner that speaks and listens with code c -> (c + {m}) mod 5 and heads for the decoded landmark"
+            for m in range(POOL_SIZE)))
+    if name == "predator_prey":
+        return ScriptedFamily(name, "pursuit", {"strategy": torch.arange(POOL_SIZE)}, tuple(
+            f"predator team with pursuit strategy {s!r}" for s in PURSUIT_STRATEGIES))
+    return ScriptedFamily(name, "assignment", {"rule": torch.arange(POOL_SIZE)}, tuple(
+        f"spread team with landmark-assignment rule {r!r}" for r in ASSIGNMENT_RULES))
+
+
+SCRIPTED_KINDS: dict[str, ActFn] = {
+    "speaker_code": speaker_code,
+    "partner_code": partner_code,
+    "pursuit": pursuit,
+    "assignment": assignment,
+}

@@ -1,0 +1,109 @@
+"""The tour: every task on every backend, a random learner against every member of the pool.
+
+Until the learning pipeline lands this is the main job. It exercises everything the foundation
+builds (scenarios, backends, pools, the opponent-sampling transform) and prints what a random
+learner earns against each opponent, the floor that any learned agent must beat.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import math
+from dataclasses import dataclass, field
+
+import torch
+from tqdm import tqdm
+
+from vom_torchrl.envs.make_env import BACKENDS, make_env, resolve_pool
+from vom_torchrl.errors import VomError
+from vom_torchrl.io import atomic_write_text
+from vom_torchrl.tasks import TASKS, get_task
+
+
+@dataclass
+class TourConfig:
+    """The tour's small embedded default (``recipes/tour.yaml`` documents every key)."""
+
+    tasks: list[str] = field(default_factory=lambda: list(TASKS))
+    backends: list[str] = field(default_factory=lambda: ["mpe2", "vmas"])
+    pool: str = "scripted"
+    episodes_per_opponent: int = 8
+    seed: int = 0
+    output_dir: str | None = None
+
+
+@dataclass(frozen=True)
+class ReturnRow:
+    task: str
+    backend: str
+    opponent_id: int
+    episodes: int
+    mean: float
+    std_err: float
+
+
+def random_learner_returns(task: str, backend: str, pool: str, episodes: int, seed: int) -> list[ReturnRow]:
+    """Mean episode return of a uniformly random learner against each pool member.
+
+    All members are played side by side: sub-environment ``i`` holds member ``i // episodes``.
+    """
+    spec = get_task(task)
+    members = len(resolve_pool(spec.name, pool))
+    ids = [m for m in range(members) for _ in range(episodes)]
+    env = make_env(spec.name, backend, num_envs=len(ids), pool=pool, seed=seed, opponent_id=ids)
+    torch.manual_seed(seed)
+    with torch.no_grad():
+        rollout = env.rollout(spec.episode_length, break_when_any_done=False)
+    env.close()
+    returns = rollout["next", "agent", "reward"].sum(dim=1).view(members, episodes)
+    rows = []
+    for m in range(members):
+        r = returns[m]
+        se = r.std().item() / math.sqrt(episodes) if episodes > 1 else float("nan")
+        rows.append(ReturnRow(spec.name, backend, m, episodes, r.mean().item(), se))
+    return rows
+
+
+def run_tour(config: TourConfig) -> list[ReturnRow]:
+    tasks = [get_task(t).name for t in config.tasks]
+    unknown = [b for b in config.backends if b not in BACKENDS]
+    if unknown:
+        raise VomError(f"unknown backend {unknown[0]!r}; known backends: {', '.join(BACKENDS)}")
+    if config.episodes_per_opponent < 1:
+        raise VomError(f"episodes_per_opponent must be at least 1, got {config.episodes_per_opponent}")
+    for task in tasks:  # a pool that does not fit stops the tour before it starts
+        resolve_pool(task, config.pool)
+    cells = [(t, b) for t in tasks for b in config.backends]
+    rows: list[ReturnRow] = []
+    with tqdm(cells, desc="tour", unit="cell") as bar:
+        for task, backend in bar:
+            bar.set_postfix_str(f"{task} on {backend}")
+            rows += random_learner_returns(task, backend, config.pool, config.episodes_per_opponent, config.seed)
+    if config.output_dir is not None:
+        atomic_write_text(f"{config.output_dir}/tour_returns.csv", rows_to_csv(rows))
+        atomic_write_text(f"{config.output_dir}/tour_returns.md", returns_table(rows))
+    return rows
+
+
+def returns_table(rows: list[ReturnRow]) -> str:
+    """Markdown: one line per task and backend, mean return +- 2 standard errors per opponent."""
+    members = sorted({r.opponent_id for r in rows})
+    head = "| task | backend | " + " | ".join(f"opponent {m}" for m in members) + " |"
+    lines = [head, "|" + "---|" * (len(members) + 2)]
+    cells: dict[tuple[str, str], dict[int, ReturnRow]] = {}
+    for r in rows:
+        cells.setdefault((r.task, r.backend), {})[r.opponent_id] = r
+    for (task, backend), by_id in cells.items():
+        values = [f"{by_id[m].mean:.2f} ± {2 * by_id[m].std_err:.2f}" if m in by_id else "" for m in members]
+        lines.append(f"| {task} | {backend} | " + " | ".join(values) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def rows_to_csv(rows: list[ReturnRow]) -> str:
+    out = io.StringIO()
+    writer = csv.writer(out)
+    writer.writerow(["task", "backend", "opponent_id", "episodes", "mean_return", "std_err"])
+    for r in rows:
+        writer.writerow([r.task, r.backend, r.opponent_id, r.episodes, f"{r.mean:.6f}", f"{r.std_err:.6f}"])
+    return out.getvalue()
