@@ -36,6 +36,16 @@ def _cmd_tour(args: argparse.Namespace) -> None:
     print(returns_table(rows), end="")
 
 
+def _cmd_train(args: argparse.Namespace) -> None:
+    from vom_torchrl.config import load_config
+    from vom_torchrl.training.config import TrainConfig
+    from vom_torchrl.training.loop import train
+
+    result = train(load_config(TrainConfig(), args.config, args.overrides), resume=args.resume)
+    print(f"run {result.run_dir}: {result.frames} frames, {result.updates} updates, {result.wall_clock_s:.0f} s")
+    print(f"final greedy return: {result.final_eval['eval/return_mean']:.3f}")
+
+
 def _cmd_make_scripted_pools(args: argparse.Namespace) -> None:
     from vom_torchrl.opponents.pool import SHIPPED_POOLS, write_scripted_pools
 
@@ -61,6 +71,11 @@ def build_parser() -> argparse.ArgumentParser:
     tour.add_argument("--config", help="a recipe YAML (e.g. recipes/tour.yaml)")
     tour.add_argument("overrides", nargs="*", help="key=value overrides, e.g. episodes_per_opponent=2")
     tour.set_defaults(run=_cmd_tour)
+    train = sub.add_parser("train", help="train a learner against a pool (recipes/nom.yaml, recipes/oracle_id.yaml)")
+    train.add_argument("--config", help="a training recipe YAML")
+    train.add_argument("--resume", action="store_true", help="continue the run in run_dir from its last checkpoint")
+    train.add_argument("overrides", nargs="*", help="key=value overrides, e.g. task=spread backend=mpe2")
+    train.set_defaults(run=_cmd_train)
     sub.add_parser("pools", help="list the shipped opponent pools").set_defaults(run=_cmd_pools)
     make = sub.add_parser("make-scripted-pools", help="regenerate the shipped scripted pools")
     make.add_argument("--directory", help="write here instead of the package's pools folder")

@@ -1,0 +1,146 @@
+"""The training loop: every recipe on every task and backend, logging, kill + resume, bad input."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from vom_torchrl.config import load_config
+from vom_torchrl.errors import VomError
+from vom_torchrl.objectives import GumbelTD3Loss
+from vom_torchrl.training.checkpoint import load_checkpoint
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.logger import metric_series, read_metrics
+from vom_torchrl.training.loop import CHECKPOINT, train
+from tests.training.conftest import TINY
+
+RECIPES = Path(__file__).parents[2] / "recipes"
+
+
+@pytest.mark.parametrize("backend", ["mpe2", "vmas"])
+@pytest.mark.parametrize("variant", ["nom", "oracle_id"])
+def test_recipes_run_on_every_task(variant: str, backend: str, task: str, tmp_path: Path) -> None:
+    overrides = [f"{k}={v}" for k, v in {**TINY, "total_frames": 100, "warmup_frames": 50,
+                                          "checkpoint_every": 100, "eval_every": 100}.items()]
+    config = load_config(TrainConfig(), RECIPES / f"{variant}.yaml",
+                         [*overrides, f"task={task}", f"backend={backend}", f"run_dir={tmp_path}"])
+    assert config.variant == variant
+    result = train(config)
+    assert result.frames == 100 and result.updates == 2 * 4  # two batches, both past warmup
+    assert set(result.final_eval) >= {"eval/return_mean", "eval/return_opponent_4"}
+
+
+def test_recipes_differ_only_in_the_variant_line() -> None:
+    def settings(name: str) -> list[str]:
+        return [line for line in (RECIPES / name).read_text().splitlines() if line and not line.startswith("#")]
+
+    nom, oracle = settings("nom.yaml"), settings("oracle_id.yaml")
+    assert [a for a, b in zip(nom, oracle) if a != b] == [nom[0]] and nom[0].startswith("variant: nom")
+
+
+def test_metrics_and_checkpoint(tiny) -> None:
+    result = train(tiny(variant="oracle_id"))
+    frames, returns = metric_series(result.run_dir / "metrics.csv", "eval/return_mean")
+    assert frames == [0, 200, 400]
+    names = {r["metric"] for r in read_metrics(result.run_dir / "metrics.csv")}
+    assert {"train/loss_actor", "train/loss_qvalue", "train/reward", "timers/frames_per_second"} <= names
+    state = load_checkpoint(result.run_dir / CHECKPOINT, {"task": "speaker_listener"})
+    assert state["frames"] == 400 and state["updates"] == result.updates
+    assert (result.run_dir / "config.yaml").read_text().count("variant: oracle_id") == 1
+
+
+def test_wandb_offline(tiny, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("WANDB_SILENT", "true")
+    result = train(tiny(total_frames=200, wandb=True))
+    assert list((result.run_dir / "wandb").glob("offline-run-*"))
+
+
+def _params(run_dir: Path) -> dict[str, torch.Tensor]:
+    return torch.load(run_dir / CHECKPOINT, weights_only=True)["loss"]
+
+
+def test_killed_run_resumes_to_the_same_parameters(tiny, tmp_path: Path) -> None:
+    reference = train(tiny(total_frames=1000, run_dir=str(tmp_path / "reference")))
+    config = tiny(total_frames=1000, run_dir=str(tmp_path / "killed"))
+    args = [f"{k}={v}" for k, v in vars(config).items() if v is not None]
+    proc = subprocess.Popen([sys.executable, "-m", "vom_torchrl.cli", "train", *args],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    checkpoint = Path(config.run_dir) / CHECKPOINT
+    deadline = time.monotonic() + 120
+    while not checkpoint.exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_at = torch.load(checkpoint, weights_only=True)["frames"]
+    assert killed_at < 1000, "the run finished before it could be killed"
+    resumed = train(config, resume=True)
+    assert resumed.frames == reference.frames and resumed.updates == reference.updates
+    a, b = _params(reference.run_dir), _params(resumed.run_dir)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+
+    def untimed(run_dir: Path) -> list[dict[str, str]]:
+        return [r for r in read_metrics(run_dir / "metrics.csv") if not r["metric"].startswith("timers/")]
+
+    assert untimed(reference.run_dir) == untimed(resumed.run_dir)
+
+
+def test_resume_refuses_another_run(tiny, tmp_path: Path) -> None:
+    train(tiny(total_frames=200))
+    with pytest.raises(VomError, match="belongs to another run: task='speaker_listener' \\(this run: 'spread'\\)"):
+        train(tiny(task="spread"), resume=True)
+    with pytest.raises(VomError, match="variant='nom' \\(this run: 'oracle_id'\\)"):
+        train(tiny(variant="oracle_id"), resume=True)
+    with pytest.raises(VomError, match="already holds a run: pass --resume"):
+        train(tiny())
+    with pytest.raises(VomError, match="checkpoint not found"):
+        train(tiny(run_dir=str(tmp_path / "empty")), resume=True)
+
+
+def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tiny, monkeypatch: pytest.MonkeyPatch) -> None:
+    config = tiny(total_frames=600)
+    calls = {"n": 0}
+    forward = GumbelTD3Loss.forward
+
+    def poisoned(self, td):
+        calls["n"] += 1
+        out = forward(self, td)
+        if calls["n"] > 30:  # past the first checkpoint (200 frames: 16 updates)
+            out["loss_qvalue"] = out["loss_qvalue"] * float("nan")
+        return out
+
+    monkeypatch.setattr(GumbelTD3Loss, "forward", poisoned)
+    with pytest.raises(VomError, match="non-finite loss_qvalue .* the last good checkpoint is kept"):
+        train(config)
+    state = load_checkpoint(Path(config.run_dir) / CHECKPOINT, {"task": "speaker_listener"})
+    assert state["frames"] == 400
+    assert all(torch.isfinite(v).all() for v in state["loss"].values() if v.is_floating_point())
+
+
+@pytest.mark.parametrize(
+    ("overrides", "message"),
+    [
+        (dict(batch_size=5000), "batch_size 5000 is larger than the replay holds"),
+        (dict(updates_per_batch=0), "update ratio of zero"),
+        (dict(frames_per_batch=45), "must be a multiple of num_envs"),
+        (dict(checkpoint_every=120), "must be a multiple of frames_per_batch"),
+        (dict(variant="tom"), "unknown variant 'tom'"),
+        (dict(task="chess"), "unknown task 'chess'"),
+        (dict(backend="gym"), "unknown backend 'gym'"),
+    ],
+)
+def test_bad_config(tiny, overrides: dict, message: str) -> None:
+    with pytest.raises(VomError, match=message):
+        train(tiny(**overrides))
+
+
+def test_unknown_recipe_key() -> None:
+    with pytest.raises(VomError, match="Key 'learning_rate' not in 'TrainConfig'"):
+        load_config(TrainConfig(), RECIPES / "nom.yaml", ["learning_rate=3"])

@@ -1,0 +1,62 @@
+"""The actor: logits from (o, context), then one-hot actions by Gumbel-softmax or argmax."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import torch
+import torch.nn.functional as F
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.envs.utils import ExplorationType, exploration_type
+
+from vom_torchrl.modules.networks import THESIS_DEPTH, THESIS_WIDTH, ConcatMLP
+
+OBSERVATION: NestedKey = ("agent", "observation")
+LOGITS: NestedKey = ("agent", "logits")
+ACTION: NestedKey = ("agent", "action")
+
+
+class GumbelOneHot(nn.Module):
+    """One-hot heads from logits: a hard Gumbel-softmax sample when exploring, argmax otherwise.
+
+    The hard sample is straight-through (Jang et al. 2017): its value is one-hot, its gradient is
+    the soft sample's, which is what lets TD3's deterministic policy gradient reach a discrete
+    actor. Exploration follows TorchRL's ``set_exploration_type``: ``RANDOM`` samples, anything
+    else (``DETERMINISTIC``, ``MODE``) takes the argmax.
+    """
+
+    def __init__(self, heads: Sequence[int], temperature: float = 1.0) -> None:
+        super().__init__()
+        self.heads = list(heads)
+        self.temperature = temperature
+
+    def forward(self, logits: torch.Tensor) -> torch.Tensor:
+        sample = exploration_type() in (ExplorationType.RANDOM, None)
+        parts = []
+        for head in logits.split(self.heads, dim=-1):
+            if sample:
+                parts.append(F.gumbel_softmax(head, tau=self.temperature, hard=True))
+            else:
+                parts.append(F.one_hot(head.argmax(-1), head.shape[-1]).to(head.dtype))
+        return torch.cat(parts, dim=-1)
+
+
+def make_actor(
+    obs_dim: int,
+    heads: Sequence[int],
+    context_keys: Sequence[NestedKey] = (),
+    context_dim: int = 0,
+    depth: int = THESIS_DEPTH,
+    width: int = THESIS_WIDTH,
+    temperature: float = 1.0,
+) -> TensorDictSequential:
+    """``(o, *context) -> logits -> action``, as one module a collector and a loss can both run."""
+    logits = TensorDictModule(
+        ConcatMLP(obs_dim + context_dim, sum(heads), depth, width),
+        in_keys=[OBSERVATION, *context_keys],
+        out_keys=[LOGITS],
+    )
+    sampler = TensorDictModule(GumbelOneHot(heads, temperature), in_keys=[LOGITS], out_keys=[ACTION])
+    return TensorDictSequential(logits, sampler)

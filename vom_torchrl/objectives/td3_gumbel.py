@@ -1,0 +1,254 @@
+"""TD3 for one-hot actions through Gumbel-softmax (thesis 4.3 and 5.2.1).
+
+TorchRL's ``TD3Loss`` needs bounded continuous actions, and BenchMARL's DDPG/MADDPG refuse discrete
+ones. This loss keeps TD3's twin critics with the min target (eq. 4.6-4.7) and its target actions
+from the target actor *with exploration noise*, where the noise is the Gumbel sample itself
+(:class:`vom_torchrl.modules.GumbelOneHot`). The actor maximises the first critic (eq. 4.8) with
+the squared-logit regulariser of eq. 5.2, and rewards may be normalised per batch (eq. 5.1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
+from tensordict.nn import TensorDictModule, dispatch
+from tensordict.utils import NestedKey, unravel_key
+from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
+from torchrl.objectives.common import LossModule
+from torchrl.objectives.utils import ValueEstimators, _cache_values, _vmap_func, dispatch_value_estimator, distance_loss
+
+from vom_torchrl.errors import VomError
+
+#: eq. 5.1: ``(r - mean) / (std + 1e-5)``
+REWARD_NORM_EPS = 1e-5
+
+
+class GumbelTD3Loss(LossModule):
+    """TD3 with Gumbel-softmax actions, twin critics and the thesis's stabilisers.
+
+    Args:
+        actor_network: writes ``logits`` and a one-hot ``action`` (e.g.
+            :func:`vom_torchrl.modules.make_actor`); run in ``RANDOM`` exploration inside the loss,
+            so its action is a straight-through Gumbel sample.
+        qvalue_network: ``Q(o, a, ...)`` writing ``state_action_value``; ``num_qvalue_nets``
+            independently initialised copies are made from it.
+
+    Keyword Args:
+        num_qvalue_nets: critics (2: TD3's twins).
+        logit_regularization: weight of ``mean(logits ** 2)`` in the actor loss (eq. 5.2; 1e-3).
+        normalize_rewards: standardise rewards per batch before the target (eq. 5.1).
+        loss_function: critic regression loss (``"l2"`` is eq. 4.7's squared error).
+        delay_actor / delay_qvalue: keep target actor / critics, updated by ``SoftUpdate``.
+
+    The loss returns ``loss_actor`` and ``loss_qvalue``; the actor loss puts no gradient on the
+    critics and the critic loss none on the actor, so one backward of their sum followed by one
+    optimiser step per network is a correct TD3 update. Delayed actor updates belong to the loop.
+
+    Examples:
+        >>> from vom_torchrl.modules import make_actor, make_critic
+        >>> actor, critic = make_actor(13, [5], depth=2, width=32), make_critic(13, 5, depth=2, width=32)
+        >>> loss = GumbelTD3Loss(actor, critic)
+        >>> loss.make_value_estimator(gamma=0.99)
+        >>> data = TensorDict({
+        ...     ("agent", "observation"): torch.randn(8, 1, 13),
+        ...     ("agent", "action"): torch.eye(5)[torch.randint(5, (8, 1))],
+        ...     ("next", "agent", "observation"): torch.randn(8, 1, 13),
+        ...     ("next", "agent", "reward"): torch.randn(8, 1, 1),
+        ...     ("next", "done"): torch.zeros(8, 1, dtype=torch.bool),
+        ...     ("next", "terminated"): torch.zeros(8, 1, dtype=torch.bool),
+        ... }, [8])
+        >>> out = loss(data)
+        >>> sorted(k for k in out.keys() if k.startswith("loss"))
+        ['loss_actor', 'loss_qvalue']
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        """Tensordict keys the loss reads and writes; rename any of them with ``set_keys``.
+
+        Attributes:
+            action: the one-hot action (concatenated heads).
+            logits: the actor's logits, regularised in the actor loss.
+            state_action_value: the critics' output.
+            reward, done, terminated: read under ``"next"``; ``done``/``terminated`` may be
+                per-env while the reward is per-agent: they are broadcast to the reward's shape.
+            priority: the output entry holding each sample's TD error (max over the critics), for
+                prioritised replay; the input tensordict is never written to.
+        """
+
+        action: NestedKey = ("agent", "action")
+        logits: NestedKey = ("agent", "logits")
+        state_action_value: NestedKey = ("agent", "state_action_value")
+        reward: NestedKey = ("agent", "reward")
+        done: NestedKey = "done"
+        terminated: NestedKey = "terminated"
+        priority: NestedKey = "td_error"
+
+    tensor_keys: _AcceptedKeys
+    default_keys = _AcceptedKeys
+    default_value_estimator = ValueEstimators.TD0
+    out_keys = ["loss_actor", "loss_qvalue", "loss_logits", "state_action_value_actor", "pred_value", "target_value"]
+
+    actor_network: TensorDictModule
+    qvalue_network: TensorDictModule
+    actor_network_params: TensorDictParams
+    qvalue_network_params: TensorDictParams
+    target_actor_network_params: TensorDictParams
+    target_qvalue_network_params: TensorDictParams
+
+    def __init__(
+        self,
+        actor_network: TensorDictModule,
+        qvalue_network: TensorDictModule,
+        *,
+        num_qvalue_nets: int = 2,
+        logit_regularization: float = 1e-3,
+        normalize_rewards: bool = True,
+        loss_function: str = "l2",
+        delay_actor: bool = True,
+        delay_qvalue: bool = True,
+    ) -> None:
+        super().__init__()
+        self._in_keys = None
+        self.delay_actor = delay_actor
+        self.delay_qvalue = delay_qvalue
+        self.convert_to_functional(actor_network, "actor_network", create_target_params=delay_actor)
+        self.convert_to_functional(
+            qvalue_network,
+            "qvalue_network",
+            num_qvalue_nets,
+            create_target_params=delay_qvalue,
+            compare_against=list(actor_network.parameters()),
+        )
+        self.num_qvalue_nets = num_qvalue_nets
+        self.logit_regularization = logit_regularization
+        self.normalize_rewards = normalize_rewards
+        self.loss_function = loss_function
+        self._vmap_qvalue = _vmap_func(self.qvalue_network, randomness=self.vmap_randomness)
+
+    # ------------------------------------------------------------------------------------ keys
+    def _forward_value_estimator_keys(self, **kwargs) -> None:
+        if self._value_estimator is not None:
+            self._value_estimator.set_keys(
+                value=self.tensor_keys.state_action_value,
+                reward=self.tensor_keys.reward,
+                done=self.tensor_keys.done,
+                terminated=self.tensor_keys.terminated,
+            )
+        self._in_keys = None
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        if self._in_keys is None:
+            keys = [
+                self.tensor_keys.action,
+                ("next", self.tensor_keys.reward),
+                ("next", self.tensor_keys.done),
+                ("next", self.tensor_keys.terminated),
+                *self.actor_network.in_keys,
+                *[("next", k) for k in self.actor_network.in_keys],
+                *self.qvalue_network.in_keys,
+            ]
+            self._in_keys = sorted({unravel_key(k) for k in keys}, key=str)
+        return self._in_keys
+
+    @in_keys.setter
+    def in_keys(self, values: list[NestedKey]) -> None:
+        self._in_keys = values
+
+    def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams) -> None:
+        value_type, hyperparams = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
+        dispatch_value_estimator(
+            self,
+            value_type or self.default_value_estimator,
+            supported=(ValueEstimators.TD0, ValueEstimators.TD1, ValueEstimators.TDLambda),
+            tensor_keys={
+                "value": self.tensor_keys.state_action_value,
+                "reward": self.tensor_keys.reward,
+                "done": self.tensor_keys.done,
+                "terminated": self.tensor_keys.terminated,
+            },
+            value_network=None,
+            **hyperparams,
+        )
+
+    # ---------------------------------------------------------------------------------- pieces
+    @property
+    @_cache_values
+    def _cached_detach_qvalue_network_params(self) -> TensorDictParams:
+        return self.qvalue_network_params.detach()
+
+    def _critics(self, tensordict: TensorDictBase, params: TensorDictParams) -> torch.Tensor:
+        """All critics' values ``[num_qvalue_nets, *batch]`` (the per-agent value dim squeezed)."""
+        td = tensordict.select(*self.qvalue_network.in_keys, strict=False)
+        td = td.expand(self.num_qvalue_nets, *td.batch_size)
+        return self._vmap_qvalue(td, params).get(self.tensor_keys.state_action_value).squeeze(-1)
+
+    def _act(self, tensordict: TensorDictBase, params: TensorDictParams) -> TensorDictBase:
+        td = tensordict.select(*self.actor_network.in_keys, strict=False)
+        with params.to_module(self.actor_network), set_exploration_type(ExplorationType.RANDOM):
+            return self.actor_network(td)
+
+    def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """``-Q1(o, mu(o)) + reg * mean(logits ** 2)`` (eq. 4.8 and 5.2)."""
+        acted = self._act(tensordict, self.actor_network_params)
+        context = tensordict.exclude(*acted.keys(True, True)).select(*self.qvalue_network.in_keys, strict=False)
+        values = self._critics(acted.update(context), self._cached_detach_qvalue_network_params)
+        loss_q = -values[0].mean()
+        loss_logits = self.logit_regularization * acted.get(self.tensor_keys.logits).pow(2).mean()
+        return loss_q + loss_logits, {
+            "state_action_value_actor": values[0].detach().mean(),
+            "loss_logits": loss_logits.detach(),
+        }
+
+    def value_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
+        """Twin critics regressed on ``r + gamma * min_i Q'_i(o', a' ~ mu'(o'))`` (eq. 4.6-4.7)."""
+        tensordict = tensordict.clone(False)
+        reward = tensordict.get(("next", self.tensor_keys.reward))
+        if self.normalize_rewards:
+            reward = (reward - reward.mean()) / (reward.std() + REWARD_NORM_EPS)
+            tensordict.set(("next", self.tensor_keys.reward), reward)
+        for key in (self.tensor_keys.done, self.tensor_keys.terminated):
+            flag = tensordict.get(("next", key))
+            while flag.ndim < reward.ndim:
+                flag = flag.unsqueeze(-2)
+            tensordict.set(("next", key), flag.expand(reward.shape))
+        with torch.no_grad():
+            next_td = step_mdp(tensordict, keep_other=True)
+            target_actor = self.target_actor_network_params if self.delay_actor else self.actor_network_params
+            next_td = next_td.update(self._act(next_td, target_actor))
+            target_critics = self.target_qvalue_network_params if self.delay_qvalue else self.qvalue_network_params
+            next_value = self._critics(next_td, target_critics).min(0).values
+            tensordict.set(("next", self.tensor_keys.state_action_value), next_value.unsqueeze(-1))
+            target = self.value_estimator.value_estimate(tensordict).squeeze(-1)
+        current = self._critics(tensordict, self.qvalue_network_params)
+        loss = distance_loss(current, target.expand_as(current), loss_function=self.loss_function)
+        return loss.sum(0).mean(), {
+            "td_error": (current - target).pow(2).detach(),
+            "pred_value": current.detach(),
+            "target_value": target.detach(),
+        }
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        if self._value_estimator is None:
+            raise VomError("call loss.make_value_estimator(gamma=...) before computing the loss")
+        loss_actor, actor_info = self.actor_loss(tensordict)
+        loss_qvalue, value_info = self.value_loss(tensordict)
+        # the input is left untouched: the per-sample TD error (max over critics) is an output
+        td_error = value_info.pop("td_error").max(0).values.reshape(*tensordict.shape, -1).max(-1).values
+        out = TensorDict(
+            {
+                "loss_actor": loss_actor,
+                "loss_qvalue": loss_qvalue,
+                self.tensor_keys.priority: td_error,
+                **actor_info,
+                **{k: v.mean() for k, v in value_info.items()},
+            },
+            batch_size=[],
+        )
+        self._clear_weakrefs(tensordict, "actor_network_params", "qvalue_network_params",
+                             "target_actor_network_params", "target_qvalue_network_params")
+        return out

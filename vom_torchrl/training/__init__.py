@@ -1,0 +1,1 @@
+"""The training loop shared by every variant and by pool pretraining."""

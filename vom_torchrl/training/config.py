@@ -1,0 +1,47 @@
+"""The schema of a training recipe; defaults are the thesis's (table 5.2) where it has them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass
+class TrainConfig:
+    """Every key a training recipe may set (``recipes/*.yaml`` comment each one)."""
+
+    # what to train
+    task: str = "speaker_listener"
+    backend: str = "vmas"
+    variant: str = "nom"
+    pool: str = "scripted"
+    seed: int = 0
+    # collection: one batch is frames_per_batch frames over num_envs sub-environments
+    num_envs: int = 10
+    total_frames: int = 150_000
+    frames_per_batch: int = 250
+    warmup_frames: int = 2_500
+    # updates: updates_per_batch gradient steps after every batch (thesis: batch 100)
+    updates_per_batch: int = 250
+    batch_size: int = 100
+    replay_capacity: int = 150_000
+    actor_update_every: int = 1
+    # TD3 (thesis table 5.2)
+    gamma: float = 0.99
+    tau: float = 0.01
+    lr_actor: float = 1e-4
+    lr_critic: float = 1e-3
+    depth: int = 4
+    width: int = 200
+    grad_clip: float = 0.5
+    logit_regularization: float = 1e-3
+    normalize_rewards: bool = True
+    # evaluation: greedy episodes, spread evenly over the pool (thesis: every 2500 steps, 100 episodes)
+    eval_every: int = 2_500
+    eval_episodes: int = 100
+    # bookkeeping
+    checkpoint_every: int = 10_000
+    run_dir: str | None = None
+    wandb: bool = False
+    wandb_project: str = "vom-torchrl"
+    threads: int = 1
+    progress: bool = True

@@ -1,0 +1,205 @@
+"""One training loop for every variant: collect, replay, update, evaluate, log, checkpoint.
+
+Determinism across kills: the loop runs in *segments* of ``checkpoint_every`` frames. Each segment
+starts by reseeding torch, the simulator and the opponent schedule from ``(seed, segment)`` and by
+building a fresh collector, and ends by writing a checkpoint. A resumed run therefore replays
+exactly what the uninterrupted run would have done from the same segment on: same seed, same
+machine, same numbers, and at most one segment of work is lost to a kill.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from tensordict.nn import TensorDictModule, TensorDictSequential
+from torch.nn.utils import clip_grad_norm_
+from torchrl.collectors import Collector
+from torchrl.objectives import SoftUpdate
+from tqdm import tqdm
+
+from vom_torchrl.data.replay import make_transition_replay
+from vom_torchrl.envs.make_env import BACKENDS, make_env, resolve_pool
+from vom_torchrl.errors import VomError
+from vom_torchrl.io import atomic_write_text
+from vom_torchrl.modules import make_actor, make_critic
+from vom_torchrl.objectives import GumbelTD3Loss
+from vom_torchrl.tasks import get_task
+from vom_torchrl.training.checkpoint import IDENTITY_KEYS, load_checkpoint, save_checkpoint
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.evaluate import evaluate, reseed
+from vom_torchrl.training.logger import MetricsLogger
+from vom_torchrl.training.variants import Context, get_variant
+
+CHECKPOINT = "checkpoint.pt"
+#: the eval env's seed is offset so that its episodes never coincide with training episodes
+EVAL_SEED_OFFSET = 1_000_003
+
+
+@dataclass
+class TrainResult:
+    run_dir: Path
+    frames: int
+    updates: int
+    final_eval: dict[str, float]
+    wall_clock_s: float
+
+
+@dataclass
+class _Models:
+    actor: TensorDictModule
+    loss: GumbelTD3Loss
+    updater: SoftUpdate
+    opt_actor: torch.optim.Optimizer
+    opt_critic: torch.optim.Optimizer
+
+
+def check_config(config: TrainConfig) -> None:
+    """Refuse a config that cannot run, before anything is built."""
+    get_task(config.task)
+    if config.backend not in BACKENDS:
+        raise VomError(f"unknown backend {config.backend!r}; known backends: {', '.join(BACKENDS)}")
+    positive = ("num_envs", "total_frames", "frames_per_batch", "batch_size", "replay_capacity",
+                "actor_update_every", "eval_every", "eval_episodes", "checkpoint_every", "depth", "width", "threads")
+    for key in positive:
+        if getattr(config, key) < 1:
+            raise VomError(f"{key} must be at least 1, got {getattr(config, key)}")
+    if config.updates_per_batch < 1:
+        raise VomError(f"updates_per_batch must be at least 1 (an update ratio of zero never learns), got {config.updates_per_batch}")
+    if config.frames_per_batch % config.num_envs:
+        raise VomError(f"frames_per_batch ({config.frames_per_batch}) must be a multiple of num_envs ({config.num_envs})")
+    if config.checkpoint_every % config.frames_per_batch:
+        raise VomError(f"checkpoint_every ({config.checkpoint_every}) must be a multiple of frames_per_batch ({config.frames_per_batch})")
+    if config.batch_size > config.replay_capacity:
+        raise VomError(f"batch_size {config.batch_size} is larger than the replay holds ({config.replay_capacity} frames)")
+
+
+def default_run_dir(config: TrainConfig) -> Path:
+    return Path("runs") / f"{config.task}-{config.variant}-{config.backend}-s{config.seed}"
+
+
+def _build_models(config: TrainConfig, context: Context, obs_dim: int, heads: tuple[int, ...]) -> _Models:
+    torch.manual_seed(config.seed)
+    actor = make_actor(obs_dim, heads, context.keys, context.dim, config.depth, config.width)
+    critic: TensorDictModule = make_critic(obs_dim, sum(heads), context.keys, context.dim, config.depth, config.width)
+    if context.module is not None:
+        actor = TensorDictSequential(context.module, *actor.module)
+        critic = TensorDictSequential(context.module, critic)
+    loss = GumbelTD3Loss(
+        actor, critic, logit_regularization=config.logit_regularization, normalize_rewards=config.normalize_rewards
+    )
+    loss.make_value_estimator(gamma=config.gamma)
+    return _Models(
+        actor=actor,
+        loss=loss,
+        updater=SoftUpdate(loss, tau=config.tau),
+        opt_actor=torch.optim.Adam(list(loss.actor_network_params.values(True, True)), lr=config.lr_actor, foreach=True),
+        opt_critic=torch.optim.Adam(list(loss.qvalue_network_params.values(True, True)), lr=config.lr_critic, foreach=True),
+    )
+
+
+def _update(models: _Models, batch, config: TrainConfig, update_index: int) -> dict[str, float]:
+    out = models.loss(batch)
+    for key in ("loss_actor", "loss_qvalue"):
+        if not torch.isfinite(out[key]):
+            raise VomError(f"non-finite {key} ({out[key].item()}) at update {update_index}; the last good checkpoint is kept")
+    # The two losses touch disjoint parameters (see GumbelTD3Loss), so one backward serves both;
+    # it must come before either step, since the actor loss reads the critics' current weights.
+    models.opt_critic.zero_grad()
+    models.opt_actor.zero_grad()
+    (out["loss_qvalue"] + out["loss_actor"]).backward()
+    clip_grad_norm_(models.opt_critic.param_groups[0]["params"], config.grad_clip, foreach=True)
+    models.opt_critic.step()
+    if update_index % config.actor_update_every == 0:
+        clip_grad_norm_(models.opt_actor.param_groups[0]["params"], config.grad_clip, foreach=True)
+        models.opt_actor.step()
+    models.updater.step()
+    return {k: out[k].item() for k in ("loss_actor", "loss_qvalue", "loss_logits", "pred_value")}
+
+
+def train(config: TrainConfig, resume: bool = False) -> TrainResult:
+    """Train ``config.variant`` on ``config.task``; with ``resume`` continue the run in ``run_dir``."""
+    check_config(config)
+    torch.set_num_threads(config.threads)
+    spec = get_task(config.task)
+    pool = resolve_pool(spec.name, config.pool)
+    context = get_variant(config.variant, pool)
+    run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
+    checkpoint_path = run_dir / CHECKPOINT
+    identity = {k: getattr(config, k) for k in IDENTITY_KEYS}
+    if checkpoint_path.exists() and not resume:
+        raise VomError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another run_dir")
+
+    models = _build_models(config, context, spec.learner_obs_dim, spec.learner_action_heads)
+    replay = make_transition_replay(config.replay_capacity, config.batch_size)
+    frames = updates = 0
+    if resume:
+        state = load_checkpoint(checkpoint_path, identity)
+        models.loss.load_state_dict(state["loss"])
+        models.opt_actor.load_state_dict(state["opt_actor"])
+        models.opt_critic.load_state_dict(state["opt_critic"])
+        replay.load_state_dict(state["replay"])
+        frames, updates = state["frames"], state["updates"]
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
+    logger = MetricsLogger(run_dir, asdict(config), config.wandb, config.wandb_project)
+    if resume:
+        logger.truncate(frames)
+
+    env = make_env(spec.name, config.backend, config.num_envs, pool, seed=config.seed)
+    eval_env = make_env(spec.name, config.backend, config.eval_episodes, pool, seed=config.seed,
+                        opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
+    eval_seed = config.seed + EVAL_SEED_OFFSET
+    started, start_frames = time.perf_counter(), frames
+    last_eval: dict[str, float] = {}
+    if frames == 0:
+        last_eval = evaluate(eval_env, models.actor, spec.episode_length, eval_seed)
+        logger.log(0, last_eval)
+    bar = tqdm(total=config.total_frames, initial=frames, unit="frame", disable=not config.progress,
+               desc=f"{config.variant} on {spec.name}")
+    try:
+        while frames < config.total_frames:
+            segment = frames // config.checkpoint_every
+            segment_frames = min(config.checkpoint_every, config.total_frames - frames)
+            torch.manual_seed(config.seed * 100_003 + segment)
+            reseed(env, config.seed * 100_003 + segment)
+            collector = Collector(
+                env, models.actor, frames_per_batch=config.frames_per_batch, total_frames=segment_frames,
+                init_random_frames=max(0, config.warmup_frames - frames),
+            )
+            for batch in collector:
+                replay.extend(batch)
+                frames += batch.numel()
+                tick = time.perf_counter()
+                metrics = {"train/reward": batch["next", "agent", "reward"].mean().item()}
+                if frames >= config.warmup_frames and len(replay) >= config.batch_size:
+                    losses = [_update(models, replay.sample(), config, updates + i) for i in range(config.updates_per_batch)]
+                    updates += config.updates_per_batch
+                    metrics.update({f"train/{k}": sum(d[k] for d in losses) / len(losses) for k in losses[0]})
+                    metrics["timers/updates_per_second"] = config.updates_per_batch / (time.perf_counter() - tick)
+                metrics["timers/frames_per_second"] = (frames - start_frames) / (time.perf_counter() - started)
+                if frames // config.eval_every > (frames - batch.numel()) // config.eval_every:
+                    last_eval = evaluate(eval_env, models.actor, spec.episode_length, eval_seed)
+                    metrics.update(last_eval)
+                logger.log(frames, metrics)
+                bar.update(batch.numel())
+                bar.set_postfix(eval_return=f"{last_eval.get('eval/return_mean', math.nan):.2f}", updates=updates)
+            collector.shutdown(close_env=False)
+            save_checkpoint(checkpoint_path, {
+                "identity": identity, "frames": frames, "updates": updates,
+                "loss": models.loss.state_dict(),
+                "opt_actor": models.opt_actor.state_dict(), "opt_critic": models.opt_critic.state_dict(),
+                "replay": replay.state_dict(),
+            })
+    finally:
+        bar.close()
+        logger.close()
+        env.close(raise_if_closed=False)
+    if not last_eval:
+        last_eval = evaluate(eval_env, models.actor, spec.episode_length, eval_seed)
+    eval_env.close(raise_if_closed=False)
+    return TrainResult(run_dir, frames, updates, last_eval, time.perf_counter() - started)
