@@ -46,6 +46,30 @@ def _cmd_train(args: argparse.Namespace) -> None:
     print(f"final greedy return: {result.final_eval['eval/return_mean']:.3f}")
 
 
+def _cmd_pretrain_pool(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    from vom_torchrl.config import load_config
+    from vom_torchrl.opponents.pool import SHIPPED_POOLS
+    from vom_torchrl.training.config import TrainConfig
+    from vom_torchrl.training.pretrain_pool import ACCEPT_MARGIN, pretrain_pool
+
+    config = load_config(TrainConfig(), args.config, [f"task={args.task}", *args.overrides])
+    pool_dir = Path(args.pool_dir) if args.pool_dir else SHIPPED_POOLS
+    verdict = pretrain_pool(config, args.seeds, Path(args.runs), pool_dir)
+    print(f"| member | team return |  (scripted mean {verdict['scripted_mean']:.2f}, random mean "
+          f"{verdict['random_mean']:.2f}, threshold {verdict['threshold']:.2f} = best baseline + "
+          f"{ACCEPT_MARGIN:.0%} of their gap)")
+    print("|---|---|")
+    for seed, value in zip(args.seeds, verdict["members"]):
+        print(f"| seed {seed} | {value:.2f} |")
+    if not verdict["accepted"]:
+        print(f"pool for {config.task} NOT accepted: not every member beats the threshold; nothing written")
+        return 1
+    print(f"pool accepted and written to {pool_dir / config.task}")
+    return 0
+
+
 def _cmd_make_scripted_pools(args: argparse.Namespace) -> None:
     from vom_torchrl.opponents.pool import SHIPPED_POOLS, write_scripted_pools
 
@@ -76,6 +100,14 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--resume", action="store_true", help="continue the run in run_dir from its last checkpoint")
     train.add_argument("overrides", nargs="*", help="key=value overrides, e.g. task=spread backend=mpe2")
     train.set_defaults(run=_cmd_train)
+    pretrain = sub.add_parser("pretrain-pool", help="train a MADDPG opponent pool (one team per seed)")
+    pretrain.add_argument("task", help="double_speaker_listener, predator_prey or spread")
+    pretrain.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    pretrain.add_argument("--config", default=None, help="a training recipe (default: recipes/maddpg_pool.yaml keys)")
+    pretrain.add_argument("--runs", default="runs/pools", help="where the per-seed runs go (resumed if present)")
+    pretrain.add_argument("--pool-dir", default=None, help="write the accepted pool here (default: the package)")
+    pretrain.add_argument("overrides", nargs="*", help="key=value overrides")
+    pretrain.set_defaults(run=_cmd_pretrain_pool)
     sub.add_parser("pools", help="list the shipped opponent pools").set_defaults(run=_cmd_pools)
     make = sub.add_parser("make-scripted-pools", help="regenerate the shipped scripted pools")
     make.add_argument("--directory", help="write here instead of the package's pools folder")
@@ -86,11 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        args.run(args)
+        return args.run(args) or 0
     except VomError as err:
         print(f"vom: error: {err}", file=sys.stderr)
         return 2
-    return 0
 
 
 if __name__ == "__main__":

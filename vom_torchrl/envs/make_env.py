@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
 
-from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, StepCounter, TransformedEnv
+from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, StepCounter, Transform, TransformedEnv
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
 from vom_torchrl.envs.opponent_sampling import LEARNER, OPPONENT, OpponentSampling
@@ -24,7 +24,7 @@ def group_map(task: TaskSpec) -> dict[str, list[str]]:
     return {LEARNER: [task.learner], OPPONENT: list(task.opponents)}
 
 
-def _mpe2_env(task: str) -> EnvBase:
+def _mpe2_env(task: str, groups: dict[str, list[str]]) -> EnvBase:
     from vom_torchrl.envs.mpe2_scenarios import parallel_env
 
     spec = get_task(task)
@@ -33,12 +33,12 @@ def _mpe2_env(task: str) -> EnvBase:
         warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
         return PettingZooWrapper(
             parallel_env(task, max_cycles=spec.episode_length),
-            group_map=group_map(spec),
+            group_map=groups,
             categorical_actions=False,
         )
 
 
-def _vmas_env(task: str, num_envs: int, seed: int) -> EnvBase:
+def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]]) -> EnvBase:
     try:
         from torchrl.envs.libs.vmas import VmasEnv
 
@@ -49,7 +49,7 @@ def _vmas_env(task: str, num_envs: int, seed: int) -> EnvBase:
         scenario=make_scenario(task),
         num_envs=num_envs,
         continuous_actions=True,
-        group_map=group_map(get_task(task)),
+        group_map=groups,
         seed=seed,
     )
 
@@ -107,23 +107,35 @@ def make_env(
     if batching == "none" and num_envs != 1:
         raise VomError(f"batching='none' builds one unbatched env, but num_envs={num_envs}")
     opponents = resolve_pool(spec.name, pool)
+    sampling = OpponentSampling(opponents, opponent_id=opponent_id, probs=opponent_probs, seed=seed)
+    return multi_agent_env(spec.name, backend, num_envs, seed, batching, group_map(spec), [sampling])
+
+
+def multi_agent_env(
+    task: str,
+    backend: str,
+    num_envs: int,
+    seed: int,
+    batching: str,
+    groups: dict[str, list[str]],
+    transforms: Sequence[Transform] = (),
+) -> TransformedEnv:
+    """Every agent of ``task`` acting, in ``groups``, with episode flags and ``is_init``."""
+    spec = get_task(task)
     if backend == "vmas":
-        base = _vmas_env(spec.name, num_envs, seed)
+        base = _vmas_env(spec.name, num_envs, seed, groups)
     elif batching == "none":
-        base = _mpe2_env(spec.name)
+        base = _mpe2_env(spec.name, groups)
     else:
         batched = SerialEnv if batching == "serial" else ParallelEnv
-        base = batched(num_envs, partial(_mpe2_env, spec.name))
-    transforms = [
-        OpponentSampling(opponents, opponent_id=opponent_id, probs=opponent_probs, seed=seed),
-        InitTracker(),
-    ]
+        base = batched(num_envs, partial(_mpe2_env, spec.name, groups))
+    steps: list[Transform] = [*transforms, InitTracker()]
     if backend == "mpe2":
         base.set_seed(seed)
     else:
         # VMAS has no horizon of its own here: the step counter truncates episodes as mpe2 does.
-        transforms.insert(0, StepCounter(max_steps=spec.episode_length))
-    return TransformedEnv(base, Compose(*transforms))
+        steps.insert(0, StepCounter(max_steps=spec.episode_length))
+    return TransformedEnv(base, Compose(*steps))
 
 
 def opponent_sampling(env: TransformedEnv) -> OpponentSampling:

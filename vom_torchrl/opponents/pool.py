@@ -19,6 +19,7 @@ from safetensors.torch import load_file, save_file
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write, atomic_write_text
+from vom_torchrl.opponents.learned import LEARNED_KINDS
 from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_family
 from vom_torchrl.tasks import TaskSpec, get_task
 
@@ -26,6 +27,8 @@ FORMAT = "vom-torchrl/opponent-pool"
 FORMAT_VERSION = 1
 SHIPPED_POOLS = Path(__file__).parent / "pools"
 SCRIPTED_COMMAND = "vom make-scripted-pools"
+#: every policy kind a manifest may name: functions of this package, never code from the file
+POLICY_KINDS = {**SCRIPTED_KINDS, **LEARNED_KINDS}
 
 
 class OpponentPool:
@@ -33,7 +36,7 @@ class OpponentPool:
 
     Args:
         task: the task the members play.
-        kind: the policy kind, a key of :data:`vom_torchrl.opponents.scripted.SCRIPTED_KINDS`.
+        kind: the policy kind, a key of :data:`POLICY_KINDS`.
         params: tensors with a leading dimension of size M, one slice per member.
         members: one manifest entry per member (at least a ``description``).
         command: the command that regenerates this pool.
@@ -55,8 +58,8 @@ class OpponentPool:
         name: str = "pool",
     ) -> None:
         self.task: TaskSpec = get_task(task)
-        if kind not in SCRIPTED_KINDS:
-            raise VomError(f"unknown opponent policy kind {kind!r}; known kinds: {', '.join(SCRIPTED_KINDS)}")
+        if kind not in POLICY_KINDS:
+            raise VomError(f"unknown opponent policy kind {kind!r}; known kinds: {', '.join(POLICY_KINDS)}")
         sizes = {k: v.shape[0] for k, v in params.items()}
         if set(sizes.values()) != {len(members)}:
             raise VomError(f"pool {name!r}: parameter member counts {sizes} do not match {len(members)} members")
@@ -65,7 +68,7 @@ class OpponentPool:
         self.members = members
         self.command = command
         self.name = name
-        self._act = SCRIPTED_KINDS[kind]
+        self._act = POLICY_KINDS[kind]
 
     def __len__(self) -> int:
         return len(self.members)

@@ -53,3 +53,56 @@ def decoding_listener(pool: OpponentPool) -> TensorDictModule:
     return TensorDictModule(
         _Decoding(pool), in_keys=[("agent", "observation"), "opponent_id"], out_keys=[("agent", "action")]
     )
+
+
+# ------------------------------------------------------------- reference partners for pool acceptance
+class _FleeingPrey(nn.Module):
+    """Away from the predators (inverse-square), pulled back from the walls that cost reward."""
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        vel, pos = obs[..., 0:2], obs[..., 2:4]
+        predators = obs[..., 8:14].unflatten(-1, (3, 2))
+        away = -(predators / predators.pow(2).sum(-1, keepdim=True).clamp(min=1e-3)).sum(-2)
+        away = away / away.norm(dim=-1, keepdim=True).clamp(min=1e-6)
+        home = -pos * (pos.norm(dim=-1, keepdim=True) - 0.6).clamp(min=0) * 4
+        return move_towards(0.5 * away + home, vel)
+
+
+class _NearestLandmark(nn.Module):
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        landmarks = obs[..., 4:10].unflatten(-1, (3, 2))
+        nearest = landmarks.norm(dim=-1).argmin(-1)
+        goal = landmarks.gather(-2, nearest[..., None, None].expand(*nearest.shape, 1, 2)).squeeze(-2)
+        return move_towards(goal, obs[..., 0:2])
+
+
+class _CodePartner(nn.Module):
+    """Double speaker-listener agent_0 that knows the partner's code (told the opponent id)."""
+
+    def __init__(self, codes: torch.Tensor) -> None:
+        super().__init__()
+        self.register_buffer("codes", codes)
+        self.register_buffer("decode", _decoders(codes))
+
+    def forward(self, obs: torch.Tensor, opponent_id: torch.Tensor) -> torch.Tensor:
+        from vom_torchrl.opponents.scripted import partner_code
+
+        code = self.codes[opponent_id]  # [*B, 1, 3]: the learner group has one agent
+        return partner_code(obs, {"code": code.squeeze(-2), "decode": self.decode[opponent_id].squeeze(-2)})
+
+
+def fleeing_prey() -> TensorDictModule:
+    """A predator-prey learner that runs from the predators: the prey pools are judged against."""
+    return TensorDictModule(_FleeingPrey(), in_keys=[("agent", "observation")], out_keys=[("agent", "action")])
+
+
+def nearest_landmark_agent() -> TensorDictModule:
+    """A spread learner that heads for its nearest landmark."""
+    return TensorDictModule(_NearestLandmark(), in_keys=[("agent", "observation")], out_keys=[("agent", "action")])
+
+
+def code_partner(codes: torch.Tensor) -> TensorDictModule:
+    """A double speaker-listener learner that speaks and reads each member's code ``codes[id]``."""
+    return TensorDictModule(
+        _CodePartner(codes), in_keys=[("agent", "observation"), "opponent_id"], out_keys=[("agent", "action")]
+    )

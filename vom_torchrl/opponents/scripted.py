@@ -41,11 +41,16 @@ def _decoders(codes: torch.Tensor) -> torch.Tensor:
 
 
 # ----------------------------------------------------------------------------- speaker-listener
+def speak_code(colour: torch.Tensor, code: torch.Tensor) -> torch.Tensor:
+    """One-hot symbol ``[*B, n, 5]`` that ``code`` ``[*B, 3]`` assigns to each agent's colour ``[*B, n, 3]``."""
+    index = colour.argmax(-1)
+    symbol = code.unsqueeze(-2).expand(*index.shape, N_COLOURS).gather(-1, index[..., None]).squeeze(-1)
+    return F.one_hot(symbol, THESIS_SYMBOLS).to(colour.dtype)
+
+
 def speaker_code(obs: torch.Tensor, params: Params) -> torch.Tensor:
     """The speaker sees the goal colour (3) and says the symbol its code assigns to it."""
-    colour = obs.argmax(-1)  # [*B, 1]
-    symbol = params["code"].unsqueeze(-2).expand(*colour.shape, N_COLOURS).gather(-1, colour[..., None])
-    return F.one_hot(symbol.squeeze(-1), THESIS_SYMBOLS).to(obs.dtype)
+    return speak_code(obs, params["code"])
 
 
 # ----------------------------------------------------------------------- double speaker-listener
@@ -57,15 +62,13 @@ def partner_code(obs: torch.Tensor, params: Params) -> torch.Tensor:
     that its code uses, it waits at the centroid of the landmarks, the best guess without a message.
     """
     vel, landmarks = obs[..., 0:2], obs[..., 2:8].unflatten(-1, (N_COLOURS, 2))
-    colour, heard = obs[..., 8:11].argmax(-1), obs[..., 11:16]
-    code = params["code"].unsqueeze(-2).expand(*colour.shape, N_COLOURS)
-    say = code.gather(-1, colour[..., None]).squeeze(-1)
-    decode = params["decode"].unsqueeze(-2).expand(*colour.shape, THESIS_SYMBOLS)
+    heard = obs[..., 11:16]
+    decode = params["decode"].unsqueeze(-2).expand(*heard.shape[:-1], THESIS_SYMBOLS)
     target = decode.gather(-1, heard.argmax(-1, keepdim=True)).squeeze(-1)
     understood = (heard.sum(-1) > 0.5) & (target >= 0)
     goal = landmarks.gather(-2, target.clamp(min=0)[..., None, None].expand(*target.shape, 1, 2))
     rel = torch.where(understood[..., None], goal.squeeze(-2), landmarks.mean(-2))
-    return torch.cat([move_towards(rel, vel), F.one_hot(say, THESIS_SYMBOLS).to(obs.dtype)], -1)
+    return torch.cat([move_towards(rel, vel), speak_code(obs[..., 8:11], params["code"])], -1)
 
 
 # --------------------------------------------------------------------------------- predator-prey

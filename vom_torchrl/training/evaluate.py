@@ -7,17 +7,31 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from vom_torchrl.envs.make_env import opponent_sampling
+from tensordict.utils import NestedKey
+
+from vom_torchrl.envs.opponent_sampling import OpponentSampling
 
 
 def reseed(env: EnvBase, seed: int) -> None:
-    """Seed an env built by ``make_env``: its simulator and its opponent schedule."""
+    """Seed an env: its simulator and, where it has one, its opponent schedule."""
     env.set_seed(seed)
-    opponent_sampling(env).seed(seed)
+    transforms = getattr(env, "transform", ())
+    for transform in transforms:
+        if isinstance(transform, OpponentSampling):
+            transform.seed(seed)
 
 
-def evaluate(env: EnvBase, policy: TensorDictModuleBase, episode_length: int, seed: int) -> dict[str, float]:
+def evaluate(
+    env: EnvBase,
+    policy: TensorDictModuleBase,
+    episode_length: int,
+    seed: int,
+    reward_key: NestedKey = ("agent", "reward"),
+    id_key: NestedKey | None = "opponent_id",
+) -> dict[str, float]:
     """Mean greedy return over ``env``'s sub-environments, overall and per opponent id.
+
+    A group's return is the mean over its agents (a team shares one reward).
 
     The env is reseeded first, so successive evaluations play the same initial states (common
     random numbers: curves compare policies, not luck).
@@ -25,9 +39,12 @@ def evaluate(env: EnvBase, policy: TensorDictModuleBase, episode_length: int, se
     reseed(env, seed)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(episode_length, policy, break_when_any_done=False)
-    returns = rollout["next", "agent", "reward"].sum(1).flatten()
-    ids = rollout["opponent_id"][:, 0].flatten()
+    rewards = rollout["next", reward_key]
+    returns = rewards.sum(1).flatten(1).mean(-1)
     metrics = {"eval/return_mean": returns.mean().item()}
+    if id_key is None:
+        return metrics
+    ids = rollout[id_key][:, 0].flatten()
     for member in ids.unique().tolist():
         metrics[f"eval/return_opponent_{member}"] = returns[ids == member].mean().item()
     return metrics

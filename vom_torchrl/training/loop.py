@@ -11,14 +11,17 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
 from omegaconf import OmegaConf
-from tensordict.nn import TensorDictModule, TensorDictSequential
+from tensordict.nn import TensorDictModuleBase, TensorDictSequential
+from tensordict.utils import NestedKey
 from torch.nn.utils import clip_grad_norm_
 from torchrl.collectors import Collector
+from torchrl.envs import EnvBase
 from torchrl.objectives import SoftUpdate
 from tqdm import tqdm
 
@@ -33,7 +36,7 @@ from vom_torchrl.training.checkpoint import IDENTITY_KEYS, load_checkpoint, save
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate, reseed
 from vom_torchrl.training.logger import MetricsLogger
-from vom_torchrl.training.variants import Context, get_variant
+from vom_torchrl.training.variants import get_variant
 
 CHECKPOINT = "checkpoint.pt"
 #: the eval env's seed is offset so that its episodes never coincide with training episodes
@@ -50,12 +53,44 @@ class TrainResult:
 
 
 @dataclass
-class _Models:
-    actor: TensorDictModule
+class Models:
+    """The trained actor with its loss, target updater and one optimiser per network."""
+
+    actor: TensorDictModuleBase
     loss: GumbelTD3Loss
     updater: SoftUpdate
     opt_actor: torch.optim.Optimizer
     opt_critic: torch.optim.Optimizer
+
+
+@dataclass
+class Setup:
+    """What one job trains, built either by a variant (a learner against a pool) or by pool
+    pretraining (a team of opponents); the loop itself does not care which."""
+
+    env: EnvBase
+    eval_env: EnvBase
+    policy: TensorDictModuleBase  # what acts in ``env``: the actor, plus any scripted parts
+    models: Models
+    reward_key: NestedKey = ("agent", "reward")
+    id_key: NestedKey | None = "opponent_id"
+
+
+def make_models(config: TrainConfig, actor: TensorDictModuleBase, critic: TensorDictModuleBase, **keys: NestedKey) -> Models:
+    """Wrap an actor and a critic into a ``GumbelTD3Loss`` (``keys`` go to ``set_keys``)."""
+    loss = GumbelTD3Loss(
+        actor, critic, logit_regularization=config.logit_regularization, normalize_rewards=config.normalize_rewards
+    )
+    if keys:
+        loss.set_keys(**keys)
+    loss.make_value_estimator(gamma=config.gamma)
+    return Models(
+        actor=actor,
+        loss=loss,
+        updater=SoftUpdate(loss, tau=config.tau),
+        opt_actor=torch.optim.Adam(list(loss.actor_network_params.values(True, True)), lr=config.lr_actor, foreach=True),
+        opt_critic=torch.optim.Adam(list(loss.qvalue_network_params.values(True, True)), lr=config.lr_critic, foreach=True),
+    )
 
 
 def check_config(config: TrainConfig) -> None:
@@ -82,27 +117,25 @@ def default_run_dir(config: TrainConfig) -> Path:
     return Path("runs") / f"{config.task}-{config.variant}-{config.backend}-s{config.seed}"
 
 
-def _build_models(config: TrainConfig, context: Context, obs_dim: int, heads: tuple[int, ...]) -> _Models:
+def learner_setup(config: TrainConfig) -> Setup:
+    """A learner against the pool, conditioned on its variant's context."""
+    spec = get_task(config.task)
+    pool = resolve_pool(spec.name, config.pool)
+    context = get_variant(config.variant, pool)
     torch.manual_seed(config.seed)
+    obs_dim, heads = spec.learner_obs_dim, spec.learner_action_heads
     actor = make_actor(obs_dim, heads, context.keys, context.dim, config.depth, config.width)
-    critic: TensorDictModule = make_critic(obs_dim, sum(heads), context.keys, context.dim, config.depth, config.width)
+    critic: TensorDictModuleBase = make_critic(obs_dim, sum(heads), context.keys, context.dim, config.depth, config.width)
     if context.module is not None:
         actor = TensorDictSequential(context.module, *actor.module)
         critic = TensorDictSequential(context.module, critic)
-    loss = GumbelTD3Loss(
-        actor, critic, logit_regularization=config.logit_regularization, normalize_rewards=config.normalize_rewards
-    )
-    loss.make_value_estimator(gamma=config.gamma)
-    return _Models(
-        actor=actor,
-        loss=loss,
-        updater=SoftUpdate(loss, tau=config.tau),
-        opt_actor=torch.optim.Adam(list(loss.actor_network_params.values(True, True)), lr=config.lr_actor, foreach=True),
-        opt_critic=torch.optim.Adam(list(loss.qvalue_network_params.values(True, True)), lr=config.lr_critic, foreach=True),
-    )
+    env = make_env(spec.name, config.backend, config.num_envs, pool, seed=config.seed)
+    eval_env = make_env(spec.name, config.backend, config.eval_episodes, pool, seed=config.seed,
+                        opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
+    return Setup(env, eval_env, actor, make_models(config, actor, critic))
 
 
-def _update(models: _Models, batch, config: TrainConfig, update_index: int) -> dict[str, float]:
+def _update(models: Models, batch, config: TrainConfig, update_index: int) -> dict[str, float]:
     out = models.loss(batch)
     for key in ("loss_actor", "loss_qvalue"):
         if not torch.isfinite(out[key]):
@@ -124,21 +157,27 @@ def _update(models: _Models, batch, config: TrainConfig, update_index: int) -> d
 def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     """Train ``config.variant`` on ``config.task``; with ``resume`` continue the run in ``run_dir``."""
     check_config(config)
+    get_variant(config.variant, resolve_pool(config.task, config.pool))  # an unknown variant stops here
     torch.set_num_threads(config.threads)
+    return run(config, learner_setup, resume)
+
+
+def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool = False) -> TrainResult:
+    """The loop: ``build(config)`` says what to train; this collects, updates, evaluates, logs and
+    checkpoints it, segment by segment."""
     spec = get_task(config.task)
-    pool = resolve_pool(spec.name, config.pool)
-    context = get_variant(config.variant, pool)
     run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
     checkpoint_path = run_dir / CHECKPOINT
     identity = {k: getattr(config, k) for k in IDENTITY_KEYS}
     if checkpoint_path.exists() and not resume:
         raise VomError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another run_dir")
+    state = load_checkpoint(checkpoint_path, identity) if resume else None
 
-    models = _build_models(config, context, spec.learner_obs_dim, spec.learner_action_heads)
+    setup = build(config)
+    models, env, eval_env = setup.models, setup.env, setup.eval_env
     replay = make_transition_replay(config.replay_capacity, config.batch_size)
     frames = updates = 0
-    if resume:
-        state = load_checkpoint(checkpoint_path, identity)
+    if state is not None:
         models.loss.load_state_dict(state["loss"])
         models.opt_actor.load_state_dict(state["opt_actor"])
         models.opt_critic.load_state_dict(state["opt_critic"])
@@ -150,14 +189,16 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     if resume:
         logger.truncate(frames)
 
-    env = make_env(spec.name, config.backend, config.num_envs, pool, seed=config.seed)
-    eval_env = make_env(spec.name, config.backend, config.eval_episodes, pool, seed=config.seed,
-                        opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
     eval_seed = config.seed + EVAL_SEED_OFFSET
+
+    def greedy_eval() -> dict[str, float]:
+        return evaluate(eval_env, setup.policy, spec.episode_length,
+                        eval_seed, setup.reward_key, setup.id_key)
+
     started, start_frames = time.perf_counter(), frames
     last_eval: dict[str, float] = {}
     if frames == 0:
-        last_eval = evaluate(eval_env, models.actor, spec.episode_length, eval_seed)
+        last_eval = greedy_eval()
         logger.log(0, last_eval)
     bar = tqdm(total=config.total_frames, initial=frames, unit="frame", disable=not config.progress,
                desc=f"{config.variant} on {spec.name}")
@@ -168,14 +209,14 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
             torch.manual_seed(config.seed * 100_003 + segment)
             reseed(env, config.seed * 100_003 + segment)
             collector = Collector(
-                env, models.actor, frames_per_batch=config.frames_per_batch, total_frames=segment_frames,
+                env, setup.policy, frames_per_batch=config.frames_per_batch, total_frames=segment_frames,
                 init_random_frames=max(0, config.warmup_frames - frames),
             )
             for batch in collector:
                 replay.extend(batch)
                 frames += batch.numel()
                 tick = time.perf_counter()
-                metrics = {"train/reward": batch["next", "agent", "reward"].mean().item()}
+                metrics = {"train/reward": batch["next", setup.reward_key].mean().item()}
                 if frames >= config.warmup_frames and len(replay) >= config.batch_size:
                     losses = [_update(models, replay.sample(), config, updates + i) for i in range(config.updates_per_batch)]
                     updates += config.updates_per_batch
@@ -183,7 +224,7 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
                     metrics["timers/updates_per_second"] = config.updates_per_batch / (time.perf_counter() - tick)
                 metrics["timers/frames_per_second"] = (frames - start_frames) / (time.perf_counter() - started)
                 if frames // config.eval_every > (frames - batch.numel()) // config.eval_every:
-                    last_eval = evaluate(eval_env, models.actor, spec.episode_length, eval_seed)
+                    last_eval = greedy_eval()
                     metrics.update(last_eval)
                 logger.log(frames, metrics)
                 bar.update(batch.numel())
@@ -200,6 +241,6 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
         logger.close()
         env.close(raise_if_closed=False)
     if not last_eval:
-        last_eval = evaluate(eval_env, models.actor, spec.episode_length, eval_seed)
+        last_eval = greedy_eval()
     eval_env.close(raise_if_closed=False)
     return TrainResult(run_dir, frames, updates, last_eval, time.perf_counter() - started)

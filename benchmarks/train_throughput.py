@@ -1,0 +1,350 @@
+"""Gradient updates per second of the training loop, set beside a bare-PyTorch TD3 update.
+
+Training at one update per frame is bound by the update, not the simulator, so this script
+measures what one ``GumbelTD3Loss`` update costs and how much of it is TensorDict/TorchRL
+machinery. For each task and backend it runs, in one process:
+
+* **loop**: :func:`vom_torchrl.training.loop.train` at the thesis network sizes (4 linear layers
+  of 200 units, batch 100) for a short run in a temporary directory. Its ``metrics.csv`` gives the
+  frames/s of the whole loop (the greedy evaluation at frame 0 included; the one checkpoint,
+  written after the last batch, not) and the updates/s of the update phases (replay sampling
+  included). Frames/s without the update phases is the collection side: env, policy, replay
+  writes, logging and that first evaluation.
+* **update-only**: the loop's own ``_update`` (loss, one backward, clipping, two Adam steps, the
+  soft target update) timed on batches sampled beforehand from the run's replay, restored with
+  its models from the run's checkpoint; no sampling, collection or logging is timed.
+* **bare PyTorch**: the same TD3 update written with plain ``torch.nn``: twin critic MLPs and an
+  actor MLP with target copies, straight-through Gumbel-softmax actions, the reward
+  normalisation of eq. 5.1, the min of the twin targets, ``gamma * (1 - terminated)``, the actor
+  loss ``-Q1 + 1e-3 * mean(logits ** 2)``, Adam, gradient-norm clipping and Polyak averaging. It
+  starts from the library's weights and runs as many updates on the same batches, converted to
+  plain tensors beforehand. Before timing, both losses are computed on the first batch from the
+  same seed and must agree, which checks that the two updates do the same maths.
+
+The ratios (library / bare) say what fraction of the bare update rate the library keeps.
+
+Example::
+
+    python benchmarks/train_throughput.py --tasks speaker_listener spread --backends mpe2 vmas
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import math
+import os
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import torch
+import torch.nn.functional as F
+import torchrl
+from tensordict import TensorDictBase
+from torch import nn
+from torch.nn.utils import clip_grad_norm_
+
+from vom_torchrl.data.replay import TransitionReplay, make_transition_replay
+from vom_torchrl.envs.make_env import BACKENDS
+from vom_torchrl.modules.actor import ACTION, OBSERVATION
+from vom_torchrl.objectives.td3_gumbel import REWARD_NORM_EPS
+from vom_torchrl.tasks import TASKS, get_task
+from vom_torchrl.training.checkpoint import IDENTITY_KEYS, load_checkpoint
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.logger import metric_series
+from vom_torchrl.training.loop import CHECKPOINT, Models, _update, learner_setup, train
+
+#: first-batch losses of the library and the bare update must agree to this relative tolerance
+AGREEMENT_RTOL = 1e-4
+
+
+@dataclass(frozen=True)
+class LoopRates:
+    """What the real loop's ``metrics.csv`` says: frames/s overall and without updates, updates/s."""
+
+    fps: float
+    collect_fps: float
+    ups: float
+
+
+@dataclass(frozen=True)
+class Row:
+    """One line of the table (``error`` set when the cell could not be measured)."""
+
+    task: str
+    backend: str
+    loop: LoopRates | None = None
+    update_only_ups: float = math.nan
+    bare_ups: float = math.nan
+    error: str | None = None
+
+
+class Batch(NamedTuple):
+    """One replay batch as plain ``[batch, features]`` tensors (the learner group has one agent)."""
+
+    obs: torch.Tensor
+    action: torch.Tensor
+    reward: torch.Tensor
+    next_obs: torch.Tensor
+    terminated: torch.Tensor  # float, 1.0 where the episode ended by termination
+
+
+# ----------------------------------------------------------------------------------------- loop
+def loop_config(task: str, backend: str, args: argparse.Namespace, run_dir: Path) -> TrainConfig:
+    """A short run at the thesis network sizes; one segment, so one checkpoint at its end."""
+    return TrainConfig(
+        task=task, backend=backend, seed=args.seed, num_envs=args.num_envs,
+        total_frames=args.total_frames, frames_per_batch=args.frames_per_batch,
+        warmup_frames=args.warmup_frames, updates_per_batch=args.updates_per_batch,
+        batch_size=100, depth=4, width=200, replay_capacity=args.total_frames,
+        eval_every=args.total_frames, eval_episodes=args.eval_episodes,
+        checkpoint_every=args.total_frames, run_dir=str(run_dir), threads=args.threads, progress=False,
+    )
+
+
+def loop_rates(metrics: Path, config: TrainConfig) -> LoopRates:
+    """Rates of the whole run from its metrics; updates/s is total updates over total update time."""
+    _, cumulative_fps = metric_series(metrics, "timers/frames_per_second")
+    _, update_rates = metric_series(metrics, "timers/updates_per_second")
+    elapsed = config.total_frames / cumulative_fps[-1]
+    update_s = sum(config.updates_per_batch / rate for rate in update_rates)
+    return LoopRates(
+        fps=cumulative_fps[-1],
+        collect_fps=config.total_frames / (elapsed - update_s),
+        ups=len(update_rates) * config.updates_per_batch / update_s,
+    )
+
+
+def restore(config: TrainConfig) -> tuple[Models, TransitionReplay]:
+    """The run's models, optimisers and replay, as its checkpoint left them."""
+    state = load_checkpoint(Path(config.run_dir) / CHECKPOINT, {k: getattr(config, k) for k in IDENTITY_KEYS})
+    setup = learner_setup(config)
+    setup.env.close()
+    setup.eval_env.close()
+    models = setup.models
+    models.loss.load_state_dict(state["loss"])
+    models.opt_actor.load_state_dict(state["opt_actor"])
+    models.opt_critic.load_state_dict(state["opt_critic"])
+    replay = make_transition_replay(config.replay_capacity, config.batch_size)
+    replay.load_state_dict(state["replay"])
+    return models, replay
+
+
+def plain(batch: TensorDictBase) -> Batch:
+    """The entries the TD3 update reads, as contiguous ``[batch, features]`` tensors."""
+    n = batch.shape[0]
+    return Batch(
+        obs=batch[OBSERVATION].reshape(n, -1).clone(),
+        action=batch[ACTION].reshape(n, -1).clone(),
+        reward=batch["next", "agent", "reward"].reshape(n, -1).clone(),
+        next_obs=batch[("next", *OBSERVATION)].reshape(n, -1).clone(),
+        terminated=batch["next", "terminated"].reshape(n, -1).float(),
+    )
+
+
+# ---------------------------------------------------------------------------------- bare torch
+def mlp(in_features: int, out_features: int, depth: int, width: int) -> nn.Sequential:
+    """``depth`` linear layers with ReLU between them, the thesis's way of counting."""
+    sizes = [in_features] + [width] * (depth - 1)
+    layers: list[nn.Module] = []
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        layers += [nn.Linear(a, b), nn.ReLU()]
+    layers.append(nn.Linear(sizes[-1], out_features))
+    return nn.Sequential(*layers)
+
+
+def gumbel_one_hot(logits: torch.Tensor, heads: Sequence[int]) -> torch.Tensor:
+    """A straight-through hard Gumbel-softmax sample per action head."""
+    return torch.cat([F.gumbel_softmax(head, hard=True) for head in logits.split(list(heads), dim=-1)], dim=-1)
+
+
+class BareTD3:
+    """TD3 with Gumbel-softmax actions in plain PyTorch: no TensorDict, no vmap, no TorchRL."""
+
+    def __init__(self, obs_dim: int, heads: Sequence[int], config: TrainConfig) -> None:
+        self.heads = list(heads)
+        self.config = config
+        self.actor = mlp(obs_dim, sum(heads), config.depth, config.width)
+        self.critics = nn.ModuleList(mlp(obs_dim + sum(heads), 1, config.depth, config.width) for _ in range(2))
+        self.target_actor = copy.deepcopy(self.actor).requires_grad_(False)
+        self.target_critics = copy.deepcopy(self.critics).requires_grad_(False)
+        self.actor_params = list(self.actor.parameters())
+        self.critic_params = list(self.critics.parameters())
+        self.sources = self.actor_params + self.critic_params
+        self.targets = list(self.target_actor.parameters()) + list(self.target_critics.parameters())
+        self.opt_actor = torch.optim.Adam(self.actor_params, lr=config.lr_actor, foreach=True)
+        self.opt_critic = torch.optim.Adam(self.critic_params, lr=config.lr_critic, foreach=True)
+
+    def load_library_weights(self, models: Models) -> None:
+        """Copy the weights (and target weights) of a ``GumbelTD3Loss``; leaves share layer order."""
+        loss = models.loss
+        pairs = [
+            (self.actor_params, [loss.actor_network_params]),
+            (self.critic_params, [loss.qvalue_network_params[i] for i in range(2)]),
+            (list(self.target_actor.parameters()), [loss.target_actor_network_params]),
+            (list(self.target_critics.parameters()), [loss.target_qvalue_network_params[i] for i in range(2)]),
+        ]
+        with torch.no_grad():
+            for mine, theirs in pairs:
+                leaves = [leaf for params in theirs for leaf in params.values(True, True)]
+                if [p.shape for p in mine] != [leaf.shape for leaf in leaves]:
+                    raise RuntimeError("library and bare networks have different layers")
+                for p, leaf in zip(mine, leaves):
+                    p.copy_(leaf)
+
+    def losses(self, batch: Batch) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(loss_actor, loss_qvalue)``, drawing Gumbel noise in the library's order (actor first)."""
+        logits = self.actor(batch.obs)
+        q_actor = self.critics[0](torch.cat([batch.obs, gumbel_one_hot(logits, self.heads)], dim=-1))
+        loss_actor = -q_actor.mean() + self.config.logit_regularization * logits.pow(2).mean()
+        reward = (batch.reward - batch.reward.mean()) / (batch.reward.std() + REWARD_NORM_EPS)
+        with torch.no_grad():
+            next_action = gumbel_one_hot(self.target_actor(batch.next_obs), self.heads)
+            next_input = torch.cat([batch.next_obs, next_action], dim=-1)
+            next_value = torch.min(*(critic(next_input) for critic in self.target_critics))
+            target = reward + self.config.gamma * (1 - batch.terminated) * next_value
+        current_input = torch.cat([batch.obs, batch.action], dim=-1)
+        loss_qvalue = sum((critic(current_input) - target).pow(2).mean() for critic in self.critics)
+        return loss_actor, loss_qvalue
+
+    def update(self, batch: Batch) -> None:
+        """One update: the actor's gradient reaches the actor only, the critics' the critics only."""
+        loss_actor, loss_qvalue = self.losses(batch)
+        actor_grads = torch.autograd.grad(loss_actor, self.actor_params)
+        self.opt_critic.zero_grad()
+        loss_qvalue.backward()
+        for p, grad in zip(self.actor_params, actor_grads):
+            p.grad = grad
+        clip_grad_norm_(self.critic_params, self.config.grad_clip, foreach=True)
+        self.opt_critic.step()
+        clip_grad_norm_(self.actor_params, self.config.grad_clip, foreach=True)
+        self.opt_actor.step()
+        with torch.no_grad():
+            for target, source in zip(self.targets, self.sources):
+                target.lerp_(source, self.config.tau)
+
+
+# ------------------------------------------------------------------------------------- timing
+def check_agreement(models: Models, bare: BareTD3, batch: TensorDictBase, seed: int) -> None:
+    """Both losses on one batch from the same seed: finite and equal, or the comparison is void."""
+    torch.manual_seed(seed)
+    out = models.loss(batch)
+    library = (out["loss_actor"].item(), out["loss_qvalue"].item())
+    torch.manual_seed(seed)
+    mine = tuple(loss.item() for loss in bare.losses(plain(batch)))
+    print(f"  first-batch losses (actor, critic): library {library}, bare {mine}", file=sys.stderr)
+    ok = all(math.isfinite(b) and math.isclose(a, b, rel_tol=AGREEMENT_RTOL) for a, b in zip(library, mine))
+    if not ok:
+        raise RuntimeError(f"bare losses {mine} disagree with the library's {library}")
+
+
+def updates_per_second(step: Callable[[Any, int], object], batches: Sequence[Any], warmup: int) -> float:
+    """``step`` over ``warmup`` batches untimed, then over every batch timed."""
+    for i, batch in enumerate(batches[:warmup]):
+        step(batch, i)
+    start = time.perf_counter()
+    for i, batch in enumerate(batches):
+        step(batch, warmup + i)
+    return len(batches) / (time.perf_counter() - start)
+
+
+def measure(task: str, backend: str, args: argparse.Namespace) -> Row:
+    """The loop, then the loop's update alone, then the bare update, in this order."""
+    with tempfile.TemporaryDirectory() as tmp:
+        config = loop_config(task, backend, args, Path(tmp) / "run")
+        print(f"{task} {backend}: loop, {config.total_frames} frames", file=sys.stderr)
+        train(config)
+        loop = loop_rates(Path(config.run_dir) / "metrics.csv", config)
+        models, replay = restore(config)
+    torch.manual_seed(args.seed)
+    batches = [replay.sample() for _ in range(args.updates)]
+    spec = get_task(task)
+    bare = BareTD3(spec.learner_obs_dim, spec.learner_action_heads, config)
+    bare.load_library_weights(models)
+    check_agreement(models, bare, batches[0], args.seed)
+    print(f"{task} {backend}: {args.updates} updates, library then bare", file=sys.stderr)
+    update_only = updates_per_second(lambda b, i: _update(models, b, config, i), batches, args.warmup_updates)
+    plain_batches = [plain(b) for b in batches]
+    bare_ups = updates_per_second(lambda b, i: bare.update(b), plain_batches, args.warmup_updates)
+    return Row(task, backend, loop, update_only, bare_ups)
+
+
+def guarded(task: str, backend: str, args: argparse.Namespace) -> Row:
+    """A failed cell becomes an error row instead of ending the benchmark."""
+    try:
+        return measure(task, backend, args)
+    except Exception as err:  # noqa: BLE001 - one broken backend must not hide the other rows
+        message = f"{type(err).__name__}: {err}".splitlines()[0]
+        print(f"  error: {message}", file=sys.stderr)
+        return Row(task, backend, error=message)
+
+
+# -------------------------------------------------------------------------------------- table
+def markdown_table(rows: Sequence[Row]) -> str:
+    """The rows as a GitHub markdown table."""
+    header = [
+        "task", "backend", "loop frames/s", "loop frames/s w/o updates", "loop updates/s",
+        "update-only updates/s", "bare-PyTorch updates/s", "update-only / bare", "loop / bare",
+    ]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * 7) + "|"]
+    for row in rows:
+        if row.error or row.loop is None:
+            cells = [f"error: {row.error}".replace("|", "\\|")] + ["-"] * 6
+        else:
+            cells = [
+                f"{row.loop.fps:,.0f}", f"{row.loop.collect_fps:,.0f}", f"{row.loop.ups:,.0f}",
+                f"{row.update_only_ups:,.0f}", f"{row.bare_ups:,.0f}",
+                f"{row.update_only_ups / row.bare_ups:.2f}", f"{row.loop.ups / row.bare_ups:.2f}",
+            ]
+        lines.append("| " + " | ".join([row.task, row.backend, *cells]) + " |")
+    return "\n".join(lines)
+
+
+def machine_line(args: argparse.Namespace) -> str:
+    return (
+        f"Machine: {os.cpu_count()} CPUs (os.cpu_count()), torch {torch.__version__}, "
+        f"torchrl {torchrl.__version__}, torch threads {args.threads}. Loop: {args.total_frames} frames "
+        f"({args.warmup_frames} warmup) over {args.num_envs} envs, {args.updates_per_batch} updates per "
+        f"{args.frames_per_batch} frames, networks 4x200, batch 100, one greedy eval of "
+        f"{args.eval_episodes} episodes at frame 0. Update-only and bare: {args.updates} updates each "
+        f"after {args.warmup_updates} untimed."
+    )
+
+
+# --------------------------------------------------------------------------------------- main
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", nargs="+", default=["speaker_listener"], choices=list(TASKS))
+    parser.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=list(BACKENDS))
+    parser.add_argument("--total-frames", type=int, default=3_000)
+    parser.add_argument("--warmup-frames", type=int, default=500, help="random-action frames before updates start")
+    parser.add_argument("--frames-per-batch", type=int, default=250)
+    parser.add_argument("--updates-per-batch", type=int, default=250)
+    parser.add_argument("--num-envs", type=int, default=10)
+    parser.add_argument("--eval-episodes", type=int, default=10, help="episodes of the loop's greedy eval")
+    parser.add_argument("--updates", type=int, default=500, help="timed updates of update-only and bare each")
+    parser.add_argument("--warmup-updates", type=int, default=20, help="untimed updates before each timed run")
+    parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    if args.warmup_updates > args.updates:
+        parser.error("--warmup-updates may not exceed --updates (warm-up reuses the timed batches)")
+    return args
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = parse_args(argv)
+    torch.set_num_threads(args.threads)
+    rows = [guarded(task, backend, args) for task in args.tasks for backend in args.backends]
+    print(markdown_table(rows))
+    print()
+    print(machine_line(args))
+
+
+if __name__ == "__main__":
+    main()

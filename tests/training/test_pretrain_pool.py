@@ -1,0 +1,77 @@
+"""MADDPG pool pretraining: tiny teams train with the shared loop and become pools that act alike."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+from vom_torchrl.cli import main
+from vom_torchrl.envs import make_env
+from vom_torchrl.errors import VomError
+from vom_torchrl.opponents import OpponentPool
+from vom_torchrl.training.loop import run
+from vom_torchrl.training.pretrain_pool import (
+    TEAM, acceptance, get_team, member_params, pretrain_pool, random_team, team_setup,
+)
+
+TASKS = ["double_speaker_listener", "predator_prey", "spread"]
+
+
+@pytest.fixture
+def tiny_team(tiny):
+    def make(task: str, **overrides):
+        return tiny(task=task, variant="maddpg", num_envs=4, frames_per_batch=100, total_frames=200,
+                    warmup_frames=100, eval_episodes=4, **overrides)
+
+    return make
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_pool_members_act_as_the_trained_team(task: str, tiny_team) -> None:
+    config = tiny_team(task)
+    result = run(config, team_setup)
+    params = member_params(result.run_dir, task, seed=config.seed)
+    kind = "team_mlp_code" if get_team(task).speaks_code else "team_mlp"
+    members = [{"id": 0, "description": "test"}]
+    pool = OpponentPool(task, kind, {k: v[None] for k, v in params.items()}, members, "test")
+
+    setup = team_setup(config)
+    setup.models.loss.load_state_dict(torch.load(result.run_dir / "checkpoint.pt", weights_only=True)["loss"])
+    env = make_env(task, "vmas", num_envs=3, pool=pool, seed=1)
+    obs = env.rollout(10)["opponent", "observation"].flatten(0, 1)  # [N, n_opp, obs]
+    team = get_team(task)
+    full = torch.zeros(obs.shape[0], len(team.agents), obs.shape[-1])  # agents' MLPs are independent
+    full[:, team.kept] = obs
+    with set_exploration_type(ExplorationType.DETERMINISTIC):
+        expected = setup.models.actor(TensorDict({(TEAM, "observation"): full}, [obs.shape[0]]))
+    assert torch.equal(pool.act(obs, torch.zeros(obs.shape[0], dtype=torch.long)),
+                       expected[TEAM, "action"][:, team.kept])
+
+
+def test_pretrain_pool_judges_and_writes_only_accepted_pools(tiny_team, tmp_path: Path) -> None:
+    verdict = pretrain_pool(tiny_team("spread"), [0, 1], tmp_path / "runs", tmp_path / "pools")
+    assert len(verdict["members"]) == 2
+    assert verdict["threshold"] > max(verdict["scripted_mean"], verdict["random_mean"]) - 1e-9
+    written = tmp_path / "pools" / "spread" / "maddpg.json"
+    assert written.exists() == verdict["accepted"]
+    # a second call resumes the finished runs instead of training again
+    again = pretrain_pool(tiny_team("spread"), [0, 1], tmp_path / "runs")
+    assert again["members"] == verdict["members"]
+
+
+def test_acceptance_of_the_scripted_pool_against_random() -> None:
+    verdict = acceptance("predator_prey", OpponentPool.shipped("predator_prey"))
+    assert verdict["scripted_mean"] > verdict["random_mean"]
+    assert len(random_team("predator_prey", 5)) == 5
+
+
+def test_speaker_listener_has_no_learned_pool(capsys: pytest.CaptureFixture[str]) -> None:
+    with pytest.raises(VomError, match="no learned pool for speaker_listener"):
+        get_team("speaker_listener")
+    assert main(["pretrain-pool", "speaker_listener", "--seeds", "0"]) == 2
+    assert "no learned pool for speaker_listener" in capsys.readouterr().err
