@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import logging
 import math
 import os
 import sys
@@ -340,6 +341,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
 def main(argv: Sequence[str] | None = None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines go to stdout, under the table
     rows = [guarded(task, backend, args) for task in args.tasks for backend in args.backends]
     print(markdown_table(rows))
     print()

@@ -70,6 +70,33 @@ def _cmd_pretrain_pool(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_plot(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    from vom_torchrl.evaluation.curves import plot_return_curves
+    from vom_torchrl.training.logger import metric_series
+    from vom_torchrl.training.references import reference_returns
+
+    curves, configs = {}, []
+    for run_dir in map(Path, args.runs):
+        if not (run_dir / "metrics.csv").is_file():
+            raise VomError(f"no metrics.csv in {run_dir}: is it a run folder?")
+        config = OmegaConf.load(run_dir / "config.yaml")
+        configs.append(config)
+        curves[f"{config.variant} ({run_dir.name})"] = metric_series(run_dir / "metrics.csv", "eval/return_mean")
+    references = reference_returns(configs[0]) if configs else {}
+    path = plot_return_curves(curves, references, args.out, title=f"{configs[0].task} on {configs[0].backend}")
+    print(f"wrote {path}")
+    for name, (frames, values) in curves.items():
+        line = f"{name}: final greedy return {values[-1]:.3f} at {frames[-1]} frames"
+        if len(references) == 2:
+            low, high = references.values()
+            line += f", closes {(values[-1] - low) / (high - low):.0%} of the {' -> '.join(references)} gap"
+        print(line)
+
+
 def _cmd_make_scripted_pools(args: argparse.Namespace) -> None:
     from vom_torchrl.opponents.pool import SHIPPED_POOLS, write_scripted_pools
 
@@ -108,6 +135,10 @@ def build_parser() -> argparse.ArgumentParser:
     pretrain.add_argument("--pool-dir", default=None, help="write the accepted pool here (default: the package)")
     pretrain.add_argument("overrides", nargs="*", help="key=value overrides")
     pretrain.set_defaults(run=_cmd_pretrain_pool)
+    plot = sub.add_parser("plot", help="return curves of training runs as a PNG, beside reference policies")
+    plot.add_argument("runs", nargs="+", help="run folders (each with metrics.csv and config.yaml)")
+    plot.add_argument("--out", default="curves.png")
+    plot.set_defaults(run=_cmd_plot)
     sub.add_parser("pools", help="list the shipped opponent pools").set_defaults(run=_cmd_pools)
     make = sub.add_parser("make-scripted-pools", help="regenerate the shipped scripted pools")
     make.add_argument("--directory", help="write here instead of the package's pools folder")

@@ -68,11 +68,15 @@ class _FleeingPrey(nn.Module):
         return move_towards(0.5 * away + home, vel)
 
 
-class _NearestLandmark(nn.Module):
+class _UncoveredLandmark(nn.Module):
+    """Heads for the landmark farthest from both teammates: the one the team leaves open."""
+
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         landmarks = obs[..., 4:10].unflatten(-1, (3, 2))
-        nearest = landmarks.norm(dim=-1).argmin(-1)
-        goal = landmarks.gather(-2, nearest[..., None, None].expand(*nearest.shape, 1, 2)).squeeze(-2)
+        mates = obs[..., 10:14].unflatten(-1, (2, 2))
+        cover = (landmarks[..., :, None, :] - mates[..., None, :, :]).norm(dim=-1).min(-1).values
+        pick = cover.argmax(-1)
+        goal = landmarks.gather(-2, pick[..., None, None].expand(*pick.shape, 1, 2)).squeeze(-2)
         return move_towards(goal, obs[..., 0:2])
 
 
@@ -96,9 +100,9 @@ def fleeing_prey() -> TensorDictModule:
     return TensorDictModule(_FleeingPrey(), in_keys=[("agent", "observation")], out_keys=[("agent", "action")])
 
 
-def nearest_landmark_agent() -> TensorDictModule:
-    """A spread learner that heads for its nearest landmark."""
-    return TensorDictModule(_NearestLandmark(), in_keys=[("agent", "observation")], out_keys=[("agent", "action")])
+def uncovered_landmark_agent() -> TensorDictModule:
+    """A spread learner that takes the landmark its teammates leave open."""
+    return TensorDictModule(_UncoveredLandmark(), in_keys=[("agent", "observation")], out_keys=[("agent", "action")])
 
 
 def code_partner(codes: torch.Tensor) -> TensorDictModule:

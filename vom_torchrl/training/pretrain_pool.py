@@ -28,7 +28,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.modules.actor import GumbelOneHot
 from vom_torchrl.modules.agentwise import AgentwiseMLP, CentralCritic
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.opponents.reference import code_partner, fleeing_prey, nearest_landmark_agent
+from vom_torchrl.opponents.reference import code_partner, fleeing_prey, uncovered_landmark_agent
 from vom_torchrl.opponents.scripted import N_COLOURS, _cyclic_codes, speak_code
 from vom_torchrl.tasks import MOVE_ACTIONS, THESIS_SYMBOLS, get_task
 from vom_torchrl.training.config import TrainConfig
@@ -138,7 +138,7 @@ def reference_learner(task: str, pool: OpponentPool) -> TensorDictModuleBase:
     if name == "predator_prey":
         return fleeing_prey()
     if name == "spread":
-        return nearest_landmark_agent()
+        return uncovered_landmark_agent()
     codes = pool.params.get("code", _cyclic_codes()[: len(pool)])  # a random team speaks no code
     return code_partner(codes)
 

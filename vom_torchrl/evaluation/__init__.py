@@ -1,0 +1,1 @@
+"""Evaluation: metrics and plots, pure functions of logs and tensors."""

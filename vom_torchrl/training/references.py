@@ -1,0 +1,29 @@
+"""Returns of scripted reference learners, measured on a run's own evaluation episodes."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from vom_torchrl.envs.make_env import make_env, resolve_pool
+from vom_torchrl.opponents.reference import centroid_listener, decoding_listener
+from vom_torchrl.tasks import get_task
+from vom_torchrl.training.evaluate import evaluate
+from vom_torchrl.training.loop import EVAL_SEED_OFFSET
+
+
+def reference_returns(config: Any) -> dict[str, float]:
+    """Floor and ceiling for a speaker-listener run against code speakers; nothing for other tasks.
+
+    Played on the run's evaluation env with its seed, so the numbers line up with its curve.
+    """
+    spec = get_task(config.task)
+    pool = resolve_pool(spec.name, config.pool)
+    if spec.name != "speaker_listener" or pool.kind != "speaker_code":
+        return {}
+    ids = [i % len(pool) for i in range(config.eval_episodes)]
+    env = make_env(spec.name, config.backend, config.eval_episodes, pool, seed=config.seed, opponent_id=ids)
+    seed = config.seed + EVAL_SEED_OFFSET
+    return {
+        "centroid listener": evaluate(env, centroid_listener(), spec.episode_length, seed)["eval/return_mean"],
+        "decoding listener": evaluate(env, decoding_listener(pool), spec.episode_length, seed)["eval/return_mean"],
+    }
