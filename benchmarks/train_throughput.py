@@ -23,6 +23,11 @@ machinery. For each task and backend it runs, in one process:
 
 The ratios (library / bare) say what fraction of the bare update rate the library keeps.
 
+Threads: everything is meant to run at ``--threads``, but TorchRL's ``SerialEnv.close`` (the
+mpe2 backend) sets torch's thread count back up to the pool size, and the Collector closes its
+env after its last batch, so the loop's last batch of updates may run at more threads. The
+table shows the count ``train()`` left behind; the isolated timings reset it to ``--threads``.
+
 Example::
 
     python benchmarks/train_throughput.py --tasks speaker_listener spread --backends mpe2 vmas
@@ -71,6 +76,7 @@ class LoopRates:
     fps: float
     collect_fps: float
     ups: float
+    threads_after: int  # torch.get_num_threads() once train() returned
 
 
 @dataclass(frozen=True)
@@ -108,7 +114,7 @@ def loop_config(task: str, backend: str, args: argparse.Namespace, run_dir: Path
     )
 
 
-def loop_rates(metrics: Path, config: TrainConfig) -> LoopRates:
+def loop_rates(metrics: Path, config: TrainConfig, threads_after: int) -> LoopRates:
     """Rates of the whole run from its metrics; updates/s is total updates over total update time."""
     _, cumulative_fps = metric_series(metrics, "timers/frames_per_second")
     _, update_rates = metric_series(metrics, "timers/updates_per_second")
@@ -118,6 +124,7 @@ def loop_rates(metrics: Path, config: TrainConfig) -> LoopRates:
         fps=cumulative_fps[-1],
         collect_fps=config.total_frames / (elapsed - update_s),
         ups=len(update_rates) * config.updates_per_batch / update_s,
+        threads_after=threads_after,
     )
 
 
@@ -260,8 +267,11 @@ def measure(task: str, backend: str, args: argparse.Namespace) -> Row:
         config = loop_config(task, backend, args, Path(tmp) / "run")
         print(f"{task} {backend}: loop, {config.total_frames} frames", file=sys.stderr)
         train(config)
-        loop = loop_rates(Path(config.run_dir) / "metrics.csv", config)
+        loop = loop_rates(Path(config.run_dir) / "metrics.csv", config, torch.get_num_threads())
         models, replay = restore(config)
+    # Closing a SerialEnv (mpe2) sets torch's threads back towards the pool size; the Collector
+    # closes its env after its last batch, train() and restore() close theirs. Undo that here.
+    torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     batches = [replay.sample() for _ in range(args.updates)]
     spec = get_task(task)
@@ -291,16 +301,18 @@ def markdown_table(rows: Sequence[Row]) -> str:
     header = [
         "task", "backend", "loop frames/s", "loop frames/s w/o updates", "loop updates/s",
         "update-only updates/s", "bare-PyTorch updates/s", "update-only / bare", "loop / bare",
+        "torch threads after loop",
     ]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * 7) + "|"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * 8) + "|"]
     for row in rows:
         if row.error or row.loop is None:
-            cells = [f"error: {row.error}".replace("|", "\\|")] + ["-"] * 6
+            cells = [f"error: {row.error}".replace("|", "\\|")] + ["-"] * 7
         else:
             cells = [
                 f"{row.loop.fps:,.0f}", f"{row.loop.collect_fps:,.0f}", f"{row.loop.ups:,.0f}",
                 f"{row.update_only_ups:,.0f}", f"{row.bare_ups:,.0f}",
                 f"{row.update_only_ups / row.bare_ups:.2f}", f"{row.loop.ups / row.bare_ups:.2f}",
+                str(row.loop.threads_after),
             ]
         lines.append("| " + " | ".join([row.task, row.backend, *cells]) + " |")
     return "\n".join(lines)

@@ -1,7 +1,7 @@
 # MADDPG pool pretraining (`vom pretrain-pool TASK --config recipes/maddpg_pool.yaml`): one team per
 # seed, per-agent actors and a centralised twin critic, trained with the shared loop and GumbelTD3Loss.
 # Keys are those of vom_torchrl/training/config.py:TrainConfig; task, seed, variant and run_dir are
-# set by the command.
+# set by the command. These are the embedded defaults (POOL_DEFAULTS), spelled out.
 
 backend: vmas             # vectorised: 20 sub-environments step as one
 num_envs: 20

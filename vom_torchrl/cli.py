@@ -51,10 +51,9 @@ def _cmd_pretrain_pool(args: argparse.Namespace) -> int:
 
     from vom_torchrl.config import load_config
     from vom_torchrl.opponents.pool import SHIPPED_POOLS
-    from vom_torchrl.training.config import TrainConfig
-    from vom_torchrl.training.pretrain_pool import ACCEPT_MARGIN, pretrain_pool
+    from vom_torchrl.training.pretrain_pool import ACCEPT_MARGIN, POOL_DEFAULTS, pretrain_pool
 
-    config = load_config(TrainConfig(), args.config, [f"task={args.task}", *args.overrides])
+    config = load_config(POOL_DEFAULTS, args.config, [f"task={args.task}", *args.overrides])
     pool_dir = Path(args.pool_dir) if args.pool_dir else SHIPPED_POOLS
     verdict = pretrain_pool(config, args.seeds, Path(args.runs), pool_dir)
     print(f"| member | team return |  (scripted mean {verdict['scripted_mean']:.2f}, random mean "
@@ -130,7 +129,7 @@ def build_parser() -> argparse.ArgumentParser:
     pretrain = sub.add_parser("pretrain-pool", help="train a MADDPG opponent pool (one team per seed)")
     pretrain.add_argument("task", help="double_speaker_listener, predator_prey or spread")
     pretrain.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    pretrain.add_argument("--config", default=None, help="a training recipe (default: recipes/maddpg_pool.yaml keys)")
+    pretrain.add_argument("--config", default=None, help="a recipe over the embedded default (recipes/maddpg_pool.yaml)")
     pretrain.add_argument("--runs", default="runs/pools", help="where the per-seed runs go (resumed if present)")
     pretrain.add_argument("--pool-dir", default=None, help="write the accepted pool here (default: the package)")
     pretrain.add_argument("overrides", nargs="*", help="key=value overrides")

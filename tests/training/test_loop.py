@@ -144,3 +144,4 @@ def test_bad_config(tiny, overrides: dict, message: str) -> None:
 def test_unknown_recipe_key() -> None:
     with pytest.raises(VomError, match="Key 'learning_rate' not in 'TrainConfig'"):
         load_config(TrainConfig(), RECIPES / "nom.yaml", ["learning_rate=3"])
+

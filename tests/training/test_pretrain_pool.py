@@ -75,3 +75,11 @@ def test_speaker_listener_has_no_learned_pool(capsys: pytest.CaptureFixture[str]
         get_team("speaker_listener")
     assert main(["pretrain-pool", "speaker_listener", "--seeds", "0"]) == 2
     assert "no learned pool for speaker_listener" in capsys.readouterr().err
+
+
+def test_recipe_spells_out_the_embedded_default() -> None:
+    from vom_torchrl.config import load_config
+    from vom_torchrl.training.pretrain_pool import POOL_DEFAULTS
+
+    recipe = Path(__file__).parents[2] / "recipes" / "maddpg_pool.yaml"
+    assert load_config(POOL_DEFAULTS, recipe) == POOL_DEFAULTS

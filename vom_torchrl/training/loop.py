@@ -206,12 +206,16 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
         while frames < config.total_frames:
             segment = frames // config.checkpoint_every
             segment_frames = min(config.checkpoint_every, config.total_frames - frames)
+            torch.set_num_threads(config.threads)  # closing a batched env may have changed it
             torch.manual_seed(config.seed * 100_003 + segment)
             reseed(env, config.seed * 100_003 + segment)
+            # An endless collector, stopped by hand: one that reaches its total_frames closes the env,
+            # and closing a SerialEnv resets torch's thread count behind our back.
             collector = Collector(
-                env, setup.policy, frames_per_batch=config.frames_per_batch, total_frames=segment_frames,
+                env, setup.policy, frames_per_batch=config.frames_per_batch, total_frames=-1,
                 init_random_frames=max(0, config.warmup_frames - frames),
             )
+            segment_end = frames + segment_frames
             for batch in collector:
                 replay.extend(batch)
                 frames += batch.numel()
@@ -229,6 +233,8 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
                 logger.log(frames, metrics)
                 bar.update(batch.numel())
                 bar.set_postfix(eval_return=f"{last_eval.get('eval/return_mean', math.nan):.2f}", updates=updates)
+                if frames >= segment_end:
+                    break
             collector.shutdown(close_env=False)
             save_checkpoint(checkpoint_path, {
                 "identity": identity, "frames": frames, "updates": updates,

@@ -42,6 +42,15 @@ ACCEPT_EPISODES = 200
 POOL_NAME = "maddpg"
 
 
+#: the embedded pretraining default; ``recipes/maddpg_pool.yaml`` spells out the same values
+POOL_DEFAULTS = replace(
+    TrainConfig(), variant="maddpg", backend="vmas", num_envs=20, total_frames=60_000, frames_per_batch=500,
+    warmup_frames=5_000, updates_per_batch=125, batch_size=256, replay_capacity=60_000, gamma=0.95,
+    lr_actor=1e-3, lr_critic=1e-3, depth=3, width=64, eval_every=5_000, eval_episodes=50,
+    checkpoint_every=10_000, progress=False,
+)
+
+
 @dataclass(frozen=True)
 class Team:
     """Who learns in a task's pretraining, which of them the pool keeps, who else plays."""
