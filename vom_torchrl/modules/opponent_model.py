@@ -1,0 +1,112 @@
+"""The recurrent VAE opponent model (thesis 4.2): an LSTM encoder over the opponent's (o, a) giving a
+Gaussian embedding per step, and the two decoders of eq. 4.3.
+
+The encoder is a ``TensorDictSequential`` around TorchRL's ``LSTMModule``, so the same module runs
+step by step in an env (its recurrent state travels in the tensordict and resets on ``is_init``)
+and over whole ``[B, T]`` episodes under ``set_recurrent_mode(True)``.
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.envs.utils import ExplorationType, exploration_type
+from torchrl.modules import LSTMModule
+
+from vom_torchrl.modules.networks import ConcatMLP
+from vom_torchrl.tasks import TaskSpec
+
+#: thesis 5.2.2: 2 layers of 100 units in the embedding network; 10-dimensional embeddings
+EMBEDDING_WIDTH = 100
+EMBEDDING_DIM = 10
+OPP_OBS: NestedKey = ("opponent", "observation")
+OPP_ACTION: NestedKey = ("opponent", "action")
+
+
+def embedding_keys(prefix: str = "embedding") -> dict[str, NestedKey]:
+    """The keys an encoder writes, under ``prefix`` (``embedding``; ``inference`` for the inference net)."""
+    return {name: (prefix, name) for name in ("input", "features", "lstm", "loc", "scale", "z", "h", "c")}
+
+
+class _Flatten(nn.Module):
+    """Per-step input from group entries ``[*B, n_agents, d]``: agents flattened, entries joined."""
+
+    def forward(self, *inputs: torch.Tensor) -> torch.Tensor:
+        return torch.cat([x.flatten(-2) for x in inputs], -1)
+
+
+class GaussianSample(nn.Module):
+    """``loc + scale * eps`` (reparameterised) when exploring, ``loc`` otherwise."""
+
+    def forward(self, loc: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+        if exploration_type() in (ExplorationType.RANDOM, None):
+            return loc + scale * torch.randn_like(loc)
+        return loc
+
+
+def make_recurrent_encoder(
+    in_keys: list[NestedKey],
+    in_features: int,
+    z_dim: int = EMBEDDING_DIM,
+    width: int = EMBEDDING_WIDTH,
+    prefix: str = "embedding",
+    point: bool = False,
+) -> TensorDictSequential:
+    """``in_keys`` per step -> Linear+ReLU -> LSTM -> (loc, scale) -> z, all under ``prefix``.
+
+    With ``point`` the head writes ``z`` directly: the deterministic embedding of Grover et al. 2018.
+    """
+    keys = embedding_keys(prefix)
+    flatten = TensorDictModule(_Flatten(), in_keys=in_keys, out_keys=[keys["input"]])
+    features = TensorDictModule(
+        nn.Sequential(nn.Linear(in_features, width), nn.ReLU()), in_keys=[keys["input"]], out_keys=[keys["features"]]
+    )
+    lstm = LSTMModule(
+        input_size=width, hidden_size=width,
+        in_keys=[keys["features"], keys["h"], keys["c"]],
+        out_keys=[keys["lstm"], ("next", *keys["h"]), ("next", *keys["c"])],
+    )
+    if point:
+        head = TensorDictModule(nn.Linear(width, z_dim), in_keys=[keys["lstm"]], out_keys=[keys["z"]])
+        return TensorDictSequential(flatten, features, lstm, head)
+    head = TensorDictModule(
+        nn.Sequential(nn.Linear(width, 2 * z_dim), NormalParamExtractor()),
+        in_keys=[keys["lstm"]], out_keys=[keys["loc"], keys["scale"]],
+    )
+    sample = TensorDictModule(GaussianSample(), in_keys=[keys["loc"], keys["scale"]], out_keys=[keys["z"]])
+    return TensorDictSequential(flatten, features, lstm, head, sample)
+
+
+def make_opponent_encoder(
+    task: TaskSpec, z_dim: int = EMBEDDING_DIM, width: int = EMBEDDING_WIDTH, point: bool = False
+) -> TensorDictSequential:
+    """The embedding network ``p(z | o_opp, a_opp)`` over every opponent's observation and action
+    (``point``: Grover et al.'s deterministic encoder)."""
+    in_features = task.n_opponents * (task.opponent_obs_dim + task.opponent_action_dim)
+    return make_recurrent_encoder([OPP_OBS, OPP_ACTION], in_features, z_dim, width, point=point)
+
+
+class ObservationDecoder(nn.Module):
+    """``(z_t, o_{t-1}, a_{t-1}) -> o_t`` over the opponents' concatenated observations (eq. 4.3)."""
+
+    def __init__(self, task: TaskSpec, z_dim: int = EMBEDDING_DIM, width: int = EMBEDDING_WIDTH) -> None:
+        super().__init__()
+        obs, act = task.n_opponents * task.opponent_obs_dim, task.n_opponents * task.opponent_action_dim
+        self.net = ConcatMLP(z_dim + obs + act, obs, depth=2, width=width)
+
+    def forward(self, z: torch.Tensor, prev_obs: torch.Tensor, prev_action: torch.Tensor) -> torch.Tensor:
+        return self.net(z, prev_obs, prev_action)
+
+
+class ActionDecoder(nn.Module):
+    """``(z_t, o_t) -> logits of a_t`` over the opponents' concatenated action heads (eq. 4.3)."""
+
+    def __init__(self, task: TaskSpec, z_dim: int = EMBEDDING_DIM, width: int = EMBEDDING_WIDTH) -> None:
+        super().__init__()
+        obs, act = task.n_opponents * task.opponent_obs_dim, task.n_opponents * task.opponent_action_dim
+        self.net = ConcatMLP(z_dim + obs, act, depth=2, width=width)
+
+    def forward(self, z: torch.Tensor, obs: torch.Tensor) -> torch.Tensor:
+        return self.net(z, obs)

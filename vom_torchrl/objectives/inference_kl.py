@@ -1,0 +1,60 @@
+"""The inference network's loss: ``KL(q(z | o, a, r) || p(z | o_opp, a_opp))`` per step (eq. 4.11)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from tensordict import TensorDict, TensorDictBase
+from tensordict.nn import TensorDictModuleBase, dispatch
+from tensordict.utils import NestedKey
+from torchrl.modules import set_recurrent_mode
+from torchrl.objectives.common import LossModule
+
+
+def gaussian_kl(loc_q: torch.Tensor, scale_q: torch.Tensor, loc_p: torch.Tensor, scale_p: torch.Tensor) -> torch.Tensor:
+    """``KL(N(loc_q, scale_q) || N(loc_p, scale_p))`` summed over the last dimension."""
+    var_q, var_p = scale_q.pow(2), scale_p.pow(2)
+    return (scale_p.log() - scale_q.log() + (var_q + (loc_q - loc_p).pow(2)) / (2 * var_p) - 0.5).sum(-1)
+
+
+class InferenceKLLoss(LossModule):
+    """Mode-seeking KL from the inference distribution to the (fixed) embedding distribution.
+
+    Both networks run over the same ``[B, T]`` episodes; the embedding network is evaluated without
+    gradient, so only the inference network learns (thesis 4.4: the embedding is held fixed).
+    """
+
+    @dataclass
+    class _AcceptedKeys:
+        inference_loc: NestedKey = ("inference", "loc")
+        inference_scale: NestedKey = ("inference", "scale")
+        embedding_loc: NestedKey = ("embedding", "loc")
+        embedding_scale: NestedKey = ("embedding", "scale")
+
+    default_keys = _AcceptedKeys
+    tensor_keys: _AcceptedKeys
+    out_keys = ["loss_inference", "kl"]
+
+    def __init__(self, inference_network: TensorDictModuleBase, embedding_network: TensorDictModuleBase) -> None:
+        super().__init__()
+        self.inference_network = inference_network
+        self.embedding_network = embedding_network
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        def inputs(module: TensorDictModuleBase) -> list[NestedKey]:
+            return [k for k in module.in_keys if not (isinstance(k, tuple) and k[-1] in ("h", "c"))]
+
+        return sorted(set(inputs(self.inference_network)) | set(inputs(self.embedding_network)), key=str)
+
+    @dispatch
+    def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        keys = self.tensor_keys
+        with set_recurrent_mode(True):
+            with torch.no_grad():
+                target = self.embedding_network(tensordict.copy())
+            q = self.inference_network(tensordict.copy())
+        kl = gaussian_kl(q.get(keys.inference_loc), q.get(keys.inference_scale),
+                         target.get(keys.embedding_loc), target.get(keys.embedding_scale)).mean()
+        return TensorDict({"loss_inference": kl, "kl": kl.detach()}, batch_size=[])
