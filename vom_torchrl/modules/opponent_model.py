@@ -9,7 +9,8 @@ and over whole ``[B, T]`` episodes under ``set_recurrent_mode(True)``.
 from __future__ import annotations
 
 import torch
-from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictSequential
+import torch.nn.functional as F
+from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
@@ -28,6 +29,20 @@ OPP_ACTION: NestedKey = ("opponent", "action")
 def embedding_keys(prefix: str = "embedding") -> dict[str, NestedKey]:
     """The keys an encoder writes, under ``prefix`` (``embedding``; ``inference`` for the inference net)."""
     return {name: (prefix, name) for name in ("input", "features", "lstm", "loc", "scale", "z", "h", "c")}
+
+
+def data_in_keys(module: TensorDictModuleBase) -> list[NestedKey]:
+    """A recurrent module's inputs without its recurrent state: what a dataset must provide."""
+    return [k for k in module.in_keys if not (isinstance(k, tuple) and k[-1] in ("h", "c"))]
+
+
+def heads_cross_entropy(logits: torch.Tensor, target: torch.Tensor, heads: list[int]) -> torch.Tensor:
+    """Summed cross-entropy of one-hot ``target`` heads, repeated per agent along the last dim."""
+    per_agent = heads * (target.shape[-1] // sum(heads))
+    return sum(
+        F.cross_entropy(lg.reshape(-1, n), tg.reshape(-1, n).argmax(-1))
+        for lg, tg, n in zip(logits.split(per_agent, -1), target.split(per_agent, -1), per_agent)
+    )
 
 
 class _Flatten(nn.Module):

@@ -5,8 +5,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import torch
-import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
@@ -15,6 +13,7 @@ from torchrl.modules import set_recurrent_mode
 from torchrl.objectives.common import LossModule
 
 from vom_torchrl.errors import VomError
+from vom_torchrl.modules.opponent_model import heads_cross_entropy
 from vom_torchrl.objectives.triplet import LAMBDA, inverse_squared_softmax
 
 
@@ -63,11 +62,7 @@ class GroverLoss(LossModule):
         obs = flat.get(self.tensor_keys.observation).flatten(-2)
         action = flat.get(self.tensor_keys.action).flatten(-2)
         logits = self.policy_decoder(z, obs)
-        heads = self.action_heads * (action.shape[-1] // sum(self.action_heads))
-        imitation = sum(
-            F.cross_entropy(lg.reshape(-1, n), tg.reshape(-1, n).argmax(-1))
-            for lg, tg, n in zip(logits.split(heads, -1), action.split(heads, -1), heads)
-        )
+        imitation = heads_cross_entropy(logits, action, self.action_heads)
         zz = z.unflatten(0, tensordict.shape[:2])
         d = inverse_squared_softmax(zz[:, 0], zz[:, 1], zz[:, 2]).mean()
         return TensorDict({"loss_imitation": imitation, "loss_triplet": self.lam * d, "triplet": d.detach()}, [])

@@ -11,6 +11,8 @@ from tensordict.utils import NestedKey
 from torchrl.modules import set_recurrent_mode
 from torchrl.objectives.common import LossModule
 
+from vom_torchrl.modules.opponent_model import data_in_keys
+
 
 def gaussian_kl(loc_q: torch.Tensor, scale_q: torch.Tensor, loc_p: torch.Tensor, scale_p: torch.Tensor) -> torch.Tensor:
     """``KL(N(loc_q, scale_q) || N(loc_p, scale_p))`` summed over the last dimension."""
@@ -43,10 +45,7 @@ class InferenceKLLoss(LossModule):
 
     @property
     def in_keys(self) -> list[NestedKey]:
-        def inputs(module: TensorDictModuleBase) -> list[NestedKey]:
-            return [k for k in module.in_keys if not (isinstance(k, tuple) and k[-1] in ("h", "c"))]
-
-        return sorted(set(inputs(self.inference_network)) | set(inputs(self.embedding_network)), key=str)
+        return sorted(set(data_in_keys(self.inference_network)) | set(data_in_keys(self.embedding_network)), key=str)
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

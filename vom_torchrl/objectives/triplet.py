@@ -13,6 +13,7 @@ from torchrl.modules import set_recurrent_mode
 from torchrl.objectives.common import LossModule
 
 from vom_torchrl.errors import VomError
+from vom_torchrl.modules.opponent_model import data_in_keys
 
 #: thesis table 5.2
 LAMBDA = 1.0
@@ -49,7 +50,7 @@ class TripletLoss(LossModule):
 
     @property
     def in_keys(self) -> list[NestedKey]:
-        return [k for k in self.encoder.in_keys if not (isinstance(k, tuple) and k[-1] in ("h", "c"))]
+        return data_in_keys(self.encoder)
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:

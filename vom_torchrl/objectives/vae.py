@@ -6,7 +6,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import torch
-import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
@@ -14,6 +13,8 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 from torchrl.objectives.common import LossModule
+
+from vom_torchrl.modules.opponent_model import heads_cross_entropy
 
 #: thesis table 5.2
 BETA = 0.01
@@ -97,11 +98,7 @@ class VAELoss(LossModule):
         predicted_obs = self.obs_decoder(z, previous_step(obs, is_init), previous_step(action, is_init))
         recon_obs = (predicted_obs - obs).pow(2).sum(-1).mean()
         logits = self.action_decoder(z, obs)
-        heads = self.action_heads * (action.shape[-1] // sum(self.action_heads))  # per opponent, in order
-        recon_action = sum(
-            F.cross_entropy(lg.reshape(-1, n), tg.reshape(-1, n).argmax(-1))
-            for lg, tg, n in zip(logits.split(heads, -1), action.split(heads, -1), heads)
-        )
+        recon_action = heads_cross_entropy(logits, action, self.action_heads)
         kl = gaussian_kl_to_standard(embedded.get(keys.loc), embedded.get(keys.scale)).mean()
         return TensorDict(
             {
