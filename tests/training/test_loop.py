@@ -130,7 +130,7 @@ def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tiny, monkeypatch: 
         (dict(updates_per_batch=0), "update ratio of zero"),
         (dict(frames_per_batch=45), "must be a multiple of num_envs"),
         (dict(checkpoint_every=120), "must be a multiple of frames_per_batch"),
-        (dict(variant="tom"), "unknown variant 'tom'"),
+        (dict(variant="lola"), "unknown variant 'lola'"),
         (dict(task="chess"), "unknown task 'chess'"),
         (dict(backend="gym"), "unknown backend 'gym'"),
     ],

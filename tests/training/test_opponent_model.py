@@ -31,3 +31,38 @@ def test_separates_five_speakers(dataset, kind: str) -> None:
 def test_unknown_kind(dataset) -> None:
     with pytest.raises(VomError, match="unknown opponent model kind 'lstm'"):
         train_opponent_model(dataset, OpponentModelConfig(kind="lstm"))
+
+
+@pytest.fixture(scope="module")
+def saved_models(dataset, tmp_path_factory):
+    from vom_torchrl.training.opponent_model import save_opponent_model
+
+    folder = tmp_path_factory.mktemp("models")
+    paths = {}
+    for kind in ("vae", "grover"):
+        config = OpponentModelConfig(kind=kind, steps=20, width=16, z_dim=4, log_every=20)
+        paths[kind] = save_opponent_model(folder / kind, train_opponent_model(dataset, config), dataset, config)
+    return paths
+
+
+@pytest.mark.parametrize("variant", ["tom", "grover"])
+def test_embedding_variants_train(variant: str, saved_models, tiny) -> None:
+    from vom_torchrl.training.loop import train
+
+    kind = "vae" if variant == "tom" else "grover"
+    result = train(tiny(variant=variant, opponent_model=str(saved_models[kind]), total_frames=200))
+    assert result.frames == 200 and "eval/return_opponent_4" in result.final_eval
+
+
+def test_embedding_variant_bad_input(saved_models, tiny) -> None:
+    from vom_torchrl.training.loop import train
+    from vom_torchrl.training.opponent_model import load_opponent_model
+
+    with pytest.raises(VomError, match="needs a trained opponent model: set opponent_model=PATH"):
+        train(tiny(variant="tom"))
+    with pytest.raises(VomError, match="needs a 'grover' opponent model"):
+        train(tiny(variant="grover", opponent_model=str(saved_models["vae"])))
+    with pytest.raises(VomError, match="was trained on speaker_listener against pool 'scripted', not spread"):
+        load_opponent_model(saved_models["vae"], "spread", "scripted")
+    with pytest.raises(VomError, match="opponent model file not found"):
+        load_opponent_model("/nowhere/model", "spread", "scripted")

@@ -30,3 +30,15 @@ class OpponentIdOneHot(TensorDictModule):
 
     def __init__(self, pool_size: int, out_key: NestedKey = CONTEXT) -> None:
         super().__init__(_OneHotId(pool_size), in_keys=["opponent_id"], out_keys=[out_key])
+
+
+class _ToLearnerGroup(nn.Module):
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        return z.unsqueeze(-2)  # [*B, z] -> [*B, 1, z]: the learner group of one
+
+
+class EmbeddingContext(TensorDictModule):
+    """The opponent embedding ``(embedding, z)`` as the learner group's context."""
+
+    def __init__(self, in_key: NestedKey = ("embedding", "z"), out_key: NestedKey = CONTEXT) -> None:
+        super().__init__(_ToLearnerGroup(), in_keys=[in_key], out_keys=[out_key])

@@ -13,7 +13,7 @@ from vom_torchrl.io import atomic_write
 
 FORMAT_VERSION = 1
 #: the config keys a resumed run must share with the checkpoint it resumes
-IDENTITY_KEYS = ("task", "backend", "variant", "pool", "seed", "num_envs", "depth", "width")
+IDENTITY_KEYS = ("task", "backend", "variant", "pool", "opponent_model", "seed", "num_envs", "depth", "width")
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:

@@ -14,6 +14,7 @@ class TrainConfig:
     backend: str = "vmas"
     variant: str = "nom"
     pool: str = "scripted"
+    opponent_model: str | None = None  # a trained opponent model (.safetensors) for tom / grover
     seed: int = 0
     # collection: one batch is frames_per_batch frames over num_envs sub-environments
     num_envs: int = 10

@@ -121,7 +121,7 @@ def learner_setup(config: TrainConfig) -> Setup:
     """A learner against the pool, conditioned on its variant's context."""
     spec = get_task(config.task)
     pool = resolve_pool(spec.name, config.pool)
-    context = get_variant(config.variant, pool)
+    context = get_variant(config.variant, pool, config)
     torch.manual_seed(config.seed)
     obs_dim, heads = spec.learner_obs_dim, spec.learner_action_heads
     actor = make_actor(obs_dim, heads, context.keys, context.dim, config.depth, config.width)
@@ -132,6 +132,9 @@ def learner_setup(config: TrainConfig) -> Setup:
     env = make_env(spec.name, config.backend, config.num_envs, pool, seed=config.seed)
     eval_env = make_env(spec.name, config.backend, config.eval_episodes, pool, seed=config.seed,
                         opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
+    for built in (env, eval_env):
+        for transform in context.env_transforms():
+            built.append_transform(transform)
     return Setup(env, eval_env, actor, make_models(config, actor, critic))
 
 
@@ -157,7 +160,7 @@ def _update(models: Models, batch, config: TrainConfig, update_index: int) -> di
 def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     """Train ``config.variant`` on ``config.task``; with ``resume`` continue the run in ``run_dir``."""
     check_config(config)
-    get_variant(config.variant, resolve_pool(config.task, config.pool))  # an unknown variant stops here
+    get_variant(config.variant, resolve_pool(config.task, config.pool), config)  # a bad variant stops here
     torch.set_num_threads(config.threads)
     return run(config, learner_setup, resume)
 

@@ -7,9 +7,14 @@ Progress is measured by the IICR (eq. 5.3) of last-step embeddings on held-out e
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
@@ -17,6 +22,7 @@ from torchrl.modules import set_recurrent_mode
 from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.metrics import iicr
+from vom_torchrl.io import atomic_write, atomic_write_text
 from vom_torchrl.modules.opponent_model import (
     EMBEDDING_DIM, EMBEDDING_WIDTH, ActionDecoder, ObservationDecoder, make_opponent_encoder,
 )
@@ -95,3 +101,47 @@ def train_opponent_model(dataset: OpponentDataset, config: OpponentModelConfig) 
             record["opponent_model/iicr_held_out"] = iicr(embed_last_step(encoder, held_out, config.kind), labels)
             history.append({"step": step, **record})
     return OpponentModel(encoder, config.kind, history)
+
+
+# --------------------------------------------------------------------------------------- storage
+MODEL_FORMAT = "vom-torchrl/opponent-model"
+
+
+def save_opponent_model(path: str | Path, model: OpponentModel, dataset: OpponentDataset,
+                        config: OpponentModelConfig) -> Path:
+    """``NAME.safetensors`` (the encoder's weights) and ``NAME.json`` (what it is, what it fits)."""
+    path = Path(path).with_suffix(".safetensors")
+    weights = {k: v.contiguous() for k, v in model.encoder.state_dict().items()}
+    atomic_write(path, lambda p: save_file(weights, str(p)))
+    manifest = {
+        "format": MODEL_FORMAT, "kind": model.kind, "task": dataset.task, "pool": dataset.pool,
+        "pool_size": dataset.pool_size, "z_dim": config.z_dim, "width": config.width,
+        "iicr_held_out": model.history[-1]["opponent_model/iicr_held_out"],
+    }
+    atomic_write_text(path.with_suffix(".json"), json.dumps(manifest, indent=2) + "\n")
+    return path
+
+
+def load_opponent_model(path: str | Path, task: str, pool: str) -> tuple[TensorDictModuleBase, dict[str, Any]]:
+    """The trained encoder and its manifest; refuses a model of another task or pool."""
+    path = Path(path).with_suffix(".safetensors")
+    for p in (path, path.with_suffix(".json")):
+        if not p.is_file():
+            raise VomError(f"opponent model file not found: {p}")
+    try:
+        manifest = json.loads(path.with_suffix(".json").read_text())
+        weights = load_file(str(path))
+    except (json.JSONDecodeError, SafetensorError, OSError, ValueError) as err:
+        raise VomError(f"corrupt opponent model {path}: {str(err).splitlines()[0]}") from None
+    if manifest.get("format") != MODEL_FORMAT:
+        raise VomError(f"{path.with_suffix('.json')} is not an opponent model manifest")
+    if manifest["task"] != get_task(task).name or manifest["pool"] != pool:
+        raise VomError(f"opponent model {path} was trained on {manifest['task']} against pool "
+                       f"{manifest['pool']!r}, not {get_task(task).name} against {pool!r}")
+    encoder = make_opponent_encoder(get_task(task), manifest["z_dim"], manifest["width"],
+                                    point=manifest["kind"] == "grover")
+    try:
+        encoder.load_state_dict(weights)
+    except RuntimeError as err:
+        raise VomError(f"opponent model {path} does not match its manifest: {str(err).splitlines()[0]}") from None
+    return encoder, manifest

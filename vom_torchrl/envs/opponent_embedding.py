@@ -1,0 +1,64 @@
+"""Run a frozen recurrent encoder inside the env, so the embedding is part of what the learner sees.
+
+TOM and Grover condition actor and critics on the opponent's embedding at every step, at ``t`` and
+at ``t + 1`` alike; computing it in the env puts ``("embedding", "z")`` both at the root and under
+``"next"`` of every transition, so the replay and the loss need nothing special. The encoder's LSTM
+state travels with the observations and starts from zero at every episode start (``is_init``).
+"""
+
+from __future__ import annotations
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import TensorDictModuleBase
+from torchrl.data import Composite, Unbounded
+from torchrl.envs.transforms import Transform
+from torchrl.modules import set_recurrent_mode
+
+from vom_torchrl.modules.opponent_model import data_in_keys
+
+
+class OpponentEmbedding(Transform):
+    """Write ``(prefix, z | loc | scale)`` and the LSTM state ``(prefix, h | c)`` at every step.
+
+    ``z`` is sampled when exploring and the mean otherwise (TorchRL's exploration type), as the
+    encoder's ``GaussianSample`` decides; a point encoder writes ``z`` only.
+    """
+
+    def __init__(self, encoder: TensorDictModuleBase, z_dim: int, width: int, prefix: str = "embedding") -> None:
+        self.prefix = prefix
+        self.inputs = [k for k in data_in_keys(encoder) if k != "is_init"]
+        self.outputs = [k for k in encoder.out_keys if k[0] == prefix and k[-1] in ("z", "loc", "scale")]
+        super().__init__(in_keys=self.inputs, out_keys=[*self.outputs, (prefix, "h"), (prefix, "c")])
+        self.encoder = encoder.requires_grad_(False)
+        self.z_dim, self.width = z_dim, width
+
+    def _embed(self, target: TensorDictBase, state: TensorDictBase | None) -> TensorDictBase:
+        x = target.select(*self.inputs, "is_init")
+        for name in ("h", "c"):
+            key = (self.prefix, name)
+            value = state.get(key, None) if state is not None else None
+            x.set(key, value if value is not None else torch.zeros(*target.batch_size, 1, self.width))
+        with torch.no_grad(), set_recurrent_mode(False):
+            out = self.encoder(x)
+        for key in self.outputs:
+            target.set(key, out.get(key))
+        for name in ("h", "c"):
+            target.set((self.prefix, name), out.get(("next", self.prefix, name)))
+        return target
+
+    def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
+        # is_init is True where envs reset, which zeroes their state; TorchRL then keeps the
+        # previous entries of the sub-envs that were not reset
+        return self._embed(tensordict_reset, None)
+
+    def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
+        return self._embed(next_tensordict, tensordict)
+
+    def transform_observation_spec(self, observation_spec: Composite) -> Composite:
+        batch = observation_spec.shape
+        for key in self.outputs:
+            observation_spec[key] = Unbounded(shape=(*batch, self.z_dim))
+        for name in ("h", "c"):
+            observation_spec[(self.prefix, name)] = Unbounded(shape=(*batch, 1, self.width))
+        return observation_spec
