@@ -66,3 +66,41 @@ def test_embedding_variant_bad_input(saved_models, tiny) -> None:
         load_opponent_model(saved_models["vae"], "spread", "scripted")
     with pytest.raises(VomError, match="opponent model file not found"):
         load_opponent_model("/nowhere/model", "spread", "scripted")
+
+
+@pytest.mark.parametrize("inputs", [["observation", "action", "reward"], ["observation"], ["action", "reward"]])
+def test_inference_variant_trains_its_network(inputs: list[str], saved_models, tiny) -> None:
+    from vom_torchrl.training.logger import read_metrics
+    from vom_torchrl.training.loop import train
+
+    result = train(tiny(variant="inference", opponent_model=str(saved_models["vae"]), inference_inputs=inputs,
+                        total_frames=200, warmup_frames=100))
+    kl = [float(r["value"]) for r in read_metrics(result.run_dir / "metrics.csv") if r["metric"] == "inference/kl"]
+    assert kl and all(v >= 0 for v in kl)
+
+
+def test_inference_variant_refuses_opponent_data(saved_models, tiny) -> None:
+    from vom_torchrl.training.loop import train
+
+    with pytest.raises(VomError, match="acts without opponent data: inference_inputs may hold only observation"):
+        train(tiny(variant="inference", opponent_model=str(saved_models["vae"]),
+                   inference_inputs=["observation", "opponent_action"]))
+
+
+def test_inference_variant_resumes_exactly(saved_models, tiny, tmp_path) -> None:
+    import torch
+
+    from vom_torchrl.training.loop import CHECKPOINT, train
+
+    def config(run: str, frames: int):
+        return tiny(variant="inference", opponent_model=str(saved_models["vae"]), total_frames=frames,
+                    run_dir=str(tmp_path / run))
+
+    train(config("straight", 400))
+    train(config("resumed", 200))
+    train(config("resumed", 400), resume=True)
+    a = torch.load(tmp_path / "straight" / CHECKPOINT, weights_only=True)
+    b = torch.load(tmp_path / "resumed" / CHECKPOINT, weights_only=True)
+    for part in (a["loss"], a["auxiliaries"]["inference"]["loss"]):
+        other = b["loss"] if part is a["loss"] else b["auxiliaries"]["inference"]["loss"]
+        assert all(torch.equal(part[k], other[k]) for k in part)

@@ -22,7 +22,9 @@ class OpponentEmbedding(Transform):
     """Write ``(prefix, z | loc | scale)`` and the LSTM state ``(prefix, h | c)`` at every step.
 
     ``z`` is sampled when exploring and the mean otherwise (TorchRL's exploration type), as the
-    encoder's ``GaussianSample`` decides; a point encoder writes ``z`` only.
+    encoder's ``GaussianSample`` decides; a point encoder writes ``z`` only. The encoder runs without
+    gradient but is not copied: an inference network still being trained acts with its current
+    weights.
     """
 
     def __init__(self, encoder: TensorDictModuleBase, z_dim: int, width: int, prefix: str = "embedding") -> None:
@@ -30,7 +32,7 @@ class OpponentEmbedding(Transform):
         self.inputs = [k for k in data_in_keys(encoder) if k != "is_init"]
         self.outputs = [k for k in encoder.out_keys if k[0] == prefix and k[-1] in ("z", "loc", "scale")]
         super().__init__(in_keys=self.inputs, out_keys=[*self.outputs, (prefix, "h"), (prefix, "c")])
-        self.encoder = encoder.requires_grad_(False)
+        self.encoder = encoder
         self.z_dim, self.width = z_dim, width
 
     def _embed(self, target: TensorDictBase, state: TensorDictBase | None) -> TensorDictBase:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 
 @dataclass
@@ -14,7 +14,10 @@ class TrainConfig:
     backend: str = "vmas"
     variant: str = "nom"
     pool: str = "scripted"
-    opponent_model: str | None = None  # a trained opponent model (.safetensors) for tom / grover
+    opponent_model: str | None = None  # a trained opponent model (.safetensors) for tom / grover / inference
+    inference_inputs: list[str] = field(default_factory=lambda: ["observation", "action", "reward"])
+    lr_inference: float = 1e-4  # thesis table 5.2
+    grad_clip_inference: float = 0.2
     seed: int = 0
     # collection: one batch is frames_per_batch frames over num_envs sub-environments
     num_envs: int = 10

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import torch
@@ -32,6 +32,7 @@ from vom_torchrl.io import atomic_write_text
 from vom_torchrl.modules import make_actor, make_critic
 from vom_torchrl.objectives import GumbelTD3Loss
 from vom_torchrl.tasks import get_task
+from vom_torchrl.training.auxiliary import Auxiliary
 from vom_torchrl.training.checkpoint import IDENTITY_KEYS, load_checkpoint, save_checkpoint
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate, reseed
@@ -74,6 +75,7 @@ class Setup:
     models: Models
     reward_key: NestedKey = ("agent", "reward")
     id_key: NestedKey | None = "opponent_id"
+    auxiliaries: list[Auxiliary] = field(default_factory=list)
 
 
 def make_models(config: TrainConfig, actor: TensorDictModuleBase, critic: TensorDictModuleBase, **keys: NestedKey) -> Models:
@@ -121,13 +123,15 @@ def learner_setup(config: TrainConfig) -> Setup:
     """A learner against the pool, conditioned on its variant's context."""
     spec = get_task(config.task)
     pool = resolve_pool(spec.name, config.pool)
+    torch.manual_seed(config.seed)  # before the variant: it may build networks of its own
     context = get_variant(config.variant, pool, config)
-    torch.manual_seed(config.seed)
     obs_dim, heads = spec.learner_obs_dim, spec.learner_action_heads
     actor = make_actor(obs_dim, heads, context.keys, context.dim, config.depth, config.width)
     critic: TensorDictModuleBase = make_critic(obs_dim, sum(heads), context.keys, context.dim, config.depth, config.width)
+    policy = actor
     if context.module is not None:
-        actor = TensorDictSequential(context.module, *actor.module)
+        policy = TensorDictSequential(context.module, *actor.module)
+        actor = TensorDictSequential(context.actor_module or context.module, *actor.module)
         critic = TensorDictSequential(context.module, critic)
     env = make_env(spec.name, config.backend, config.num_envs, pool, seed=config.seed)
     eval_env = make_env(spec.name, config.backend, config.eval_episodes, pool, seed=config.seed,
@@ -135,7 +139,7 @@ def learner_setup(config: TrainConfig) -> Setup:
     for built in (env, eval_env):
         for transform in context.env_transforms():
             built.append_transform(transform)
-    return Setup(env, eval_env, actor, make_models(config, actor, critic))
+    return Setup(env, eval_env, policy, make_models(config, actor, critic), auxiliaries=context.auxiliaries())
 
 
 def _update(models: Models, batch, config: TrainConfig, update_index: int) -> dict[str, float]:
@@ -185,6 +189,8 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
         models.opt_actor.load_state_dict(state["opt_actor"])
         models.opt_critic.load_state_dict(state["opt_critic"])
         replay.load_state_dict(state["replay"])
+        for aux in setup.auxiliaries:
+            aux.load_state_dict(state["auxiliaries"][aux.name])
         frames, updates = state["frames"], state["updates"]
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
@@ -221,13 +227,19 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
             segment_end = frames + segment_frames
             for batch in collector:
                 replay.extend(batch)
+                for aux in setup.auxiliaries:
+                    aux.replay.extend(batch)
                 frames += batch.numel()
                 tick = time.perf_counter()
                 metrics = {"train/reward": batch["next", setup.reward_key].mean().item()}
                 if frames >= config.warmup_frames and len(replay) >= config.batch_size:
-                    losses = [_update(models, replay.sample(), config, updates + i) for i in range(config.updates_per_batch)]
+                    losses = [
+                        {**_update(models, replay.sample(), config, updates + i),
+                         **{k: v for aux in setup.auxiliaries if aux.ready() for k, v in aux.update().items()}}
+                        for i in range(config.updates_per_batch)
+                    ]
                     updates += config.updates_per_batch
-                    metrics.update({f"train/{k}": sum(d[k] for d in losses) / len(losses) for k in losses[0]})
+                    metrics.update({k if "/" in k else f"train/{k}": sum(d[k] for d in losses) / len(losses) for k in losses[0]})
                     metrics["timers/updates_per_second"] = config.updates_per_batch / (time.perf_counter() - tick)
                 metrics["timers/frames_per_second"] = (frames - start_frames) / (time.perf_counter() - started)
                 if frames // config.eval_every > (frames - batch.numel()) // config.eval_every:
@@ -244,6 +256,7 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
                 "loss": models.loss.state_dict(),
                 "opt_actor": models.opt_actor.state_dict(), "opt_critic": models.opt_critic.state_dict(),
                 "replay": replay.state_dict(),
+                "auxiliaries": {aux.name: aux.state_dict() for aux in setup.auxiliaries},
             })
     finally:
         bar.close()

@@ -10,6 +10,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import torch
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
@@ -17,6 +18,7 @@ from torchrl.envs.transforms import Transform
 from vom_torchrl.errors import VomError
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext, OpponentIdOneHot
 from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.training.auxiliary import Auxiliary
 from vom_torchrl.training.config import TrainConfig
 
 
@@ -33,6 +35,8 @@ class Context:
     keys: tuple[NestedKey, ...] = ()
     dim: int = 0
     env_transforms: Callable[[], list[Transform]] = list
+    actor_module: TensorDictModule | None = None  # the actor update's context, if not ``module``'s
+    auxiliaries: Callable[[], list[Auxiliary]] = list
 
 
 ContextFactory = Callable[[OpponentPool, TrainConfig], Context]
@@ -59,8 +63,7 @@ def oracle_id(pool: OpponentPool, config: TrainConfig) -> Context:
     return Context(OpponentIdOneHot(len(pool)), (CONTEXT,), len(pool))
 
 
-def _embedding(pool: OpponentPool, config: TrainConfig, kind: str) -> Context:
-    from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
+def _load_model(config: TrainConfig, kind: str):
     from vom_torchrl.training.opponent_model import load_opponent_model
 
     if config.opponent_model is None:
@@ -68,7 +71,13 @@ def _embedding(pool: OpponentPool, config: TrainConfig, kind: str) -> Context:
     encoder, manifest = load_opponent_model(config.opponent_model, config.task, config.pool)
     if manifest["kind"] != kind:
         raise VomError(f"variant {config.variant!r} needs a {kind!r} opponent model, {config.opponent_model} is {manifest['kind']!r}")
-    z_dim, width = manifest["z_dim"], manifest["width"]
+    return encoder, manifest["z_dim"], manifest["width"]
+
+
+def _embedding(pool: OpponentPool, config: TrainConfig, kind: str) -> Context:
+    from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
+
+    encoder, z_dim, width = _load_model(config, kind)
     return Context(
         EmbeddingContext(), (CONTEXT,), z_dim,
         env_transforms=lambda: [OpponentEmbedding(encoder, z_dim, width)],
@@ -85,6 +94,56 @@ def true_opponent_model(pool: OpponentPool, config: TrainConfig) -> Context:
 def grover(pool: OpponentPool, config: TrainConfig) -> Context:
     """Grover et al. 2018: the point embedding trained by imitation and the triplet loss."""
     return _embedding(pool, config, "grover")
+
+
+#: what the inference network may read: the learner's own data only (thesis 4.4)
+INFERENCE_INPUTS = {
+    "observation": ("agent", "observation"),
+    "action": ("agent", "prev_action"),
+    "reward": ("agent", "prev_reward"),
+}
+
+
+@register_variant("inference")
+def inference(pool: OpponentPool, config: TrainConfig) -> Context:
+    """Acts on samples of ``q(z | o, a_{t-1}, r_{t-1})``; the actor update reads the embedding.
+
+    The inference network trains beside TD3 on whole episodes with ``KL(q || p)`` (eq. 4.11) to the
+    frozen VAE embedding ``p``; at execution it replaces the embedding, so the policy needs no
+    opponent data. ``inference_inputs`` chooses its inputs (the ablation of figure 5.5).
+    """
+    from vom_torchrl.data.replay import make_episode_replay
+    from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
+    from vom_torchrl.envs.previous_step import PreviousActionReward
+    from vom_torchrl.modules.opponent_model import make_recurrent_encoder
+    from vom_torchrl.objectives.inference_kl import InferenceKLLoss
+    from vom_torchrl.tasks import get_task
+
+    bad = [name for name in config.inference_inputs if name not in INFERENCE_INPUTS]
+    if bad or not config.inference_inputs:
+        raise VomError(f"the inference network acts without opponent data: inference_inputs may hold only "
+                       f"{', '.join(INFERENCE_INPUTS)}; got {list(config.inference_inputs)}")
+    spec = get_task(config.task)
+    encoder, z_dim, width = _load_model(config, "vae")
+    widths = {"observation": spec.learner_obs_dim, "action": spec.learner_action_dim, "reward": 1}
+    network = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in config.inference_inputs],
+                                     sum(widths[n] for n in config.inference_inputs), z_dim, width, prefix="inference")
+
+    def auxiliaries() -> list[Auxiliary]:
+        loss = InferenceKLLoss(network, encoder)
+        replay = make_episode_replay(config.replay_capacity - config.replay_capacity % config.num_envs,
+                                     config.num_envs, spec.episode_length, max(1, config.batch_size // spec.episode_length))
+        optimiser = torch.optim.Adam(list(network.parameters()), lr=config.lr_inference)
+        return [Auxiliary("inference", loss, "loss_inference", optimiser, replay, config.grad_clip_inference)]
+
+    return Context(
+        EmbeddingContext(in_key=("inference", "z")), (CONTEXT,), z_dim,
+        env_transforms=lambda: [PreviousActionReward(spec.learner_action_dim),
+                                OpponentEmbedding(encoder, z_dim, width),
+                                OpponentEmbedding(network, z_dim, width, prefix="inference")],
+        actor_module=EmbeddingContext(),
+        auxiliaries=auxiliaries,
+    )
 
 
 def get_variant(name: str, pool: OpponentPool, config: TrainConfig) -> Context:
