@@ -8,6 +8,7 @@ import matplotlib
 
 matplotlib.use("Agg")  # files only: no display on servers or in CI
 import matplotlib.pyplot as plt  # noqa: E402
+import torch  # noqa: E402
 
 from vom_torchrl.io import atomic_write  # noqa: E402
 
@@ -33,6 +34,22 @@ def plot_return_curves(
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
+    fig.tight_layout()
+    out = atomic_write(path, lambda p: fig.savefig(p, dpi=120, format="png"))
+    plt.close(fig)
+    return out
+
+
+def plot_embeddings(points: torch.Tensor, labels: torch.Tensor, path: str | Path, title: str = "") -> Path:
+    """A scatter of 2-D embeddings coloured by opponent id (figure 5.2)."""
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    for member in sorted(set(labels.tolist())):
+        chosen = labels == member
+        ax.scatter(points[chosen, 0], points[chosen, 1], s=10, alpha=0.7, label=f"opponent {member}")
+    ax.set_xlabel("principal component 1")
+    ax.set_ylabel("principal component 2")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     out = atomic_write(path, lambda p: fig.savefig(p, dpi=120, format="png"))
     plt.close(fig)

@@ -25,3 +25,28 @@ def iicr(embeddings: torch.Tensor, labels: torch.Tensor) -> float:
         torch.cdist(gi, gj).mean() for i, gi in enumerate(groups) for j, gj in enumerate(groups) if i != j
     ]).mean()
     return (intra / inter).item()
+
+
+def identification_accuracy(embeddings: torch.Tensor, inferred: torch.Tensor, pool_size: int, seed: int = 0) -> float:
+    """Table 5.4: the share of inference embeddings that fall in the k-means cluster of the true one.
+
+    k-means with ``k = pool_size`` is fitted on the embedding network's embeddings (one per episode);
+    episode ``i`` counts when its inference embedding is assigned the cluster of its embedding.
+    """
+    from sklearn.cluster import KMeans
+
+    if embeddings.shape != inferred.shape or embeddings.ndim != 2:
+        raise VomError(f"identification wants two [N, d] tensors of one shape, got {list(embeddings.shape)} "
+                       f"and {list(inferred.shape)}")
+    if embeddings.shape[0] < pool_size:
+        raise VomError(f"k-means with k = {pool_size} needs at least {pool_size} episodes, got {embeddings.shape[0]}")
+    kmeans = KMeans(n_clusters=pool_size, n_init=10, random_state=seed).fit(embeddings.double().numpy())
+    same = kmeans.predict(inferred.double().numpy()) == kmeans.labels_
+    return float(same.mean())
+
+
+def pca_2d(embeddings: torch.Tensor) -> torch.Tensor:
+    """The first two principal components of ``[N, d]`` embeddings (figure 5.2)."""
+    from sklearn.decomposition import PCA
+
+    return torch.from_numpy(PCA(n_components=2).fit_transform(embeddings.double().numpy())).float()
