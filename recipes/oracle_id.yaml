@@ -1,42 +1,4 @@
 # Oracle-id: NOM plus the one-hot id of the playing opponent, an upper bound for opponent models.
 #   vom train --config recipes/oracle_id.yaml task=spread backend=mpe2 seed=1
-# Every key of vom_torchrl/training/config.py:TrainConfig may be set here or on the command line.
-
-variant: oracle_id        # the one line that swaps the wiring: nom | oracle_id
-task: speaker_listener    # speaker_listener | double_speaker_listener | predator_prey | spread
-backend: vmas             # vmas (vectorised) | mpe2 (PettingZoo)
-pool: scripted            # a shipped pool name or a pool manifest path
-seed: 0
-
-# collection: a batch of frames_per_batch frames over num_envs sub-environments
-num_envs: 10
-total_frames: 150000
-frames_per_batch: 250
-warmup_frames: 2500       # uniformly random actions before the first update
-
-# updates after every batch; the update ratio is updates_per_batch / frames_per_batch
-updates_per_batch: 125
-batch_size: 200
-replay_capacity: 150000
-actor_update_every: 1     # TD3's delayed actor; the thesis updates the actor every time
-
-# TD3, thesis table 5.2
-gamma: 0.99
-tau: 0.01
-lr_actor: 3.0e-4        # thesis 1e-4; 3e-4 clears the 150k-frame bar of the oracle check
-lr_critic: 1.0e-3
-depth: 4                  # linear layers per network
-width: 200
-grad_clip: 0.5            # max gradient norm, per optimiser
-logit_regularization: 1.0e-3
-normalize_rewards: true   # eq. 5.1
-
-# greedy evaluation over eval_episodes episodes spread evenly over the pool (thesis: 2500, 100)
-eval_every: 2500
-eval_episodes: 100
-
-checkpoint_every: 10000   # frames; a killed run resumes from here with `vom train --resume`
-run_dir: null             # default runs/TASK-VARIANT-BACKEND-sSEED
-wandb: false              # offline wandb run in run_dir (needs the wandb extra)
-threads: 1
-progress: true
+base: nom.yaml            # every other setting, commented there
+variant: oracle_id

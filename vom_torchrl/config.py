@@ -21,14 +21,7 @@ T = TypeVar("T")
 def load_config(default: T, path: str | Path | None = None, overrides: list[str] | None = None) -> T:
     """``default`` updated by the recipe at ``path`` and then by ``key=value`` overrides."""
     config = OmegaConf.structured(default)
-    layers = []
-    if path is not None:
-        if not Path(path).is_file():
-            raise VomError(f"recipe not found: {path}")
-        try:
-            layers.append(OmegaConf.load(path))
-        except (OmegaConfBaseException, OSError, ValueError) as err:
-            raise VomError(f"cannot read recipe {path}: {_first_line(err)}") from None
+    layers = _recipe_layers(Path(path)) if path is not None else []
     if overrides:
         bad = [o for o in overrides if "=" not in o]
         if bad:
@@ -40,6 +33,21 @@ def load_config(default: T, path: str | Path | None = None, overrides: list[str]
         except OmegaConfBaseException as err:
             raise VomError(f"bad config: {_first_line(err)}") from None
     return OmegaConf.to_object(config)  # type: ignore[return-value]
+
+
+def _recipe_layers(path: Path, seen: tuple[Path, ...] = ()) -> list[Any]:
+    """A recipe and the recipes it builds on: ``base: other.yaml`` (relative to the recipe) first."""
+    if not path.is_file():
+        raise VomError(f"recipe not found: {path}")
+    if path.resolve() in seen:
+        raise VomError(f"recipe {path} builds on itself through 'base'")
+    try:
+        layer = OmegaConf.load(path)
+    except (OmegaConfBaseException, OSError, ValueError) as err:
+        raise VomError(f"cannot read recipe {path}: {_first_line(err)}") from None
+    base = layer.pop("base", None)
+    below = _recipe_layers(path.parent / str(base), (*seen, path.resolve())) if base is not None else []
+    return [*below, layer]
 
 
 def to_dict(config: Any) -> dict[str, Any]:

@@ -37,12 +37,31 @@ def test_recipes_run_on_every_task(variant: str, backend: str, task: str, tmp_pa
     assert set(result.final_eval) >= {"eval/return_mean", "eval/return_opponent_4"}
 
 
-def test_recipes_differ_only_in_the_variant_line() -> None:
-    def settings(name: str) -> list[str]:
-        return [line for line in (RECIPES / name).read_text().splitlines() if line and not line.startswith("#")]
+def test_recipes_build_on_nom_by_changing_the_wiring() -> None:
+    base = load_config(TrainConfig(), RECIPES / "nom.yaml")
+    expected = {
+        "oracle_id.yaml": {"variant": "oracle_id"},
+        "tom.yaml": {"variant": "tom"},
+        "grover.yaml": {"variant": "grover"},
+        "inference.yaml": {"variant": "inference"},
+        "inference_oa.yaml": {"variant": "inference", "inference_inputs": ["observation", "action"]},
+        "inference_o.yaml": {"variant": "inference", "inference_inputs": ["observation"]},
+        "inference_ar.yaml": {"variant": "inference", "inference_inputs": ["action", "reward"]},
+    }
+    for name, changes in expected.items():
+        recipe = load_config(TrainConfig(), RECIPES / name)
+        differs = {k: v for k, v in vars(recipe).items() if v != getattr(base, k)}
+        assert differs == changes, name
 
-    nom, oracle = settings("nom.yaml"), settings("oracle_id.yaml")
-    assert [a for a, b in zip(nom, oracle) if a != b] == [nom[0]] and nom[0].startswith("variant: nom")
+
+def test_recipe_base_errors(tmp_path: Path) -> None:
+    (tmp_path / "a.yaml").write_text("base: b.yaml\n")
+    (tmp_path / "b.yaml").write_text("base: a.yaml\n")
+    with pytest.raises(VomError, match="builds on itself"):
+        load_config(TrainConfig(), tmp_path / "a.yaml")
+    (tmp_path / "c.yaml").write_text("base: missing.yaml\n")
+    with pytest.raises(VomError, match="recipe not found: .*missing.yaml"):
+        load_config(TrainConfig(), tmp_path / "c.yaml")
 
 
 def test_metrics_and_checkpoint(tiny) -> None:

@@ -1,0 +1,7 @@
+# Inference: acts on samples of q(z | o, a_{t-1}, r_{t-1}); the actor update reads the VAE embedding.
+# The inference network trains beside TD3 with KL(q || p) (eq. 4.11) on whole episodes.
+base: tom.yaml
+variant: inference
+inference_inputs: [observation, action, reward]   # the ablation of figure 5.5 changes this line
+lr_inference: 1.0e-4      # thesis table 5.2
+grad_clip_inference: 0.2

@@ -1,0 +1,3 @@
+# Ablation (figure 5.5): the inference network reads only (observation).
+base: inference.yaml
+inference_inputs: [observation]

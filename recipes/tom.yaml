@@ -1,0 +1,5 @@
+# TOM: NOM plus the VAE embedding of the playing opponent's trajectory so far (thesis 5.3.2).
+#   vom train --config recipes/tom.yaml opponent_model=runs/models/speaker_listener-vae.safetensors
+base: nom.yaml
+variant: tom
+opponent_model: null      # required: a model trained on this task and pool (vae kind)
