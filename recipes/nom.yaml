@@ -15,15 +15,15 @@ frames_per_batch: 250
 warmup_frames: 2500       # uniformly random actions before the first update
 
 # updates after every batch; the update ratio is updates_per_batch / frames_per_batch
-updates_per_batch: 125
-batch_size: 200
+updates_per_batch: 250   # one update per frame
+batch_size: 100           # thesis table 5.2
 replay_capacity: 150000
 actor_update_every: 1     # TD3's delayed actor; the thesis updates the actor every time
 
 # TD3, thesis table 5.2
 gamma: 0.99
 tau: 0.01
-lr_actor: 3.0e-4        # thesis 1e-4; 3e-4 clears the 150k-frame bar of the oracle check
+lr_actor: 1.0e-4
 lr_critic: 1.0e-3
 depth: 4                  # linear layers per network
 width: 200

@@ -84,7 +84,7 @@ def _cmd_plot(args: argparse.Namespace) -> None:
             raise VomError(f"no metrics.csv in {run_dir}: is it a run folder?")
         config = OmegaConf.load(run_dir / "config.yaml")
         configs.append(config)
-        curves[f"{config.variant} ({run_dir.name})"] = metric_series(run_dir / "metrics.csv", "eval/return_mean")
+        curves[f"{config.variant} ({run_dir})"] = metric_series(run_dir / "metrics.csv", "eval/return_mean")
     references = reference_returns(configs[0]) if configs else {}
     path = plot_return_curves(curves, references, args.out, title=f"{configs[0].task} on {configs[0].backend}")
     print(f"wrote {path}")

@@ -163,3 +163,14 @@ def test_unknown_recipe_key() -> None:
     with pytest.raises(VomError, match="Key 'learning_rate' not in 'TrainConfig'"):
         load_config(TrainConfig(), RECIPES / "nom.yaml", ["learning_rate=3"])
 
+
+
+def test_plot_command(tiny, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from vom_torchrl.cli import main
+
+    result = train(tiny(total_frames=200))
+    out = tmp_path / "curves.png"
+    assert main(["plot", str(result.run_dir), "--out", str(out)]) == 0
+    assert out.read_bytes()[:4] == b"\x89PNG"
+    assert "of the centroid listener -> decoding listener gap" in capsys.readouterr().out
+    assert main(["plot", str(tmp_path / "nothing")]) == 2
