@@ -21,7 +21,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write, atomic_write_text
 from vom_torchrl.opponents.learned import LEARNED_KINDS
 from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_family
-from vom_torchrl.tasks import TaskSpec, get_task
+from vom_torchrl.tasks import TASKS, TaskSpec, get_task
 
 FORMAT = "vom-torchrl/opponent-pool"
 FORMAT_VERSION = 1
@@ -201,6 +201,4 @@ def _check_manifest(manifest: Any, path: Path, task: str | None) -> None:
 
 def write_scripted_pools(directory: str | Path = SHIPPED_POOLS) -> list[Path]:
     """Regenerate every task's scripted pool under ``directory/TASK/`` (``vom make-scripted-pools``)."""
-    from vom_torchrl.tasks import TASKS
-
     return [OpponentPool.scripted(task).save(Path(directory) / task) for task in TASKS]

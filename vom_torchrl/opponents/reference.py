@@ -16,7 +16,7 @@ from torch import nn
 
 from vom_torchrl.opponents.control import move_towards
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.opponents.scripted import N_COLOURS, _decoders
+from vom_torchrl.opponents.scripted import N_COLOURS, decoders, partner_code
 
 # listener observation: vel 0:2, landmarks (relative) 2:8, the speaker's symbol 8:13
 
@@ -30,7 +30,7 @@ class _Centroid(nn.Module):
 class _Decoding(nn.Module):
     def __init__(self, pool: OpponentPool) -> None:
         super().__init__()
-        self.register_buffer("decode", _decoders(pool.params["code"]))
+        self.register_buffer("decode", decoders(pool.params["code"]))
 
     def forward(self, obs: torch.Tensor, opponent_id: torch.Tensor) -> torch.Tensor:
         landmarks = obs[..., 2:8].unflatten(-1, (N_COLOURS, 2))
@@ -86,11 +86,9 @@ class _CodePartner(nn.Module):
     def __init__(self, codes: torch.Tensor) -> None:
         super().__init__()
         self.register_buffer("codes", codes)
-        self.register_buffer("decode", _decoders(codes))
+        self.register_buffer("decode", decoders(codes))
 
     def forward(self, obs: torch.Tensor, opponent_id: torch.Tensor) -> torch.Tensor:
-        from vom_torchrl.opponents.scripted import partner_code
-
         code = self.codes[opponent_id]  # [*B, 1, 3]: the learner group has one agent
         return partner_code(obs, {"code": code.squeeze(-2), "decode": self.decode[opponent_id].squeeze(-2)})
 

@@ -27,13 +27,13 @@ POOL_SIZE = 5
 N_COLOURS = 3
 
 
-def _cyclic_codes(n_members: int = POOL_SIZE) -> torch.Tensor:
+def cyclic_codes(n_members: int = POOL_SIZE) -> torch.Tensor:
     """Member ``m`` sends symbol ``(colour + m) mod 5``: for any colour, all five members disagree."""
     colours = torch.arange(N_COLOURS)
     return torch.stack([(colours + m) % THESIS_SYMBOLS for m in range(n_members)])
 
 
-def _decoders(codes: torch.Tensor) -> torch.Tensor:
+def decoders(codes: torch.Tensor) -> torch.Tensor:
     """Inverse of each code: symbol -> colour (landmark) index, -1 for symbols a code never uses."""
     decode = torch.full((codes.shape[0], THESIS_SYMBOLS), -1, dtype=torch.long)
     decode.scatter_(1, codes, torch.arange(N_COLOURS).expand_as(codes).contiguous())
@@ -166,12 +166,12 @@ class ScriptedFamily:
 def scripted_family(task: str) -> ScriptedFamily:
     """The five scripted members of a task's shipped pool."""
     name = get_task(task).name
-    codes = _cyclic_codes()
+    codes = cyclic_codes()
     if name == "speaker_listener":
         return ScriptedFamily(name, "speaker_code", {"code": codes}, tuple(
             f"speaker with code colour c -> symbol (c + {m}) mod 5" for m in range(POOL_SIZE)))
     if name == "double_speaker_listener":
-        return ScriptedFamily(name, "partner_code", {"code": codes, "decode": _decoders(codes)}, tuple(
+        return ScriptedFamily(name, "partner_code", {"code": codes, "decode": decoders(codes)}, tuple(
             f"partner that speaks and listens with code c -> (c + {m}) mod 5 and heads for the decoded landmark"
             for m in range(POOL_SIZE)))
     if name == "predator_prey":

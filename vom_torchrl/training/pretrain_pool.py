@@ -29,7 +29,7 @@ from vom_torchrl.modules.actor import GumbelOneHot
 from vom_torchrl.modules.agentwise import AgentwiseMLP, CentralCritic
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import code_partner, fleeing_prey, uncovered_landmark_agent
-from vom_torchrl.opponents.scripted import N_COLOURS, _cyclic_codes, speak_code
+from vom_torchrl.opponents.scripted import N_COLOURS, cyclic_codes, speak_code
 from vom_torchrl.tasks import MOVE_ACTIONS, THESIS_SYMBOLS, get_task
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate
@@ -94,7 +94,7 @@ def _team_actor(config: TrainConfig, team: Team, obs_dim: int, member: int) -> T
     moves = TensorDictModule(GumbelOneHot([MOVE_ACTIONS]), in_keys=[(TEAM, "logits")], out_keys=[move_key])
     if not team.speaks_code:
         return TensorDictSequential(logits, moves)
-    speaker = TensorDictModule(_CodeSpeaker(_cyclic_codes()[member]), in_keys=[(TEAM, "observation"), move_key],
+    speaker = TensorDictModule(_CodeSpeaker(cyclic_codes()[member]), in_keys=[(TEAM, "observation"), move_key],
                                out_keys=[(TEAM, "action")])
     return TensorDictSequential(logits, moves, speaker)
 
@@ -106,7 +106,7 @@ def team_setup(config: TrainConfig) -> Setup:
     obs_dim = spec.opponent_obs_dim
     action_dim = MOVE_ACTIONS + (THESIS_SYMBOLS if team.speaks_code else 0)
     torch.manual_seed(config.seed)
-    actor = _team_actor(config, team, obs_dim, config.seed % len(_cyclic_codes()))
+    actor = _team_actor(config, team, obs_dim, config.seed % len(cyclic_codes()))
     critic = TensorDictModule(
         CentralCritic(len(team.agents), obs_dim, action_dim, config.depth, config.width),
         in_keys=[(TEAM, "observation"), (TEAM, "action")], out_keys=[(TEAM, "state_action_value")],
@@ -137,7 +137,7 @@ def member_params(run_dir: Path, task: str, seed: int) -> dict[str, torch.Tensor
         for i, key in enumerate(sorted(layers, key=lambda k: int(k.rsplit(".", 1)[1]))):
             params[f"{short}{i}"] = loss[key][team.kept].clone()
     if team.speaks_code:
-        params["code"] = _cyclic_codes()[seed % len(_cyclic_codes())]
+        params["code"] = cyclic_codes()[seed % len(cyclic_codes())]
     return params
 
 
@@ -148,7 +148,7 @@ def reference_learner(task: str, pool: OpponentPool) -> TensorDictModuleBase:
         return fleeing_prey()
     if name == "spread":
         return uncovered_landmark_agent()
-    codes = pool.params.get("code", _cyclic_codes()[: len(pool)])  # a random team speaks no code
+    codes = pool.params.get("code", cyclic_codes()[: len(pool)])  # a random team speaks no code
     return code_partner(codes)
 
 
