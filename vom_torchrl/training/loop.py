@@ -265,4 +265,5 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
     if not last_eval:
         last_eval = greedy_eval()
     eval_env.close(raise_if_closed=False)
+    torch.set_num_threads(config.threads)  # closing a SerialEnv resets torch's thread count
     return TrainResult(run_dir, frames, updates, last_eval, time.perf_counter() - started)
