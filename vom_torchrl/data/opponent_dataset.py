@@ -13,14 +13,13 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from tensordict import TensorDict
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import atomic_write, atomic_write_text
+from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors
 from vom_torchrl.tasks import get_task
 
 KEYS = (("opponent", "observation"), ("opponent", "action"), "is_init", "opponent_id")
@@ -80,14 +79,7 @@ class OpponentDataset:
     def load(cls, path: str | Path, task: str | None = None, pool: str | None = None) -> OpponentDataset:
         path = Path(path).with_suffix(".safetensors")
         manifest_path = path.with_suffix(".json")
-        for p in (path, manifest_path):
-            if not p.is_file():
-                raise VomError(f"opponent dataset file not found: {p}")
-        try:
-            manifest: dict[str, Any] = json.loads(manifest_path.read_text())
-            tensors = load_file(str(path))
-        except (json.JSONDecodeError, SafetensorError, OSError, ValueError) as err:
-            raise VomError(f"corrupt opponent dataset {path}: {str(err).splitlines()[0]}") from None
+        manifest, tensors = read_manifest_and_tensors(manifest_path, path, "opponent dataset")
         if manifest.get("format") != FORMAT:
             raise VomError(f"{manifest_path} is not an opponent dataset manifest")
         if task is not None and get_task(task).name != manifest["task"]:

@@ -14,11 +14,10 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import atomic_write, atomic_write_text
+from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors
 from vom_torchrl.opponents.learned import LEARNED_KINDS
 from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_family
 from vom_torchrl.tasks import TASKS, TaskSpec, get_task
@@ -133,18 +132,8 @@ class OpponentPool:
         With ``task`` given, a pool made for another task, or with other dims, is refused.
         """
         manifest_path = Path(path).with_suffix(".json")
-        tensors_path = manifest_path.with_suffix(".safetensors")
-        for p in (manifest_path, tensors_path):
-            if not p.is_file():
-                raise VomError(f"opponent pool file not found: {p}")
-        try:
-            manifest = json.loads(manifest_path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as err:
-            raise VomError(f"corrupt opponent pool manifest {manifest_path}: {err}") from None
-        try:
-            params = load_file(str(tensors_path))
-        except (SafetensorError, OSError, ValueError) as err:
-            raise VomError(f"corrupt opponent pool tensors {tensors_path}: {err}") from None
+        manifest, params = read_manifest_and_tensors(manifest_path, manifest_path.with_suffix(".safetensors"),
+                                                     "opponent pool")
         _check_manifest(manifest, manifest_path, task)
         return cls(
             task=manifest["task"],

@@ -13,8 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
-from safetensors import SafetensorError
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
@@ -22,7 +21,7 @@ from torchrl.modules import set_recurrent_mode
 from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.metrics import iicr
-from vom_torchrl.io import atomic_write, atomic_write_text
+from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors
 from vom_torchrl.modules.opponent_model import (
     EMBEDDING_DIM, EMBEDDING_WIDTH, ActionDecoder, ObservationDecoder, make_opponent_encoder,
 )
@@ -125,14 +124,7 @@ def save_opponent_model(path: str | Path, model: OpponentModel, dataset: Opponen
 def load_opponent_model(path: str | Path, task: str, pool: str) -> tuple[TensorDictModuleBase, dict[str, Any]]:
     """The trained encoder and its manifest; refuses a model of another task or pool."""
     path = Path(path).with_suffix(".safetensors")
-    for p in (path, path.with_suffix(".json")):
-        if not p.is_file():
-            raise VomError(f"opponent model file not found: {p}")
-    try:
-        manifest = json.loads(path.with_suffix(".json").read_text())
-        weights = load_file(str(path))
-    except (json.JSONDecodeError, SafetensorError, OSError, ValueError) as err:
-        raise VomError(f"corrupt opponent model {path}: {str(err).splitlines()[0]}") from None
+    manifest, weights = read_manifest_and_tensors(path.with_suffix(".json"), path, "opponent model")
     if manifest.get("format") != MODEL_FORMAT:
         raise VomError(f"{path.with_suffix('.json')} is not an opponent model manifest")
     if manifest["task"] != get_task(task).name or manifest["pool"] != pool:
