@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.opponents.policies import stand_still
 from vom_torchrl.envs import make_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponents import OpponentPool
@@ -64,17 +65,10 @@ def test_mixed_ids_are_vectorised(task: str) -> None:
         assert torch.equal(mixed[rows], pool.act(obs[rows], ids[rows]))
 
 
-def _noop(td):
-    action = torch.zeros(td.batch_size + (1, 5))
-    action[..., 0] = 1
-    td["agent", "action"] = action
-    return td
-
-
 @pytest.mark.parametrize("member", range(5))
 def test_spread_teams_cover_two_distinct_landmarks(member: int) -> None:
     env = make_env("spread", "vmas", num_envs=40, seed=0, opponent_id=member)
-    last = env.rollout(25, _noop)[:, -1]["next", "opponent", "observation"]
+    last = env.rollout(25, stand_still)[:, -1]["next", "opponent", "observation"]
     dist = last[..., 4:10].unflatten(-1, (3, 2)).norm(dim=-1)  # [N, 2 opponents, 3 landmarks]
     covered = (dist.min(-1).values < 0.2).all(-1) & (dist.argmin(-1)[:, 0] != dist.argmin(-1)[:, 1])
     assert covered.float().mean() > 0.8
@@ -101,7 +95,7 @@ def test_double_speaker_partner_reaches_the_landmark_its_code_decodes(member: in
 @pytest.mark.parametrize("member", range(5))
 def test_predator_teams_close_in_on_a_standing_prey(member: int) -> None:
     env = make_env("predator_prey", "vmas", num_envs=40, seed=0, opponent_id=member)
-    obs = env.rollout(25, _noop)["agent", "observation"]
+    obs = env.rollout(25, stand_still)["agent", "observation"]
     nearest = obs[..., 8:14].unflatten(-1, (3, 2)).norm(dim=-1).min(-1).values
     assert nearest[:, -1].mean() < 0.75 * nearest[:, 0].mean()
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import torch
 
+from tests.opponents.policies import stand_still
 from vom_torchrl.envs import make_env
 from vom_torchrl.opponents import OpponentPool
 from vom_torchrl.opponents.reference import (
@@ -28,14 +29,8 @@ def test_speaker_listener_floor_and_ceiling() -> None:
     assert decoding - centroid > 4  # the code is worth knowing
 
 
-def _stand_still(td):
-    action = torch.zeros(td.batch_size + (1, 5))
-    action[..., 0] = 1
-    return td.set(("agent", "action"), action)
-
-
 def test_partners_for_pool_acceptance_do_their_job() -> None:
-    assert _returns("predator_prey", fleeing_prey()) > _returns("predator_prey", _stand_still) + 10
-    assert _returns("spread", uncovered_landmark_agent()) > _returns("spread", _stand_still) + 3
+    assert _returns("predator_prey", fleeing_prey()) > _returns("predator_prey", stand_still) + 10
+    assert _returns("spread", uncovered_landmark_agent()) > _returns("spread", stand_still) + 3
     codes = OpponentPool.shipped("double_speaker_listener").params["code"]
     assert _returns("double_speaker_listener", code_partner(codes)) > -10

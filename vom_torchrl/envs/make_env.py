@@ -61,7 +61,7 @@ def resolve_pool(task: str, pool: str | Path | OpponentPool) -> OpponentPool:
             raise VomError(f"opponent pool {pool.name!r} was made for task {pool.task.name}, not {task}")
         return pool
     text = str(pool)
-    if text.endswith(".json") or Path(text).suffix:
+    if Path(text).suffix:  # a file name; a bare word names a shipped pool
         return OpponentPool.load(text, task=task)
     return OpponentPool.shipped(task, text)
 
@@ -138,9 +138,17 @@ def multi_agent_env(
     return TransformedEnv(base, Compose(*steps))
 
 
-def opponent_sampling(env: TransformedEnv) -> OpponentSampling:
-    """The :class:`OpponentSampling` transform inside an env built by :func:`make_env`."""
-    for transform in env.transform:
+def find_opponent_sampling(env: EnvBase) -> OpponentSampling | None:
+    """The :class:`OpponentSampling` transform inside ``env``, or None for an env without one."""
+    for transform in getattr(env, "transform", ()):
         if isinstance(transform, OpponentSampling):
             return transform
-    raise VomError("this env has no OpponentSampling transform; build it with vom_torchrl.envs.make_env")
+    return None
+
+
+def opponent_sampling(env: TransformedEnv) -> OpponentSampling:
+    """The :class:`OpponentSampling` transform inside an env built by :func:`make_env`."""
+    found = find_opponent_sampling(env)
+    if found is None:
+        raise VomError("this env has no OpponentSampling transform; build it with vom_torchrl.envs.make_env")
+    return found

@@ -9,16 +9,15 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from tensordict.utils import NestedKey
 
-from vom_torchrl.envs.opponent_sampling import OpponentSampling
+from vom_torchrl.envs.make_env import find_opponent_sampling
 
 
 def reseed(env: EnvBase, seed: int) -> None:
     """Seed an env: its simulator and, where it has one, its opponent schedule."""
     env.set_seed(seed)
-    transforms = getattr(env, "transform", ())
-    for transform in transforms:
-        if isinstance(transform, OpponentSampling):
-            transform.seed(seed)
+    sampling = find_opponent_sampling(env)
+    if sampling is not None:
+        sampling.seed(seed)
 
 
 def evaluate(
