@@ -60,7 +60,7 @@ from vom_torchrl.envs.make_env import BACKENDS
 from vom_torchrl.modules.actor import ACTION, OBSERVATION
 from vom_torchrl.objectives.td3_gumbel import REWARD_NORM_EPS
 from vom_torchrl.tasks import TASKS, get_task
-from vom_torchrl.training.checkpoint import IDENTITY_KEYS, load_checkpoint
+from vom_torchrl.training.checkpoint import load_checkpoint, run_identity
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.logger import metric_series
 from vom_torchrl.training.loop import CHECKPOINT, Models, _update, learner_setup, train
@@ -130,7 +130,7 @@ def loop_rates(metrics: Path, config: TrainConfig, threads_after: int) -> LoopRa
 
 def restore(config: TrainConfig) -> tuple[Models, TransitionReplay]:
     """The run's models, optimisers and replay, as its checkpoint left them."""
-    state = load_checkpoint(Path(config.run_dir) / CHECKPOINT, {k: getattr(config, k) for k in IDENTITY_KEYS})
+    state = load_checkpoint(Path(config.run_dir) / CHECKPOINT, run_identity(config))
     setup = learner_setup(config)
     setup.env.close()
     setup.eval_env.close()

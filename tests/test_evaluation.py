@@ -37,5 +37,14 @@ def test_pca_and_plots(tmp_path: Path) -> None:
     assert points.shape == (100, 2)
     png = plot_embeddings(points, labels, tmp_path / "pca.png", "test")
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    curves = plot_return_curves({"a": ([0, 10], [-5.0, -1.0])}, {"floor": -4.0, "ceiling": -2.0}, tmp_path / "c.png")
+    seeds = [([0, 10], [-5.0, -1.0]), ([0, 10], [-4.0, -2.0]), ([0], [-6.0])]  # the last seed still runs
+    curves = plot_return_curves({"a": seeds, "b": seeds[:1]}, {"floor": -4.0, "ceiling": -2.0}, tmp_path / "c.png")
     assert curves.stat().st_size > 1000
+
+
+def test_mean_and_two_standard_errors() -> None:
+    from vom_torchrl.evaluation.curves import mean_and_2se
+
+    mean, two_se = mean_and_2se([1.0, 2.0, 3.0])
+    assert mean == pytest.approx(2.0) and two_se == pytest.approx(2 * 1.0 / 3 ** 0.5)
+    assert mean_and_2se([4.0]) == (4.0, 0.0)

@@ -46,6 +46,21 @@ def _cmd_train(args: argparse.Namespace) -> None:
     print(f"final greedy return: {result.final_eval['eval/return_mean']:.3f}")
 
 
+def _cmd_run(args: argparse.Namespace) -> None:
+    from vom_torchrl.config import load_config
+    from vom_torchrl.pipeline.config import PipelineConfig
+    from vom_torchrl.pipeline.run import run_pipeline
+
+    task, overrides = args.task, list(args.overrides)
+    if "=" in task:  # `vom run key=value ...`: the task was left at its default
+        task, overrides = "speaker_listener", [task, *overrides]
+    config = load_config(PipelineConfig(), args.config, [f"task={task}", *overrides])
+    report = run_pipeline(config)
+    print(f"wrote {report}")
+    print()
+    print(report.read_text().split("## Figures")[0], end="")
+
+
 def _cmd_pretrain_pool(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -84,11 +99,11 @@ def _cmd_plot(args: argparse.Namespace) -> None:
             raise VomError(f"no metrics.csv in {run_dir}: is it a run folder?")
         config = OmegaConf.load(run_dir / "config.yaml")
         configs.append(config)
-        curves[f"{config.variant} ({run_dir})"] = metric_series(run_dir / "metrics.csv", "eval/return_mean")
+        curves[f"{config.variant} ({run_dir})"] = [metric_series(run_dir / "metrics.csv", "eval/return_mean")]
     references = reference_returns(configs[0]) if configs else {}
     path = plot_return_curves(curves, references, args.out, title=f"{configs[0].task} on {configs[0].backend}")
     print(f"wrote {path}")
-    for name, (frames, values) in curves.items():
+    for name, [(frames, values)] in curves.items():
         line = f"{name}: final greedy return {values[-1]:.3f} at {frames[-1]} frames"
         if len(references) == 2:
             low, high = references.values()
@@ -126,6 +141,11 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument("--resume", action="store_true", help="continue the run in run_dir from its last checkpoint")
     train.add_argument("overrides", nargs="*", help="key=value overrides, e.g. task=spread backend=mpe2")
     train.set_defaults(run=_cmd_train)
+    run = sub.add_parser("run", help="the main job: dataset, opponent models, every variant, evaluation, report")
+    run.add_argument("task", nargs="?", default="speaker_listener", help="a task from `vom tasks`")
+    run.add_argument("--config", help="a pipeline recipe over the embedded quick default (recipes/run_*.yaml)")
+    run.add_argument("overrides", nargs="*", help="key=value overrides, e.g. seeds=[0,1] train.total_frames=60000")
+    run.set_defaults(run=_cmd_run)
     pretrain = sub.add_parser("pretrain-pool", help="train a MADDPG opponent pool (one team per seed)")
     pretrain.add_argument("task", help="double_speaker_listener, predator_prey or spread")
     pretrain.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
@@ -146,7 +166,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, extra = parser.parse_known_args(argv)
+    # key=value overrides may follow options too: `vom run spread --config r.yaml seeds=[0]`
+    if extra and hasattr(args, "overrides") and all("=" in e and not e.startswith("-") for e in extra):
+        args.overrides = [*args.overrides, *extra]
+    elif extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     try:
         return args.run(args) or 0
     except VomError as err:

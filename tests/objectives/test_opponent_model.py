@@ -119,3 +119,31 @@ def test_inference_kl_trains_only_the_inference_network() -> None:
     out["loss_inference"].backward()
     assert all(p.grad is not None for p in inference.parameters())
     assert all(p.grad is None for p in encoder.parameters())
+
+
+def test_inference_kl_sees_what_the_env_computed_step_by_step() -> None:
+    """Training must see execution's embeddings: the loss on a collected episode (whose stored LSTM
+    states came from the env) equals the KL of the distributions the env computed at each step."""
+    from torchrl.envs.utils import ExplorationType, set_exploration_type
+
+    from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
+    from vom_torchrl.envs.previous_step import PreviousActionReward
+    from vom_torchrl.modules.opponent_model import make_recurrent_encoder
+    from vom_torchrl.objectives.inference_kl import InferenceKLLoss, gaussian_kl
+
+    encoder, _, _ = _model(width=16)
+    inference = make_recurrent_encoder([("agent", "observation"), ("agent", "prev_reward")], SPEC.learner_obs_dim + 1,
+                                       z_dim=4, width=16, prefix="inference")
+    env = make_env("speaker_listener", "vmas", num_envs=3, seed=0)
+    for transform in (PreviousActionReward(SPEC.learner_action_dim), OpponentEmbedding(encoder, 4, 16),
+                      OpponentEmbedding(inference, 4, 16, prefix="inference")):
+        env.append_transform(transform)
+    torch.manual_seed(0)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        episodes = env.rollout(25, break_when_any_done=False)
+        loss = InferenceKLLoss(inference, encoder)(episodes)["kl"]
+    stepwise = gaussian_kl(episodes["inference", "loc"], episodes["inference", "scale"],
+                           episodes["embedding", "loc"], episodes["embedding", "scale"]).mean()
+    assert loss.item() == pytest.approx(stepwise.item(), rel=1e-4)
+    with pytest.raises(VomError, match="start at episode starts"):
+        InferenceKLLoss(inference, encoder)(episodes[:, 1:])

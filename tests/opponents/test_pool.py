@@ -27,9 +27,34 @@ def _visited_opponent_obs(task: str, steps: int = 50) -> torch.Tensor:
 
 def test_shipped_pools_are_what_the_command_writes(task: str, tmp_path: Path) -> None:
     write_scripted_pools(tmp_path)
-    for suffix in (".json", ".safetensors"):
-        name = f"scripted{suffix}"
+    written = sorted(p.name for p in (tmp_path / task).iterdir())
+    assert "scripted.json" in written
+    for name in written:
         assert (tmp_path / task / name).read_bytes() == (SHIPPED_POOLS / task / name).read_bytes()
+
+
+def test_every_symbol_of_a_cyclic_pool_hides_the_goal() -> None:
+    """Without knowing the speaker, a symbol must not tell the goal colour: NOM's floor is the centroid."""
+    from vom_torchrl.opponents.scripted import N_COLOURS
+
+    for name in ("scripted", "cyclic3"):
+        codes = OpponentPool.shipped("speaker_listener", name).params["code"]
+        for symbol in codes.unique().tolist():
+            colours = {c for member in codes.tolist() for c in range(N_COLOURS) if member[c] == symbol}
+            assert colours == set(range(N_COLOURS)), f"{name}: symbol {symbol} only ever means {colours}"
+
+
+def test_subset_of_a_pool() -> None:
+    from vom_torchrl.envs.make_env import resolve_pool
+
+    pool = resolve_pool("speaker_listener", "scripted:1,3")
+    assert pool.name == "scripted:1,3" and len(pool) == 2
+    assert torch.equal(pool.params["code"], OpponentPool.shipped("speaker_listener").params["code"][[1, 3]])
+    assert [m["source_id"] for m in pool.members] == [1, 3]
+    with pytest.raises(VomError, match="has members 0..4; cannot take the subset"):
+        resolve_pool("speaker_listener", "scripted:4,5")
+    with pytest.raises(VomError, match="members after ':' must be integers"):
+        resolve_pool("speaker_listener", "scripted:a")
 
 
 def test_save_load_round_trip(task: str, tmp_path: Path) -> None:

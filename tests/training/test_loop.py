@@ -174,3 +174,31 @@ def test_plot_command(tiny, tmp_path: Path, capsys: pytest.CaptureFixture[str]) 
     assert out.read_bytes()[:4] == b"\x89PNG"
     assert "of the centroid listener -> decoding listener gap" in capsys.readouterr().out
     assert main(["plot", str(tmp_path / "nothing")]) == 2
+
+
+def test_random_variant_trains_nothing_and_draws_flat(tiny) -> None:
+    import json
+
+    from vom_torchrl.training.loop import RESULT
+
+    result = train(tiny(variant="random"))
+    assert result.updates == 0 and not (result.run_dir / CHECKPOINT).exists()
+    frames, values = metric_series(result.run_dir / "metrics.csv", "eval/return_mean")
+    assert frames == [0, 400] and values[0] == values[1] == pytest.approx(result.final_eval["eval/return_mean"], abs=1e-4)
+    assert json.loads((result.run_dir / RESULT).read_text())["updates"] == 0
+    assert train(tiny(variant="random")).final_eval == result.final_eval  # same seed, same numbers
+
+
+def test_restore_plays_the_trained_learner(tiny) -> None:
+    from vom_torchrl.training.evaluate import evaluate
+    from vom_torchrl.training.loop import EVAL_SEED_OFFSET, read_result, restore
+
+    config = tiny(variant="oracle_id")
+    result = train(config)
+    restored, setup = restore(result.run_dir)
+    assert restored == config
+    again = evaluate(setup.eval_env, setup.policy, 25, config.seed + EVAL_SEED_OFFSET)
+    assert again == pytest.approx(result.final_eval)
+    assert read_result(result.run_dir)["final_eval"] == pytest.approx(result.final_eval)
+    with pytest.raises(VomError, match="no checkpoint.pt in"):
+        restore(result.run_dir.parent)

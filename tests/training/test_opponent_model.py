@@ -75,8 +75,10 @@ def test_inference_variant_trains_its_network(inputs: list[str], saved_models, t
 
     result = train(tiny(variant="inference", opponent_model=str(saved_models["vae"]), inference_inputs=inputs,
                         total_frames=200, warmup_frames=100))
-    kl = [float(r["value"]) for r in read_metrics(result.run_dir / "metrics.csv") if r["metric"] == "inference/kl"]
-    assert kl and all(v >= 0 for v in kl)
+    rows = read_metrics(result.run_dir / "metrics.csv")
+    for name in ("inference/kl", "inference/kl_collected"):  # trained on, and not yet seen
+        kl = [float(r["value"]) for r in rows if r["metric"] == name]
+        assert kl and all(v >= 0 for v in kl), name
 
 
 def test_inference_variant_refuses_opponent_data(saved_models, tiny) -> None:
@@ -104,3 +106,23 @@ def test_inference_variant_resumes_exactly(saved_models, tiny, tmp_path) -> None
     for part in (a["loss"], a["auxiliaries"]["inference"]["loss"]):
         other = b["loss"] if part is a["loss"] else b["auxiliaries"]["inference"]["loss"]
         assert all(torch.equal(part[k], other[k]) for k in part)
+
+
+def test_model_of_another_pool_size_or_embedding_size(dataset, saved_models, tiny, tmp_path) -> None:
+    import shutil
+
+    from vom_torchrl.training.loop import restore, train
+
+    with pytest.raises(VomError, match="was trained against 5 opponents; pool 'scripted:0,1' has 2"):
+        train(tiny(variant="tom", opponent_model=str(saved_models["vae"]), pool="scripted:0,1"))
+    # an agent trained on one model, whose model file is then replaced by one with another z size
+    model = tmp_path / "model"
+    for suffix in (".safetensors", ".json"):
+        shutil.copy(saved_models["vae"].with_suffix(suffix), model.with_suffix(suffix))
+    result = train(tiny(variant="tom", opponent_model=str(model.with_suffix(".safetensors")), total_frames=200))
+    from vom_torchrl.training.opponent_model import OpponentModelConfig, save_opponent_model, train_opponent_model
+
+    wider = OpponentModelConfig(steps=2, width=16, z_dim=6)
+    save_opponent_model(model, train_opponent_model(dataset, wider), dataset, wider)
+    with pytest.raises(VomError, match="belongs to another run: opponent_model="):
+        restore(result.run_dir)

@@ -55,12 +55,22 @@ def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]])
 
 
 def resolve_pool(task: str, pool: str | Path | OpponentPool) -> OpponentPool:
-    """A pool object from a pool, the name of a shipped pool, or a manifest path."""
+    """A pool object from a pool, the name of a shipped pool, or a manifest path.
+
+    ``NAME:0,2,3`` (or ``PATH:0,2,3``) takes those members only, see :meth:`OpponentPool.subset`.
+    """
     if isinstance(pool, OpponentPool):
         if pool.task.name != get_task(task).name:
             raise VomError(f"opponent pool {pool.name!r} was made for task {pool.task.name}, not {task}")
         return pool
     text = str(pool)
+    if ":" in text:
+        base, _, members = text.rpartition(":")
+        try:
+            ids = [int(i) for i in members.split(",")]
+        except ValueError:
+            raise VomError(f"pool {text!r}: members after ':' must be integers like 0,1,2") from None
+        return resolve_pool(task, base).subset(ids)
     if Path(text).suffix:  # a file name; a bare word names a shipped pool
         return OpponentPool.load(text, task=task)
     return OpponentPool.shipped(task, text)

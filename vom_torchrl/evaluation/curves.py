@@ -1,4 +1,4 @@
-"""Return curves as a PNG: one line per run, dashed lines for reference policies."""
+"""Figures as PNG files: return curves (mean and two standard errors over seeds) and embeddings."""
 
 from __future__ import annotations
 
@@ -13,22 +13,44 @@ import torch  # noqa: E402
 from vom_torchrl.io import atomic_write  # noqa: E402
 
 
+Series = tuple[list[int], list[float]]
+
+
+def mean_and_2se(values: list[float]) -> tuple[float, float]:
+    """Mean and two standard errors of the mean (0 for a single value), as the thesis plots them."""
+    t = torch.tensor(values, dtype=torch.float64)
+    if len(values) < 2:
+        return t.mean().item(), 0.0
+    return t.mean().item(), (2 * t.std() / len(values) ** 0.5).item()
+
+
 def plot_return_curves(
-    curves: dict[str, tuple[list[int], list[float]]],
+    curves: dict[str, list[Series]],
     references: dict[str, float],
     path: str | Path,
     title: str = "",
 ) -> Path:
-    """``curves``: name -> (frames, greedy return); ``references``: name -> constant return."""
+    """``curves``: name -> one (frames, greedy return) series per seed, drawn as the mean with a band
+    of two standard errors; ``references``: name -> constant return, drawn dashed."""
     fig, ax = plt.subplots(figsize=(7, 4.2))
-    for name, (frames, values) in curves.items():
-        ax.plot(frames, values, label=name, linewidth=1.8)
+    tops, finals = [], []
+    for i, (name, runs) in enumerate(curves.items()):
+        length = min(len(values) for _, values in runs)  # seeds still running may be shorter
+        frames = runs[0][0][:length]
+        stats = [mean_and_2se([values[k] for _, values in runs]) for k in range(length)]
+        mean = [m for m, _ in stats]
+        label = name if len(runs) == 1 else f"{name} ({len(runs)} seeds)"
+        ax.plot(frames, mean, label=label, linewidth=1.8, color=f"C{i}")
+        if len(runs) > 1:
+            ax.fill_between(frames, [m - e for m, e in stats], [m + e for m, e in stats], color=f"C{i}", alpha=0.2)
+        tops.append(max(mean))
+        finals.append(mean[-1])
     for i, (name, value) in enumerate(references.items()):
         ax.axhline(value, linestyle="--", color=f"C{len(curves) + i}", linewidth=1.2, label=f"{name} ({value:.2f})")
     if references:  # the first, random-policy evaluations would squash the interesting range
         low, high = min(references.values()), max(references.values())
-        top = max([high, *(max(v) for _, v in curves.values() if v)])
-        ax.set_ylim(low - 1.5 * (high - low), top + 0.2 * (high - low))
+        span = max(high - low, 1e-6)
+        ax.set_ylim(min([low - 1.5 * span, *(f - 0.2 * span for f in finals)]), max([high, *tops]) + 0.2 * span)
     ax.set_xlabel("environment frames")
     ax.set_ylabel("greedy episode return")
     ax.set_title(title)

@@ -11,6 +11,7 @@ from tensordict.utils import NestedKey
 from torchrl.modules import set_recurrent_mode
 from torchrl.objectives.common import LossModule
 
+from vom_torchrl.errors import VomError
 from vom_torchrl.modules.opponent_model import data_in_keys
 
 
@@ -49,7 +50,19 @@ class InferenceKLLoss(LossModule):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """KL over ``[B, T]`` whole episodes, both networks started from a zero state.
+
+        The recurrent states stored beside the data are those the env computed at collection, with
+        older weights, and a sequence-mode LSTM would start from the first step's; starting from
+        zero at ``is_init`` instead makes training see exactly what execution computes step by step.
+        """
         keys = self.tensor_keys
+        starts = tensordict.get("is_init")[:, 0]
+        if not bool(starts.all()):
+            raise VomError("InferenceKLLoss wants [B, T] sequences that start at episode starts (is_init at t=0)")
+        states = [k for net in (self.inference_network, self.embedding_network)
+                  for k in net.in_keys if k not in data_in_keys(net)]
+        tensordict = tensordict.exclude(*states)
         with set_recurrent_mode(True):
             with torch.no_grad():
                 target = self.embedding_network(tensordict.copy())

@@ -19,7 +19,7 @@ from safetensors.torch import save_file
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors
 from vom_torchrl.opponents.learned import LEARNED_KINDS
-from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_family
+from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_families
 from vom_torchrl.tasks import TASKS, TaskSpec, get_task
 
 FORMAT = "vom-torchrl/opponent-pool"
@@ -98,6 +98,20 @@ class OpponentPool:
                 f"pool {self.name!r} has {len(self)} members (0..{len(self) - 1})"
             )
 
+    def subset(self, ids: list[int]) -> OpponentPool:
+        """The members ``ids`` as a pool of their own, renumbered ``0..k-1`` and named ``NAME:ids``.
+
+        A smaller pool is a smaller problem (fewer codes to tell apart); the name keeps datasets
+        and opponent models of the subset apart from those of the whole pool.
+        """
+        bad = [i for i in ids if not 0 <= i < len(self)]
+        if bad or len(set(ids)) != len(ids) or len(ids) < 1:
+            raise VomError(f"pool {self.name!r} has members 0..{len(self) - 1}; cannot take the subset {ids}")
+        index = torch.tensor(ids)
+        members = [{**self.members[i], "id": new, "source_id": i} for new, i in enumerate(ids)]
+        return OpponentPool(self.task.name, self.kind, {k: v[index] for k, v in self.params.items()}, members,
+                            self.command, name=f"{self.name}:{','.join(map(str, ids))}")
+
     # ----------------------------------------------------------------------------------- storage
     def manifest(self) -> dict[str, Any]:
         task = self.task
@@ -155,14 +169,17 @@ class OpponentPool:
         return cls.load(path, task=spec.name)
 
     @classmethod
-    def scripted(cls, task: str) -> OpponentPool:
-        """Build the scripted pool of a task from code (what ``vom make-scripted-pools`` writes)."""
-        family = scripted_family(task)
+    def scripted(cls, task: str, name: str = "scripted") -> OpponentPool:
+        """Build a scripted pool of a task from code (what ``vom make-scripted-pools`` writes)."""
+        families = scripted_families(task)
+        if name not in families:
+            raise VomError(f"no scripted pool {name!r} for task {get_task(task).name}; known: {', '.join(families)}")
+        family = families[name]
         members = [
             {"id": i, "description": d, "made_by": "scripted", "command": SCRIPTED_COMMAND}
             for i, d in enumerate(family.descriptions)
         ]
-        return cls(family.task, family.kind, family.params, members, SCRIPTED_COMMAND, name="scripted")
+        return cls(family.task, family.kind, family.params, members, SCRIPTED_COMMAND, name=name)
 
 
 def _check_manifest(manifest: Any, path: Path, task: str | None) -> None:
@@ -189,5 +206,6 @@ def _check_manifest(manifest: Any, path: Path, task: str | None) -> None:
 
 
 def write_scripted_pools(directory: str | Path = SHIPPED_POOLS) -> list[Path]:
-    """Regenerate every task's scripted pool under ``directory/TASK/`` (``vom make-scripted-pools``)."""
-    return [OpponentPool.scripted(task).save(Path(directory) / task) for task in TASKS]
+    """Regenerate every task's scripted pools under ``directory/TASK/`` (``vom make-scripted-pools``)."""
+    return [OpponentPool.scripted(task, name).save(Path(directory) / task)
+            for task in TASKS for name in scripted_families(task)]

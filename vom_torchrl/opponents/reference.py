@@ -16,7 +16,8 @@ from torch import nn
 
 from vom_torchrl.opponents.control import move_towards
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.opponents.scripted import N_COLOURS, decoders, partner_code
+from vom_torchrl.opponents.scripted import N_COLOURS, cyclic_codes, decoders, partner_code
+from vom_torchrl.tasks import get_task
 
 # listener observation: vel 0:2, landmarks (relative) 2:8, the speaker's symbol 8:13
 
@@ -108,3 +109,31 @@ def code_partner(codes: torch.Tensor) -> TensorDictModule:
     return TensorDictModule(
         _CodePartner(codes), in_keys=[("agent", "observation"), "opponent_id"], out_keys=[("agent", "action")]
     )
+
+
+def reference_learner(task: str, pool: OpponentPool) -> TensorDictModule:
+    """The task's fixed, near-optimal learner: pools are judged against it and opponent datasets
+    are played against it (the thesis collected opponent trajectories against near-optimal agents).
+
+    Speaker-listener: the decoding listener where the speakers are codes, else the centroid listener;
+    double speaker-listener: the partner that speaks and reads each member's code; predator-prey:
+    the fleeing prey; spread: the agent that takes the landmark its teammates leave open.
+    """
+    name = get_task(task).name
+    if name == "speaker_listener":
+        return decoding_listener(pool) if pool.kind == "speaker_code" else centroid_listener()
+    if name == "predator_prey":
+        return fleeing_prey()
+    if name == "spread":
+        return uncovered_landmark_agent()
+    codes = pool.params.get("code", cyclic_codes()[: len(pool)])  # a random team speaks no code
+    return code_partner(codes)
+
+
+#: what each reference learner is called in dataset manifests and reports
+NAMES = {_Centroid: "centroid listener", _Decoding: "decoding listener", _FleeingPrey: "fleeing prey",
+         _UncoveredLandmark: "uncovered-landmark agent", _CodePartner: "code partner"}
+
+
+def reference_name(learner: TensorDictModule) -> str:
+    return NAMES[type(learner.module)]

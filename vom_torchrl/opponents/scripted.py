@@ -27,10 +27,14 @@ POOL_SIZE = 5
 N_COLOURS = 3
 
 
-def cyclic_codes(n_members: int = POOL_SIZE) -> torch.Tensor:
-    """Member ``m`` sends symbol ``(colour + m) mod 5``: for any colour, all five members disagree."""
+def cyclic_codes(n_members: int = POOL_SIZE, n_symbols: int = THESIS_SYMBOLS) -> torch.Tensor:
+    """Member ``m`` sends symbol ``(colour + m) mod n_symbols``: for any colour, all members disagree.
+
+    With five members over five symbols every symbol is used by three members for three different
+    colours, so a symbol alone says nothing about the goal; so it is with three members over three.
+    """
     colours = torch.arange(N_COLOURS)
-    return torch.stack([(colours + m) % THESIS_SYMBOLS for m in range(n_members)])
+    return torch.stack([(colours + m) % n_symbols for m in range(n_members)])
 
 
 def decoders(codes: torch.Tensor) -> torch.Tensor:
@@ -163,9 +167,18 @@ class ScriptedFamily:
     descriptions: tuple[str, ...]
 
 
-def scripted_family(task: str) -> ScriptedFamily:
-    """The five scripted members of a task's shipped pool."""
+def scripted_families(task: str) -> dict[str, ScriptedFamily]:
+    """Every scripted pool of a task, by pool name: ``scripted`` (five members) and smaller ones."""
     name = get_task(task).name
+    families = {"scripted": _five_members(name)}
+    if name == "speaker_listener":
+        # the quick start's problem: three codes to learn, and still no symbol that gives the goal away
+        families["cyclic3"] = ScriptedFamily(name, "speaker_code", {"code": cyclic_codes(3, N_COLOURS)}, tuple(
+            f"speaker with code colour c -> symbol (c + {m}) mod 3" for m in range(3)))
+    return families
+
+
+def _five_members(name: str) -> ScriptedFamily:
     codes = cyclic_codes()
     if name == "speaker_listener":
         return ScriptedFamily(name, "speaker_code", {"code": codes}, tuple(

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import torch
+from tensordict import TensorDictBase
 from torch.nn.utils import clip_grad_norm_
 from torchrl.objectives.common import LossModule
 
@@ -26,6 +28,11 @@ class Auxiliary:
     optimiser: torch.optim.Optimizer
     replay: EpisodeReplay
     grad_clip: float
+    #: metrics of freshly collected data, before the network trains on it: what it does on unseen episodes
+    monitor: Callable[[TensorDictBase], dict[str, float]] | None = None
+
+    def observe(self, batch: TensorDictBase) -> dict[str, float]:
+        return {f"{self.name}/{k}": v for k, v in self.monitor(batch).items()} if self.monitor else {}
 
     def ready(self) -> bool:
         """Whether every sub-environment has stored at least one whole sequence."""
@@ -44,10 +51,6 @@ class Auxiliary:
         return {f"{self.name}/{k}": v.item() for k, v in out.items()}
 
     def state_dict(self) -> dict:
+        """Loaded back by the loop: the loss with the learner (``load_learned``), the rest on resume."""
         return {"loss": self.loss.state_dict(), "optimiser": self.optimiser.state_dict(),
                 "replay": self.replay.state_dict()}
-
-    def load_state_dict(self, state: dict) -> None:
-        self.loss.load_state_dict(state["loss"])
-        self.optimiser.load_state_dict(state["optimiser"])
-        self.replay.load_state_dict(state["replay"])

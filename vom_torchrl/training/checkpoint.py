@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import io
 from pathlib import Path
 from typing import Any
@@ -14,6 +15,19 @@ from vom_torchrl.io import atomic_write
 FORMAT_VERSION = 1
 #: the config keys a resumed run must share with the checkpoint it resumes
 IDENTITY_KEYS = ("task", "backend", "variant", "pool", "opponent_model", "seed", "num_envs", "depth", "width")
+
+
+def run_identity(config: Any) -> dict[str, Any]:
+    """What a checkpoint must match to be resumed: the identity keys, with the opponent model named
+    by a digest of its weights rather than its path, so that a moved run folder still resumes and
+    a different model at the same path does not."""
+    identity = {k: getattr(config, k) for k in IDENTITY_KEYS}
+    if identity["opponent_model"] is not None:
+        weights = Path(identity["opponent_model"]).with_suffix(".safetensors")
+        if not weights.is_file():
+            raise VomError(f"opponent model file not found: {weights}")
+        identity["opponent_model"] = "sha256:" + hashlib.sha256(weights.read_bytes()).hexdigest()[:16]
+    return identity
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:

@@ -16,8 +16,10 @@ class TrainConfig:
     pool: str = "scripted"
     opponent_model: str | None = None  # a trained opponent model (.safetensors) for tom / grover / inference
     inference_inputs: list[str] = field(default_factory=lambda: ["observation", "action", "reward"])
+    inference_actor_input: str = "embedding"  # the actor update's context: embedding (thesis 4.5) | inference
     lr_inference: float = 1e-4  # thesis table 5.2
     grad_clip_inference: float = 0.2
+    inference_batch_episodes: int | None = None  # episodes per inference update; None: batch_size // 25
     seed: int = 0
     # collection: one batch is frames_per_batch frames over num_envs sub-environments
     num_envs: int = 10

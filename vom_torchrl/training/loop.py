@@ -9,6 +9,7 @@ machine, same numbers, and at most one segment of work is lost to a kill.
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Callable
@@ -22,6 +23,7 @@ from tensordict.utils import NestedKey
 from torch.nn.utils import clip_grad_norm_
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
+from torchrl.envs.utils import RandomPolicy
 from torchrl.objectives import SoftUpdate
 from tqdm import tqdm
 
@@ -33,13 +35,14 @@ from vom_torchrl.modules import make_actor, make_critic
 from vom_torchrl.objectives import GumbelTD3Loss
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.auxiliary import Auxiliary
-from vom_torchrl.training.checkpoint import IDENTITY_KEYS, load_checkpoint, save_checkpoint
+from vom_torchrl.training.checkpoint import load_checkpoint, run_identity, save_checkpoint
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate, reseed
-from vom_torchrl.training.logger import MetricsLogger
-from vom_torchrl.training.variants import get_variant
+from vom_torchrl.training.logger import FIELDS, MetricsLogger
+from vom_torchrl.training.variants import check_variant_keys, get_variant
 
 CHECKPOINT = "checkpoint.pt"
+RESULT = "result.json"
 #: the eval env's seed is offset so that its episodes never coincide with training episodes
 EVAL_SEED_OFFSET = 1_000_003
 
@@ -105,6 +108,8 @@ def check_config(config: TrainConfig) -> None:
     for key in positive:
         if getattr(config, key) < 1:
             raise VomError(f"{key} must be at least 1, got {getattr(config, key)}")
+    if config.inference_batch_episodes is not None and config.inference_batch_episodes < 1:
+        raise VomError(f"inference_batch_episodes must be at least 1 (or null), got {config.inference_batch_episodes}")
     if config.updates_per_batch < 1:
         raise VomError(f"updates_per_batch must be at least 1 (an update ratio of zero never learns), got {config.updates_per_batch}")
     if config.frames_per_batch % config.num_envs:
@@ -113,6 +118,7 @@ def check_config(config: TrainConfig) -> None:
         raise VomError(f"checkpoint_every ({config.checkpoint_every}) must be a multiple of frames_per_batch ({config.frames_per_batch})")
     if config.batch_size > config.replay_capacity:
         raise VomError(f"batch_size {config.batch_size} is larger than the replay holds ({config.replay_capacity} frames)")
+    check_variant_keys(config)
 
 
 def default_run_dir(config: TrainConfig) -> Path:
@@ -164,9 +170,79 @@ def _update(models: Models, batch, config: TrainConfig, update_index: int) -> di
 def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     """Train ``config.variant`` on ``config.task``; with ``resume`` continue the run in ``run_dir``."""
     check_config(config)
-    get_variant(config.variant, resolve_pool(config.task, config.pool), config)  # a bad variant stops here
+    context = get_variant(config.variant, resolve_pool(config.task, config.pool), config)  # a bad variant stops here
     torch.set_num_threads(config.threads)
+    if not context.learns:
+        return play_only(config)
     return run(config, learner_setup, resume)
+
+
+def play_only(config: TrainConfig) -> TrainResult:
+    """A variant that does not learn (random): its return on the evaluation episodes, logged at the
+    first and the last frame so that it draws as a flat line beside the learning curves."""
+    spec = get_task(config.task)
+    pool = resolve_pool(spec.name, config.pool)
+    run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
+    started = time.perf_counter()
+    eval_env = make_env(spec.name, config.backend, config.eval_episodes, pool, seed=config.seed,
+                        opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
+    torch.manual_seed(config.seed)
+    metrics = evaluate(eval_env, RandomPolicy(eval_env.full_action_spec), spec.episode_length,
+                       config.seed + EVAL_SEED_OFFSET)
+    eval_env.close(raise_if_closed=False)
+    torch.set_num_threads(config.threads)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
+    atomic_write_text(run_dir / "metrics.csv", ",".join(FIELDS) + "\n")
+    logger = MetricsLogger(run_dir, asdict(config), config.wandb, config.wandb_project)
+    for frames in (0, config.total_frames):
+        logger.log(frames, metrics)
+    logger.close()
+    return _finish(TrainResult(run_dir, config.total_frames, 0, metrics, time.perf_counter() - started))
+
+
+def _finish(result: TrainResult) -> TrainResult:
+    """Mark a run finished: ``result.json`` appears only once its last evaluation is in."""
+    summary = {"frames": result.frames, "updates": result.updates, "wall_clock_s": result.wall_clock_s,
+               "final_eval": result.final_eval}
+    atomic_write_text(result.run_dir / RESULT, json.dumps(summary, indent=2) + "\n")
+    return result
+
+
+def restore(run_dir: str | Path, **changes) -> tuple[TrainConfig, Setup]:
+    """A run's learner rebuilt from its ``config.yaml`` and last checkpoint, ready to be played.
+
+    ``changes`` replace config keys that do not change what was learned, e.g. ``eval_episodes``
+    to play more evaluation episodes at once.
+    """
+    from vom_torchrl.config import load_config
+
+    run_dir = Path(run_dir)
+    if not (run_dir / CHECKPOINT).is_file():
+        raise VomError(f"no {CHECKPOINT} in {run_dir}: is it a run folder of a learning variant?")
+    config = load_config(TrainConfig(), run_dir / "config.yaml", [f"{k}={v}" for k, v in changes.items()])
+    state = load_checkpoint(run_dir / CHECKPOINT, run_identity(config))
+    setup = learner_setup(config)
+    load_learned(setup, state, run_dir / CHECKPOINT)
+    return config, setup
+
+
+def load_learned(setup: Setup, state: dict, path: Path) -> None:
+    """The learned weights of a checkpoint into ``setup``; a checkpoint of other shapes (say, an
+    opponent model with another embedding size now sits at the run's path) is refused."""
+    try:
+        setup.models.loss.load_state_dict(state["loss"])
+        for aux in setup.auxiliaries:
+            aux.loss.load_state_dict(state["auxiliaries"][aux.name]["loss"])
+    except (RuntimeError, KeyError) as err:
+        raise VomError(f"checkpoint {path} does not fit the networks its config builds "
+                       f"(embedding size or network sizes changed?): {str(err).strip().splitlines()[0]}") from None
+
+
+def read_result(run_dir: str | Path) -> dict | None:
+    """A finished run's summary (``result.json``), or None while it is unfinished."""
+    path = Path(run_dir) / RESULT
+    return json.loads(path.read_text()) if path.is_file() else None
 
 
 def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool = False) -> TrainResult:
@@ -175,22 +251,24 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
     spec = get_task(config.task)
     run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
     checkpoint_path = run_dir / CHECKPOINT
-    identity = {k: getattr(config, k) for k in IDENTITY_KEYS}
+    identity = run_identity(config)
     if checkpoint_path.exists() and not resume:
         raise VomError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another run_dir")
     state = load_checkpoint(checkpoint_path, identity) if resume else None
+    (run_dir / RESULT).unlink(missing_ok=True)  # a resumed run is unfinished until it ends again
 
     setup = build(config)
     models, env, eval_env = setup.models, setup.env, setup.eval_env
     replay = make_transition_replay(config.replay_capacity, config.batch_size)
     frames = updates = 0
     if state is not None:
-        models.loss.load_state_dict(state["loss"])
+        load_learned(setup, state, checkpoint_path)
         models.opt_actor.load_state_dict(state["opt_actor"])
         models.opt_critic.load_state_dict(state["opt_critic"])
         replay.load_state_dict(state["replay"])
         for aux in setup.auxiliaries:
-            aux.load_state_dict(state["auxiliaries"][aux.name])
+            aux.optimiser.load_state_dict(state["auxiliaries"][aux.name]["optimiser"])
+            aux.replay.load_state_dict(state["auxiliaries"][aux.name]["replay"])
         frames, updates = state["frames"], state["updates"]
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
@@ -232,6 +310,8 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
                 frames += batch.numel()
                 tick = time.perf_counter()
                 metrics = {"train/reward": batch["next", setup.reward_key].mean().item()}
+                for aux in setup.auxiliaries:
+                    metrics.update(aux.observe(batch))
                 if frames >= config.warmup_frames and len(replay) >= config.batch_size:
                     losses = [
                         {**_update(models, replay.sample(), config, updates + i),
@@ -266,4 +346,4 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
         last_eval = greedy_eval()
     eval_env.close(raise_if_closed=False)
     torch.set_num_threads(config.threads)  # closing a SerialEnv resets torch's thread count
-    return TrainResult(run_dir, frames, updates, last_eval, time.perf_counter() - started)
+    return _finish(TrainResult(run_dir, frames, updates, last_eval, time.perf_counter() - started))

@@ -17,6 +17,7 @@ from safetensors.torch import save_file
 from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
+from tqdm import tqdm
 
 from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.errors import VomError
@@ -61,7 +62,7 @@ def embed_last_step(encoder: TensorDictModuleBase, episodes, kind: str) -> torch
         return encoder(episodes.copy()).get(key)[:, -1]
 
 
-def train_opponent_model(dataset: OpponentDataset, config: OpponentModelConfig) -> OpponentModel:
+def train_opponent_model(dataset: OpponentDataset, config: OpponentModelConfig, progress: bool = False) -> OpponentModel:
     if config.kind not in KINDS:
         raise VomError(f"unknown opponent model kind {config.kind!r}; known kinds: {', '.join(KINDS)}")
     spec = get_task(dataset.task)
@@ -82,7 +83,7 @@ def train_opponent_model(dataset: OpponentDataset, config: OpponentModelConfig) 
     _, held_out = dataset.split()
     labels = held_out["opponent_id"][:, 0, 0]
     history = [{"step": 0, "opponent_model/iicr_held_out": iicr(embed_last_step(encoder, held_out, config.kind), labels)}]
-    for step in range(1, config.steps + 1):
+    for step in tqdm(range(1, config.steps + 1), desc=f"opponent model ({config.kind})", disable=not progress):
         batch = dataset.triplets(config.rounds_per_batch, generator)
         if config.kind == "vae":
             out = vae(batch[:, 0]).update(triplet(batch))

@@ -28,7 +28,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.modules.actor import GumbelOneHot
 from vom_torchrl.modules.agentwise import AgentwiseMLP, CentralCritic
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.opponents.reference import code_partner, fleeing_prey, uncovered_landmark_agent
+from vom_torchrl.opponents.reference import fleeing_prey, reference_learner
 from vom_torchrl.opponents.scripted import N_COLOURS, cyclic_codes, speak_code
 from vom_torchrl.tasks import MOVE_ACTIONS, THESIS_SYMBOLS, get_task
 from vom_torchrl.training.config import TrainConfig
@@ -139,17 +139,6 @@ def member_params(run_dir: Path, task: str, seed: int) -> dict[str, torch.Tensor
     if team.speaks_code:
         params["code"] = cyclic_codes()[seed % len(cyclic_codes())]
     return params
-
-
-def reference_learner(task: str, pool: OpponentPool) -> TensorDictModuleBase:
-    """The fixed learner every candidate and baseline team plays against when judged."""
-    name = get_task(task).name
-    if name == "predator_prey":
-        return fleeing_prey()
-    if name == "spread":
-        return uncovered_landmark_agent()
-    codes = pool.params.get("code", cyclic_codes()[: len(pool)])  # a random team speaks no code
-    return code_partner(codes)
 
 
 def team_return(task: str, pool: OpponentPool, backend: str = "vmas", episodes: int = ACCEPT_EPISODES,

@@ -8,7 +8,7 @@ only decides the context ``z`` that joins the observation. Register a new one wi
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 from tensordict.nn import TensorDictModule
@@ -37,6 +37,7 @@ class Context:
     env_transforms: Callable[[], list[Transform]] = list
     actor_module: TensorDictModule | None = None  # the actor update's context, if not ``module``'s
     auxiliaries: Callable[[], list[Auxiliary]] = list
+    learns: bool = True  # False: the variant plays uniformly at random and nothing trains
 
 
 ContextFactory = Callable[[OpponentPool, TrainConfig], Context]
@@ -57,18 +58,27 @@ def no_model(pool: OpponentPool, config: TrainConfig) -> Context:
     return Context()
 
 
+@register_variant("random")
+def random_policy(pool: OpponentPool, config: TrainConfig) -> Context:
+    """Random: uniform actions, nothing trained; the floor of every return figure (figure 5.4)."""
+    return Context(learns=False)
+
+
 @register_variant("oracle_id")
 def oracle_id(pool: OpponentPool, config: TrainConfig) -> Context:
     """The one-hot id of the playing opponent: an upper bound that no opponent model can pass."""
     return Context(OpponentIdOneHot(len(pool)), (CONTEXT,), len(pool))
 
 
-def _load_model(config: TrainConfig, kind: str):
+def _load_model(pool: OpponentPool, config: TrainConfig, kind: str):
     from vom_torchrl.training.opponent_model import load_opponent_model
 
     if config.opponent_model is None:
         raise VomError(f"variant {config.variant!r} needs a trained opponent model: set opponent_model=PATH")
     encoder, manifest = load_opponent_model(config.opponent_model, config.task, config.pool)
+    if manifest["pool_size"] != len(pool):
+        raise VomError(f"opponent model {config.opponent_model} was trained against {manifest['pool_size']} opponents; "
+                       f"pool {pool.name!r} has {len(pool)}")
     if manifest["kind"] != kind:
         raise VomError(f"variant {config.variant!r} needs a {kind!r} opponent model, {config.opponent_model} is {manifest['kind']!r}")
     return encoder, manifest["z_dim"], manifest["width"]
@@ -77,7 +87,7 @@ def _load_model(config: TrainConfig, kind: str):
 def _embedding(pool: OpponentPool, config: TrainConfig, kind: str) -> Context:
     from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
 
-    encoder, z_dim, width = _load_model(config, kind)
+    encoder, z_dim, width = _load_model(pool, config, kind)
     return Context(
         EmbeddingContext(), (CONTEXT,), z_dim,
         env_transforms=lambda: [OpponentEmbedding(encoder, z_dim, width)],
@@ -95,6 +105,9 @@ def grover(pool: OpponentPool, config: TrainConfig) -> Context:
     """Grover et al. 2018: the point embedding trained by imitation and the triplet loss."""
     return _embedding(pool, config, "grover")
 
+
+#: what the inference variant's actor update reads: the embedding (thesis 4.5) or the inference sample
+ACTOR_INPUTS = {"embedding": ("embedding", "z"), "inference": ("inference", "z")}
 
 #: what the inference network may read: the learner's own data only (thesis 4.4)
 INFERENCE_INPUTS = {
@@ -119,12 +132,9 @@ def inference(pool: OpponentPool, config: TrainConfig) -> Context:
     from vom_torchrl.objectives.inference_kl import InferenceKLLoss
     from vom_torchrl.tasks import get_task
 
-    bad = [name for name in config.inference_inputs if name not in INFERENCE_INPUTS]
-    if bad or not config.inference_inputs:
-        raise VomError(f"the inference network acts without opponent data: inference_inputs may hold only "
-                       f"{', '.join(INFERENCE_INPUTS)}; got {list(config.inference_inputs)}")
+    check_variant_keys(config)
     spec = get_task(config.task)
-    encoder, z_dim, width = _load_model(config, "vae")
+    encoder, z_dim, width = _load_model(pool, config, "vae")
     widths = {"observation": spec.learner_obs_dim, "action": spec.learner_action_dim, "reward": 1}
     network = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in config.inference_inputs],
                                      sum(widths[n] for n in config.inference_inputs), z_dim, width, prefix="inference")
@@ -132,21 +142,46 @@ def inference(pool: OpponentPool, config: TrainConfig) -> Context:
     def auxiliaries() -> list[Auxiliary]:
         loss = InferenceKLLoss(network, encoder)
         replay = make_episode_replay(config.replay_capacity - config.replay_capacity % config.num_envs,
-                                     config.num_envs, spec.episode_length, max(1, config.batch_size // spec.episode_length))
+                                     config.num_envs, spec.episode_length,
+                                     config.inference_batch_episodes or max(1, config.batch_size // spec.episode_length))
         optimiser = torch.optim.Adam(list(network.parameters()), lr=config.lr_inference)
-        return [Auxiliary("inference", loss, "loss_inference", optimiser, replay, config.grad_clip_inference)]
+        return [Auxiliary("inference", loss, "loss_inference", optimiser, replay, config.grad_clip_inference,
+                          monitor=_collected_kl)]
 
     return Context(
         EmbeddingContext(in_key=("inference", "z")), (CONTEXT,), z_dim,
         env_transforms=lambda: [PreviousActionReward(spec.learner_action_dim),
                                 OpponentEmbedding(encoder, z_dim, width),
                                 OpponentEmbedding(network, z_dim, width, prefix="inference")],
-        actor_module=EmbeddingContext(),
+        actor_module=EmbeddingContext(in_key=ACTOR_INPUTS[config.inference_actor_input]),
         auxiliaries=auxiliaries,
     )
 
 
+def _collected_kl(batch) -> dict[str, float]:
+    """KL(q || p) on the episodes just collected, from the distributions the env computed with the
+    current networks: the inference network's error on data it has not trained on. Far above the
+    training KL, it says the network memorises its replay instead of inferring the opponent."""
+    from vom_torchrl.objectives.inference_kl import gaussian_kl
+
+    kl = gaussian_kl(batch["inference", "loc"], batch["inference", "scale"],
+                     batch["embedding", "loc"], batch["embedding", "scale"])
+    return {"kl_collected": kl.mean().item()}
+
+
+def check_variant_keys(config: TrainConfig) -> None:
+    """Refuse an unknown variant, or an inference network asked to read opponent data, before
+    anything is built or loaded."""
+    if config.variant not in VARIANTS:
+        raise VomError(f"unknown variant {config.variant!r}; known variants: {', '.join(VARIANTS)}")
+    bad = [name for name in config.inference_inputs if name not in INFERENCE_INPUTS]
+    if config.variant == "inference" and (bad or not config.inference_inputs):
+        raise VomError(f"the inference network acts without opponent data: inference_inputs may hold only "
+                       f"{', '.join(INFERENCE_INPUTS)}; got {list(config.inference_inputs)}")
+    if config.inference_actor_input not in ACTOR_INPUTS:
+        raise VomError(f"inference_actor_input must be one of {', '.join(ACTOR_INPUTS)}, got {config.inference_actor_input!r}")
+
+
 def get_variant(name: str, pool: OpponentPool, config: TrainConfig) -> Context:
-    if name not in VARIANTS:
-        raise VomError(f"unknown variant {name!r}; known variants: {', '.join(VARIANTS)}")
+    check_variant_keys(replace(config, variant=name))
     return VARIANTS[name](pool, config)

@@ -1,0 +1,52 @@
+# The main job's embedded default, spelled out: `vom run` and `vom run --config recipes/run_quick.yaml`
+# do the same. Every key of vom_torchrl/pipeline/config.py:PipelineConfig may be set here or on the
+# command line, nested keys with dots:
+#   vom run speaker_listener seeds=[0,1,2,3] train.total_frames=60000 arms=[nom,tom,grover,inference]
+
+task: speaker_listener    # or name it first on the command line: vom run spread
+pool: null                # null: cyclic3 for speaker_listener (3 speakers), scripted (5 members) elsewhere
+seeds: [0, 1, 2]          # every arm runs with every seed; figures show mean ± 2 standard errors
+out: null                 # the run folder; null: runs/TASK. Run the same command again to resume.
+jobs: 2                   # training runs side by side (one process, one thread each)
+progress: true
+
+# stage 1: the opponents' trajectories against the task's near-optimal reference learner
+dataset_episodes: 100     # per pool member
+held_out_fraction: 0.2    # the last episodes of each member: IICR and PCA are measured on these only
+
+# stage 2: embedding networks, trained once per run folder (vae for tom/inference, grover for grover)
+opponent_model:
+  steps: 600
+  rounds_per_batch: 4     # algorithm 1 rounds per batch: M * (M - 1) triplets each
+  lr: 1.0e-3
+  beta: 0.01              # thesis: beta-VAE weight of KL(q(z) || N(0, I))
+  lam: 1.0                # thesis: weight of the triplet loss (eq. 4.4)
+  z_dim: 10               # thesis 5.2.2
+  width: 100
+
+# stage 3: the arms. Each is `train` below changed by its keys in pipeline/config.py:ARMS
+# (random, nom, oracle_id, tom, grover, inference, inference_oa, inference_o, inference_ar);
+# `define_arms` adds arms or changes them, e.g. define_arms: {tom_slow: {variant: tom, lr_actor: 1.0e-4}}
+arms: [random, nom, tom, inference]
+define_arms: {}
+train:                    # TrainConfig keys (recipes/nom.yaml comments them); smaller than the thesis's
+  backend: vmas
+  total_frames: 30000
+  num_envs: 10
+  frames_per_batch: 250
+  warmup_frames: 2500
+  updates_per_batch: 125  # half an update per frame
+  batch_size: 256
+  replay_capacity: 30000
+  depth: 3
+  width: 128
+  gamma: 0.9              # a short horizon learns the dense distance reward fastest
+  lr_actor: 1.0e-3
+  lr_critic: 1.0e-3
+  lr_inference: 1.0e-3
+  eval_every: 2500
+  eval_episodes: 60
+  checkpoint_every: 5000
+
+# stage 4: table 5.4, with every inference arm's final agent
+identification_episodes: 1000

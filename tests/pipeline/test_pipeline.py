@@ -1,0 +1,118 @@
+"""The main job end to end on a tiny budget: every stage, the report, resuming, and bad input."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from tests.training.conftest import TINY
+from vom_torchrl.errors import VomError
+from vom_torchrl.pipeline.config import PipelineConfig
+from vom_torchrl.pipeline.run import arm_config, run_pipeline
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.opponent_model import OpponentModelConfig
+
+
+def tiny_pipeline(out: Path, **changes) -> PipelineConfig:
+    train = TrainConfig(**{**TINY, "total_frames": 300, "checkpoint_every": 150, "frames_per_batch": 50})
+    config = PipelineConfig(
+        seeds=[0, 1], out=str(out), jobs=2, progress=False, dataset_episodes=8, train=train,
+        opponent_model=OpponentModelConfig(steps=20, width=16, z_dim=4, log_every=10),
+        arms=["random", "nom", "tom", "grover", "inference", "inference_ar"], identification_episodes=20,
+    )
+    return replace(config, **changes)
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("pipeline")
+    run_pipeline(tiny_pipeline(out))
+    return out
+
+
+def test_report_has_every_table_and_figure(finished: Path) -> None:
+    report = (finished / "report.md").read_text()
+    for heading in ("## Returns", "## Embeddings", "## Opponent identification", "## Figures", "## Wall clock"):
+        assert heading in report
+    for arm in ("random", "nom", "tom", "grover", "inference", "inference_ar"):
+        assert f"| {arm} |" in report
+    figures = {p.name for p in (finished / "figures").iterdir()}
+    assert {"returns_tom_vs_grover.png", "returns_inference.png", "returns_ablation.png", "returns_all.png",
+            "pca_vae.png", "pca_grover.png", "pca_inference-s0.png", "pca_inference_ar-s0.png"} <= figures
+    for name in figures:
+        assert f"figures/{name}" in report
+    results = json.loads((finished / "results.json").read_text())
+    assert set(results["returns"]) == {"random", "nom", "tom", "grover", "inference", "inference_ar"}
+    assert all(len(arm["per_seed"]) == 2 for arm in results["returns"].values())
+    assert results["returns"]["tom"]["nom_to_tom_share"] == pytest.approx(1.0)
+    assert 0.0 <= results["identification"]["inference"]["mean"] <= 1.0
+    assert set(results["iicr_held_out"]) == {"vae", "grover"}
+
+
+def test_a_second_call_reuses_every_stage(finished: Path) -> None:
+    before = json.loads((finished / "results.json").read_text())
+    stamps = {p: p.stat().st_mtime_ns for p in finished.rglob("checkpoint.pt")}
+    run_pipeline(tiny_pipeline(finished))
+    after = json.loads((finished / "results.json").read_text())
+    assert after["returns"] == before["returns"] and after["identification"] == before["identification"]
+    assert all(p.stat().st_mtime_ns == stamp for p, stamp in stamps.items())  # nothing was retrained
+
+
+def test_a_killed_arm_resumes_to_the_same_numbers(finished: Path, tmp_path: Path) -> None:
+    """An arm cut after its first checkpoint ends where the uninterrupted pipeline did."""
+    import shutil
+
+    from vom_torchrl.training.loop import RESULT
+
+    out = tmp_path / "again"
+    shutil.copytree(finished, out)
+    arm = out / "arms" / "tom-s1"
+    (arm / RESULT).unlink()  # as if killed after its last checkpoint, before it finished
+    run_pipeline(tiny_pipeline(out, arms=["tom"], seeds=[1]))
+    ours = json.loads((arm / RESULT).read_text())["final_eval"]
+    theirs = json.loads((finished / "arms" / "tom-s1" / RESULT).read_text())["final_eval"]
+    assert ours == theirs
+
+
+def test_bad_input(tmp_path: Path, finished: Path) -> None:
+    with pytest.raises(VomError, match="unknown arm 'tomm'; known arms: random, nom"):
+        run_pipeline(tiny_pipeline(tmp_path / "a", arms=["tomm"]))
+    with pytest.raises(VomError, match="arm 'bad': .*lr_actr"):
+        arm_config(tiny_pipeline(tmp_path / "b", define_arms={"bad": {"variant": "nom", "lr_actr": 1.0}}), "bad")
+    with pytest.raises(VomError, match="jobs must be at least 1"):
+        run_pipeline(tiny_pipeline(tmp_path / "c", jobs=0))
+    with pytest.raises(VomError, match="inference_inputs may hold only observation, action, reward"):
+        run_pipeline(tiny_pipeline(tmp_path / "d", arms=["peek"], define_arms={
+            "peek": {"variant": "inference", "inference_inputs": ["opponent_action"]}}))
+    with pytest.raises(VomError, match="collected against pool 'cyclic3', not 'scripted'"):
+        run_pipeline(tiny_pipeline(finished, pool="scripted", arms=["nom"]))
+
+
+def test_a_user_defined_arm(tmp_path: Path) -> None:
+    config = tiny_pipeline(tmp_path, define_arms={"tom_slow": {"variant": "tom", "lr_actor": 1e-5}})
+    assert arm_config(config, "tom_slow").lr_actor == 1e-5
+    assert arm_config(config, "inference_o").inference_inputs == ["observation"]
+
+
+def test_the_quick_recipe_spells_out_the_embedded_default() -> None:
+    from vom_torchrl.config import load_config
+
+    recipe = Path(__file__).parents[2] / "recipes" / "run_quick.yaml"
+    assert load_config(PipelineConfig(), recipe) == PipelineConfig()
+
+
+def test_run_command_bad_input_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from vom_torchrl.cli import main
+
+    for argv, message in [(["run", "chess"], "unknown task 'chess'"),
+                          (["run", "arms=[nom]", "train.lr_actr=1"], "Key 'lr_actr' not in 'TrainConfig'"),
+                          (["run", "spread", "pool=cyclic3"], "no shipped pool 'cyclic3' for task spread"),
+                          # overrides after an option still count as overrides
+                          (["run", "spread", "--config", str(Path(__file__).parents[2] / "recipes" / "run_quick.yaml"),
+                            "arms=[nomm]"], "unknown arm 'nomm'")]:
+        assert main(argv) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("vom: error: ") and message in err and "\n" not in err

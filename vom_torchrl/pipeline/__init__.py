@@ -1,0 +1,1 @@
+"""The main job, ``vom run TASK``: pool -> dataset -> opponent models -> variants -> evaluation -> report."""

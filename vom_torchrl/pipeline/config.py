@@ -1,0 +1,70 @@
+"""The schema of the main job, ``vom run TASK``: one config for every stage of the pipeline.
+
+The embedded default is the README's quick start: speaker-listener against the three cyclic-code
+speakers (``cyclic3``), small networks and a short budget, so that the whole pipeline (dataset, opponent models,
+five variants over three seeds, evaluation, report) finishes in about 15 minutes on 2 cores.
+``recipes/run_full.yaml`` is the thesis-sized run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.opponent_model import OpponentModelConfig
+
+
+def _quick_train() -> TrainConfig:
+    """Shared by every arm: the quick start's learner (the thesis sizes are in recipes/nom.yaml)."""
+    return TrainConfig(
+        backend="vmas", total_frames=30_000, warmup_frames=2_500,
+        updates_per_batch=125, batch_size=256, replay_capacity=30_000, depth=3, width=128,
+        gamma=0.9, lr_actor=1e-3, lr_inference=1e-3, eval_every=2_500, eval_episodes=60, checkpoint_every=5_000,
+        progress=False,
+    )
+
+
+#: the quick start's pool per task; a smaller problem than the five-member pool, see ``vom pools``
+QUICK_POOLS = {"speaker_listener": "cyclic3"}
+
+#: arm name -> the TrainConfig keys it changes; ``variant`` is the one line that swaps the wiring
+ARMS: dict[str, dict[str, Any]] = {
+    "random": {"variant": "random"},
+    "nom": {"variant": "nom"},
+    "oracle_id": {"variant": "oracle_id"},
+    "tom": {"variant": "tom"},
+    "grover": {"variant": "grover"},
+    "inference": {"variant": "inference"},
+    # the ablation of figure 5.5: what the inference network reads
+    "inference_oa": {"variant": "inference", "inference_inputs": ["observation", "action"]},
+    "inference_o": {"variant": "inference", "inference_inputs": ["observation"]},
+    "inference_ar": {"variant": "inference", "inference_inputs": ["action", "reward"]},
+}
+
+
+@dataclass
+class PipelineConfig:
+    """Every key ``vom run`` reads (``recipes/run_*.yaml`` comment each one)."""
+
+    task: str = "speaker_listener"
+    pool: str | None = None  # a pool name or manifest path; None: QUICK_POOLS, else the task's scripted pool
+    seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
+    out: str | None = None  # the run folder; default runs/TASK
+    jobs: int = 2  # training runs side by side, one process and one thread each
+    progress: bool = True
+    # stage 1: the opponents' trajectories, played against the task's reference learner
+    dataset_episodes: int = 100  # per pool member
+    held_out_fraction: float = 0.2
+    # stage 2: the embedding networks (the kind is chosen per arm: vae for tom/inference, grover)
+    opponent_model: OpponentModelConfig = field(default_factory=lambda: OpponentModelConfig(steps=600, rounds_per_batch=4))
+    # stage 3: every arm is trained with every seed from ``train`` updated by the arm's keys
+    # (``train.task``, ``train.pool`` and ``train.seed`` are set by the keys above)
+    train: TrainConfig = field(default_factory=_quick_train)
+    arms: list[str] = field(default_factory=lambda: ["random", "nom", "tom", "inference"])  # + grover, ablations
+    define_arms: dict[str, Any] = field(default_factory=dict)  # new arms, or changes to those of ARMS
+    # stage 4: opponent identification (table 5.4) with each inference agent
+    identification_episodes: int = 1_000
+
+    def pool_name(self) -> str:
+        return self.pool or QUICK_POOLS.get(self.task, "scripted")

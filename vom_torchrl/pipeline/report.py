@@ -1,0 +1,196 @@
+"""The run folder's ``report.md`` and ``results.json``: chapter 5's tables and figures for one task.
+
+* returns: final greedy return per arm (mean and two standard errors over seeds) and the share of
+  the NOM -> TOM gap each arm closes; curves as figures 5.3 (TOM vs Grover), 5.4 (inference vs TOM
+  vs NOM vs random) and 5.5 (the inference-input ablation);
+* embeddings: the held-out IICR of each embedding network (eq. 5.3, table 5.3) and PCA plots
+  coloured by opponent (figure 5.2);
+* identification: table 5.4 for every inference arm (mean and standard error over seeds).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+
+from vom_torchrl.data.opponent_dataset import OpponentDataset
+from vom_torchrl.evaluation.curves import mean_and_2se, plot_embeddings, plot_return_curves
+from vom_torchrl.evaluation.metrics import pca_2d
+from vom_torchrl.io import atomic_write_text
+from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.pipeline.config import PipelineConfig
+from vom_torchrl.pipeline.stages import Identification, Job, ModelSummary
+from vom_torchrl.training.logger import metric_series
+
+#: thesis table 5.3 (IICR of the embedding network, held-out trajectories)
+THESIS_IICR = {"speaker_listener": 10.492, "double_speaker_listener": 0.835, "predator_prey": 0.889, "spread": 0.953}
+#: thesis table 5.4 (inference network identification accuracy, mean and standard error)
+THESIS_IDENTIFICATION = {"speaker_listener": (0.349, 0.021), "double_speaker_listener": (0.333, 0.015),
+                         "predator_prey": (0.510, 0.014), "spread": (0.412, 0.022)}
+#: the return figures of chapter 5, by the arms they compare
+FIGURES = {
+    "returns_tom_vs_grover": ("Figure 5.3: VAE embedding (TOM) vs Grover et al. 2018", ("tom", "grover")),
+    "returns_inference": ("Figure 5.4: inference vs TOM, NOM and random",
+                          ("oracle_id", "tom", "inference", "nom", "random")),
+}
+
+
+@dataclass
+class PipelineResults:
+    config: PipelineConfig
+    out: Path
+    pool: OpponentPool
+    dataset: OpponentDataset
+    models: dict[str, ModelSummary]
+    jobs: list[Job]
+    runs: dict[str, dict]  # job name -> the run's result.json
+    identified: dict[str, Identification]  # job name -> table 5.4 for that inference run
+    stages: dict[str, float]  # stage -> wall clock (s)
+
+
+def _pm(mean: float, err: float, digits: int = 2) -> str:
+    return f"{mean:.{digits}f} ± {err:.{digits}f}"
+
+
+def _arm_seeds(results: PipelineResults) -> dict[str, list[Job]]:
+    arms: dict[str, list[Job]] = {}
+    for job in results.jobs:
+        arms.setdefault(job.arm, []).append(job)
+    return arms
+
+
+def returns_table(results: PipelineResults) -> tuple[str, dict]:
+    arms = _arm_seeds(results)
+    finals = {arm: [results.runs[j.name]["final_eval"]["eval/return_mean"] for j in jobs] for arm, jobs in arms.items()}
+    stats = {arm: mean_and_2se(values) for arm, values in finals.items()}
+    nom, tom = stats.get("nom"), stats.get("tom")
+    lines = ["| arm | variant | final greedy return (mean ± 2 s.e.) | seeds | share of the NOM → TOM gap |",
+             "|---|---|---:|---:|---:|"]
+    table = {}
+    for arm, (mean, err) in stats.items():
+        share = (mean - nom[0]) / (tom[0] - nom[0]) if nom and tom and tom[0] != nom[0] else None
+        table[arm] = {"mean": mean, "two_se": err, "per_seed": finals[arm], "nom_to_tom_share": share}
+        lines.append(f"| {arm} | {arms[arm][0].config.variant} | {_pm(mean, err)} | {len(finals[arm])} | "
+                     f"{'' if share is None else f'{share:.0%}'} |")
+    return "\n".join(lines) + "\n", table
+
+
+def embedding_table(results: PipelineResults) -> tuple[str, dict]:
+    task = results.pool.task.name
+    lines = ["| embedding network | held-out IICR (eq. 5.3) | thesis, table 5.3 |", "|---|---:|---:|"]
+    table = {}
+    for kind, model in results.models.items():
+        table[kind] = model.iicr_held_out
+        thesis = f"{THESIS_IICR[task]:.3f}" if kind == "vae" else ""
+        lines.append(f"| {kind} | {model.iicr_held_out:.3f} | {thesis} |")
+    return "\n".join(lines) + "\n", table
+
+
+def identification_table(results: PipelineResults) -> tuple[str, dict]:
+    task = results.pool.task.name
+    by_arm: dict[str, list[float]] = {}
+    for job in results.jobs:
+        if job.name in results.identified:
+            by_arm.setdefault(job.arm, []).append(results.identified[job.name].accuracy)
+    thesis = _pm(*(100 * v for v in THESIS_IDENTIFICATION[task]), digits=1) + "%"
+    lines = [f"| inference arm | identification accuracy (mean ± s.e., {results.config.identification_episodes} "
+             f"episodes per seed) | seeds | chance (1/k) | thesis, table 5.4 |", "|---|---:|---:|---:|---:|"]
+    table = {}
+    for arm, values in by_arm.items():
+        mean, two_se = mean_and_2se(values)
+        table[arm] = {"mean": mean, "se": two_se / 2, "per_seed": values}
+        lines.append(f"| {arm} | {_pm(100 * mean, 50 * two_se, 1)}% | {len(values)} | {1 / len(results.pool):.0%} "
+                     f"| {thesis} |")
+    return "\n".join(lines) + "\n", table
+
+
+def _figures(results: PipelineResults) -> list[tuple[str, Path]]:
+    from vom_torchrl.training.references import reference_returns
+
+    arms = _arm_seeds(results)
+    curves = {arm: [metric_series(Path(j.config.run_dir) / "metrics.csv", "eval/return_mean") for j in jobs]
+              for arm, jobs in arms.items()}
+    references = reference_returns(results.jobs[0].config)
+    figures_dir = results.out / "figures"
+    task = results.pool.task.name
+    made = []
+    groups = {name: (title, [a for a in wanted if a in curves]) for name, (title, wanted) in FIGURES.items()}
+    ablation = [arm for arm, jobs in arms.items() if jobs[0].config.variant == "inference"]
+    groups["returns_ablation"] = ("Figure 5.5: what the inference network reads", ablation)
+    groups["returns_all"] = ("Every arm", list(curves))
+    for name, (title, chosen) in groups.items():
+        if len(chosen) < 2 and name != "returns_all":
+            continue
+        path = plot_return_curves({a: curves[a] for a in chosen}, references, figures_dir / f"{name}.png",
+                                  f"{task}: {title}")
+        made.append((title, path))
+    for kind, model in results.models.items():
+        path = plot_embeddings(pca_2d(model.held_out_embeddings), model.held_out_labels, figures_dir / f"pca_{kind}.png",
+                               f"Figure 5.2: {kind} embeddings of held-out episodes (PCA)")
+        made.append((f"PCA of the {kind} embeddings (held-out episodes, last step)", path))
+    shown = set()
+    for job in results.jobs:
+        if job.name in results.identified and job.arm not in shown:
+            shown.add(job.arm)
+            found = results.identified[job.name]
+            path = plot_embeddings(pca_2d(torch.cat([found.embeddings, found.inferred]))[len(found.embeddings):],
+                                   found.labels, figures_dir / f"pca_{job.name}.png",
+                                   f"{job.name}: inference embeddings (PCA of the embedding space)")
+            made.append((f"{job.name}: inference embeddings at the last step, in the embedding network's PCA", path))
+    return made
+
+
+def write_report(results: PipelineResults) -> Path:
+    config, out = results.config, results.out
+    task = results.pool.task.name
+    returns_md, returns = returns_table(results)
+    embedding_md, embeddings = embedding_table(results)
+    identification_md, identification = identification_table(results)
+    figures = _figures(results)
+    train = config.train
+    lines = [
+        f"# {task}: variational opponent modelling, every variant side by side",
+        "",
+        f"Pool `{results.pool.name}` ({len(results.pool)} members, kind `{results.pool.kind}`), backend "
+        f"`{train.backend}`, seeds {list(config.seeds)}, {train.total_frames} frames per run, networks "
+        f"{train.depth}×{train.width}, {train.updates_per_batch} updates per {train.frames_per_batch} frames, "
+        f"batch {train.batch_size}. Dataset: {results.dataset.episodes.shape[0]} episodes against the "
+        f"{results.dataset.learner} ({int(results.dataset.held_out.sum())} held out). The resolved config is "
+        "`pipeline.yaml`; running the same `vom run` again reuses everything here.",
+        "",
+        "## Returns",
+        "",
+        returns_md,
+        "Final greedy return: the last evaluation of each run "
+        f"({train.eval_episodes} episodes, opponents spread evenly over the pool). The share of the gap is "
+        "(arm − NOM) / (TOM − NOM).",
+        "",
+        "## Embeddings",
+        "",
+        embedding_md,
+        "Last-step embeddings (the VAE's mean, Grover's point) of the held-out episodes; below 1 means "
+        "the opponents are separated.",
+        "",
+        "## Opponent identification",
+        "",
+        identification_md if identification else "No inference arm ran.\n",
+        "k-means with k = pool size on the embedding network's last-step embeddings; an episode counts "
+        "when its inference embedding lands in the cluster of its true embedding.",
+        "",
+        "## Figures",
+        "",
+        *[f"**{title}**\n\n![{title}]({path.relative_to(out)})\n" for title, path in figures],
+        "## Wall clock",
+        "",
+        "| stage | seconds |",
+        "|---|---:|",
+        *[f"| {stage} | {seconds:.0f} |" for stage, seconds in results.stages.items()],
+        "",
+    ]
+    summary = {"task": task, "pool": results.pool.name, "returns": returns, "iicr_held_out": embeddings,
+               "identification": identification, "wall_clock_s": results.stages}
+    atomic_write_text(out / "results.json", json.dumps(summary, indent=2) + "\n")
+    return Path(atomic_write_text(out / "report.md", "\n".join(lines)))

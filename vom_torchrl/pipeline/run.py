@@ -1,0 +1,97 @@
+"""``vom run TASK``: pool -> dataset -> opponent models -> variants -> evaluation -> report.
+
+Everything lands in one run folder::
+
+    runs/TASK/
+      pipeline.yaml                 the resolved config (what ``vom run`` was asked to do)
+      dataset.{safetensors,json}    the opponents' trajectories, with the held-out split
+      models/{vae,grover}.*         the embedding networks (+ training history)
+      arms/ARM-sSEED/               one training run each: metrics.csv, checkpoint.pt, result.json
+      figures/*.png                 return curves, PCA of embeddings
+      results.json, report.md       the tables and figures side by side
+
+Each stage reuses what a previous call left, so running the same command again after a kill
+resumes where it stopped (training runs from their last checkpoint).
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import torch
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from vom_torchrl.envs.make_env import resolve_pool
+from vom_torchrl.errors import VomError
+from vom_torchrl.io import atomic_write_text
+from vom_torchrl.pipeline.config import ARMS, PipelineConfig
+from vom_torchrl.pipeline.report import PipelineResults, write_report
+from vom_torchrl.pipeline.stages import (
+    MODEL_KIND, Job, arms_stage, dataset_stage, identification_stage, model_stage, timed,
+)
+from vom_torchrl.tasks import get_task
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.loop import check_config
+from vom_torchrl.training.variants import get_variant
+
+
+def arm_config(config: PipelineConfig, arm: str) -> TrainConfig:
+    """``config.train`` changed by the arm's keys (from ``define_arms``, else :data:`ARMS`)."""
+    definitions = {**ARMS, **config.define_arms}
+    if arm not in definitions:
+        raise VomError(f"unknown arm {arm!r}; known arms: {', '.join(definitions)} (add one under define_arms)")
+    try:
+        merged = OmegaConf.merge(OmegaConf.structured(config.train), definitions[arm])
+    except OmegaConfBaseException as err:
+        raise VomError(f"arm {arm!r}: {str(err).strip().splitlines()[0]}") from None
+    return OmegaConf.to_object(merged)  # type: ignore[return-value]
+
+
+def plan(config: PipelineConfig, out: Path) -> list[Job]:
+    """Every arm x seed as a training config; refuses a bad arm before anything runs."""
+    spec = get_task(config.task)
+    jobs = []
+    for arm in config.arms:
+        base = arm_config(config, arm)
+        kind = MODEL_KIND.get(base.variant)
+        model = str(out / "models" / f"{kind}.safetensors") if kind else None
+        for seed in config.seeds:
+            train = replace(base, task=spec.name, pool=config.pool_name(), seed=seed, opponent_model=model, threads=1, progress=False,
+                            run_dir=str(out / "arms" / f"{arm}-s{seed}"))
+            check_config(train)
+            jobs.append(Job(arm, seed, train))
+    return jobs
+
+
+def run_pipeline(config: PipelineConfig) -> Path:
+    """Run (or resume) the whole pipeline; returns the path of ``report.md``."""
+    spec = get_task(config.task)
+    out = Path(config.out) if config.out else Path("runs") / spec.name
+    if not config.seeds or not config.arms:
+        raise VomError("vom run needs at least one seed and one arm")
+    if config.jobs < 1:
+        raise VomError(f"jobs must be at least 1, got {config.jobs}")
+    jobs = plan(config, out)
+    pool = resolve_pool(spec.name, config.pool_name())
+    for job in jobs:  # a variant that cannot run on this pool stops here, not in a worker
+        if job.config.opponent_model is None:
+            get_variant(job.config.variant, pool, job.config)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "pipeline.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
+    torch.set_num_threads(max(1, config.jobs))
+    stages: dict[str, float] = {}
+    backend = config.train.backend
+
+    dataset = timed(stages, "dataset", lambda: dataset_stage(
+        out, pool, backend, config.dataset_episodes, config.held_out_fraction))
+    kinds = sorted({MODEL_KIND[j.config.variant] for j in jobs if j.config.variant in MODEL_KIND})
+    models = {kind: timed(stages, f"opponent model ({kind})", lambda kind=kind: model_stage(
+        out, dataset, replace(config.opponent_model, kind=kind), config.progress)) for kind in kinds}
+    runs = timed(stages, "variants", lambda: arms_stage(jobs, config.jobs, config.progress))
+    inference_runs = {j.name: Path(j.config.run_dir) for j in jobs if j.config.variant == "inference"}
+    identified = timed(stages, "identification", lambda: identification_stage(
+        inference_runs, config.identification_episodes, len(pool), config.progress))
+    results = PipelineResults(config, out, pool, dataset, models, jobs, runs, identified, stages)
+    return timed(stages, "report", lambda: write_report(results))

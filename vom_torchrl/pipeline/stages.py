@@ -1,0 +1,190 @@
+"""The stages of ``vom run``: each writes its outputs atomically into the run folder and, run again,
+reuses what is already there, so a killed pipeline resumes where it stopped.
+
+1. :func:`dataset_stage`: the opponents' trajectories against the task's reference learner;
+2. :func:`model_stage`: an embedding network (VAE or Grover's) trained on them;
+3. :func:`arms_stage`: every arm x seed trained side by side in worker processes;
+4. :func:`identification_stage`: table 5.4 with every inference agent.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import time
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from dataclasses import dataclass
+from pathlib import Path
+
+import torch
+from torchrl.envs.utils import ExplorationType, set_exploration_type
+from tqdm import tqdm
+
+from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_dataset
+from vom_torchrl.envs.make_env import make_env
+from vom_torchrl.errors import VomError
+from vom_torchrl.evaluation.metrics import identification_accuracy
+from vom_torchrl.io import atomic_write_text
+from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.opponents.reference import reference_learner, reference_name
+from vom_torchrl.tasks import get_task
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.opponent_model import (
+    OpponentModelConfig, embed_last_step, load_opponent_model, save_opponent_model, train_opponent_model,
+)
+
+DATASET = "dataset"
+#: the embedding network each variant needs, if any
+MODEL_KIND = {"tom": "vae", "inference": "vae", "grover": "grover"}
+
+
+# ------------------------------------------------------------------------------------- stage 1
+def dataset_stage(out: Path, pool: OpponentPool, backend: str, episodes: int, held_out_fraction: float,
+                  seed: int = 0) -> OpponentDataset:
+    """``episodes`` greedy episodes per member against :func:`reference_learner`."""
+    path = out / f"{DATASET}.safetensors"
+    if path.is_file():
+        return OpponentDataset.load(path, pool.task.name, pool.name)
+    learner = reference_learner(pool.task.name, pool)
+
+    def factory(num_envs: int, ids: list[int], env_seed: int):
+        return make_env(pool.task.name, backend, num_envs, pool, seed=env_seed, opponent_id=ids)
+
+    dataset = collect_opponent_dataset(factory, pool.task.name, pool.name, len(pool), episodes, learner,
+                                       reference_name(learner), held_out_fraction, seed)
+    dataset.save(path)
+    return dataset
+
+
+# ------------------------------------------------------------------------------------- stage 2
+@dataclass
+class ModelSummary:
+    path: Path
+    kind: str
+    iicr_held_out: float
+    held_out_embeddings: torch.Tensor  # [N, z] last-step embeddings of the held-out episodes
+    held_out_labels: torch.Tensor  # [N]
+
+
+def model_stage(out: Path, dataset: OpponentDataset, config: OpponentModelConfig, progress: bool) -> ModelSummary:
+    """Train (or reload) the ``config.kind`` embedding network; measure it on the held-out episodes."""
+    path = out / "models" / f"{config.kind}.safetensors"
+    if not path.is_file():
+        model = train_opponent_model(dataset, config, progress)
+        save_opponent_model(path, model, dataset, config)
+        history = "".join(json.dumps(row) + "\n" for row in model.history)
+        atomic_write_text(path.with_suffix(".history.jsonl"), history)
+    encoder, manifest = load_opponent_model(path, dataset.task, dataset.pool)
+    _, held_out = dataset.split()
+    return ModelSummary(path, config.kind, manifest["iicr_held_out"], embed_last_step(encoder, held_out, config.kind),
+                        held_out["opponent_id"][:, 0, 0])
+
+
+# ------------------------------------------------------------------------------------- stage 3
+@dataclass(frozen=True)
+class Job:
+    arm: str
+    seed: int
+    config: TrainConfig
+
+    @property
+    def name(self) -> str:
+        return f"{self.arm}-s{self.seed}"
+
+
+def _train_job(config: TrainConfig) -> dict:
+    """One arm x seed, in a worker process: resumed if a checkpoint is there, skipped if finished."""
+    from vom_torchrl.training.loop import CHECKPOINT, read_result, train
+
+    done = read_result(config.run_dir)
+    if done is not None and done["frames"] >= config.total_frames:
+        return done
+    train(config, resume=(Path(config.run_dir) / CHECKPOINT).is_file())
+    return read_result(config.run_dir)
+
+
+def _frames_logged(run_dir: str) -> int:
+    """The frame count of the last row a running job logged (its metrics.csv is append-only)."""
+    path = Path(run_dir) / "metrics.csv"
+    try:
+        with path.open("rb") as f:
+            f.seek(max(0, path.stat().st_size - 256))
+            last = f.read().decode(errors="ignore").strip().splitlines()[-1]
+        return int(last.split(",", 1)[0])
+    except (OSError, IndexError, ValueError):
+        return 0
+
+
+def arms_stage(jobs: list[Job], workers: int, progress: bool) -> dict[str, dict]:
+    """Train every job, ``workers`` at a time, each in its own process at one thread.
+
+    The bar counts the frames of all jobs together. A job's error stops the stage with its message.
+    """
+    results: dict[str, dict] = {}
+    total = sum(j.config.total_frames for j in jobs)
+    bar = tqdm(total=total, unit="frame", desc="variants", disable=not progress)
+    context = multiprocessing.get_context("spawn")  # fresh interpreters: no forked torch state
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+        running: dict[Future, Job] = {pool.submit(_train_job, j.config): j for j in jobs}
+        finished_frames = 0
+        while running:
+            done, _ = wait(running, timeout=2.0, return_when=FIRST_COMPLETED)
+            for future in done:
+                job = running.pop(future)
+                try:
+                    results[job.name] = future.result()
+                except VomError as err:
+                    raise VomError(f"{job.name}: {err}") from None
+                finished_frames += job.config.total_frames
+                bar.set_postfix_str(f"{job.name} {results[job.name]['final_eval']['eval/return_mean']:.2f}")
+            live = sum(min(_frames_logged(j.config.run_dir), j.config.total_frames) for j in running.values())
+            bar.n = finished_frames + live
+            bar.refresh()
+    bar.close()
+    return results
+
+
+# ------------------------------------------------------------------------------------- stage 4
+@dataclass
+class Identification:
+    accuracy: float
+    embeddings: torch.Tensor  # [N, z] the embedding network's, at each episode's last step
+    inferred: torch.Tensor  # [N, z] the inference network's
+    labels: torch.Tensor  # [N] the opponent ids
+
+
+def identify(run_dir: Path, episodes: int, pool_size: int) -> Identification:
+    """Table 5.4: the inference agent plays ``episodes`` greedy episodes, opponents spread evenly;
+    k-means (k = pool size) on the embeddings says how often the inference embedding lands in the
+    cluster of the true one."""
+    from vom_torchrl.training.evaluate import reseed
+    from vom_torchrl.training.loop import EVAL_SEED_OFFSET, restore
+
+    config, setup = restore(run_dir, eval_episodes=episodes)
+    setup.env.close(raise_if_closed=False)
+    env = setup.eval_env
+    reseed(env, config.seed + EVAL_SEED_OFFSET + 1)  # not the curve's evaluation episodes
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(get_task(config.task).episode_length, setup.policy, break_when_any_done=False)
+    env.close(raise_if_closed=False)
+    torch.set_num_threads(config.threads)
+    last = rollout[:, -1]["next"]
+    embeddings, inferred = last["embedding", "loc"], last["inference", "loc"]
+    return Identification(identification_accuracy(embeddings, inferred, pool_size, config.seed),
+                          embeddings, inferred, rollout[:, 0]["opponent_id"].flatten())
+
+
+def identification_stage(runs: dict[str, Path], episodes: int, pool_size: int,
+                         progress: bool) -> dict[str, Identification]:
+    return {name: identify(run_dir, episodes, pool_size)
+            for name, run_dir in tqdm(runs.items(), desc="identification", disable=not progress)}
+
+
+def timed(stages: dict[str, float], name: str, work: Callable[[], object]):
+    """Run one stage and record its wall clock in ``stages``."""
+    started = time.perf_counter()
+    out = work()
+    stages[name] = stages.get(name, 0.0) + time.perf_counter() - started
+    return out
+
