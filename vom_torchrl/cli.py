@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import sys
 
 from vom_torchrl.errors import VomError
@@ -166,6 +167,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # keep the progress bars readable
     parser = build_parser()
     args, extra = parser.parse_known_args(argv)
     # key=value overrides may follow options too: `vom run spread --config r.yaml seeds=[0]`

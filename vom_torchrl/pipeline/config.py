@@ -1,9 +1,10 @@
 """The schema of the main job, ``vom run TASK``: one config for every stage of the pipeline.
 
 The embedded default is the README's quick start: speaker-listener against the three cyclic-code
-speakers (``cyclic3``), small networks and a short budget, so that the whole pipeline (dataset, opponent models,
-five variants over three seeds, evaluation, report) finishes in about 15 minutes on 2 cores.
-``recipes/run_full.yaml`` is the thesis-sized run.
+speakers (``cyclic3``), small networks and a short budget, so that the whole pipeline (dataset,
+VAE, random / NOM / TOM / inference over three seeds, evaluation, report) finishes in about 15
+minutes on 2 cores. ``recipes/run_quick.yaml`` spells it out; ``recipes/run_results.yaml`` plays
+the five-member pools with Grover's baseline added.
 """
 
 from __future__ import annotations
@@ -20,8 +21,8 @@ def _quick_train() -> TrainConfig:
     return TrainConfig(
         backend="vmas", total_frames=30_000, warmup_frames=2_500,
         updates_per_batch=125, batch_size=256, replay_capacity=30_000, depth=3, width=128,
-        gamma=0.9, lr_actor=1e-3, lr_inference=1e-3, eval_every=2_500, eval_episodes=60, checkpoint_every=5_000,
-        progress=False,
+        gamma=0.9, lr_actor=1e-3, lr_inference=1e-3, eval_every=2_500, eval_episodes=60,
+        checkpoint_every=5_000, progress=False,
     )
 
 
@@ -57,7 +58,8 @@ class PipelineConfig:
     dataset_episodes: int = 100  # per pool member
     held_out_fraction: float = 0.2
     # stage 2: the embedding networks (the kind is chosen per arm: vae for tom/inference, grover)
-    opponent_model: OpponentModelConfig = field(default_factory=lambda: OpponentModelConfig(steps=600, rounds_per_batch=4))
+    opponent_model: OpponentModelConfig = field(
+        default_factory=lambda: OpponentModelConfig(steps=600, rounds_per_batch=4))
     # stage 3: every arm is trained with every seed from ``train`` updated by the arm's keys
     # (``train.task``, ``train.pool`` and ``train.seed`` are set by the keys above)
     train: TrainConfig = field(default_factory=_quick_train)

@@ -89,21 +89,32 @@ def embedding_table(results: PipelineResults) -> tuple[str, dict]:
     return "\n".join(lines) + "\n", table
 
 
+def _last(run_dir: str, metric: str) -> float:
+    _, values = metric_series(Path(run_dir) / "metrics.csv", metric)
+    return values[-1] if values else float("nan")
+
+
 def identification_table(results: PipelineResults) -> tuple[str, dict]:
+    """Table 5.4, beside the inference network's KL on its replay and on freshly collected episodes:
+    a training KL far below the collected one means it memorises its replay instead of inferring."""
     task = results.pool.task.name
-    by_arm: dict[str, list[float]] = {}
+    by_arm: dict[str, list[Job]] = {}
     for job in results.jobs:
         if job.name in results.identified:
-            by_arm.setdefault(job.arm, []).append(results.identified[job.name].accuracy)
+            by_arm.setdefault(job.arm, []).append(job)
     thesis = _pm(*(100 * v for v in THESIS_IDENTIFICATION[task]), digits=1) + "%"
     lines = [f"| inference arm | identification accuracy (mean ± s.e., {results.config.identification_episodes} "
-             f"episodes per seed) | seeds | chance (1/k) | thesis, table 5.4 |", "|---|---:|---:|---:|---:|"]
+             f"episodes per seed) | seeds | chance (1/k) | thesis, table 5.4 | final KL on replay / on fresh "
+             f"episodes |", "|---|---:|---:|---:|---:|---:|"]
     table = {}
-    for arm, values in by_arm.items():
+    for arm, jobs in by_arm.items():
+        values = [results.identified[j.name].accuracy for j in jobs]
         mean, two_se = mean_and_2se(values)
-        table[arm] = {"mean": mean, "se": two_se / 2, "per_seed": values}
+        trained = sum(_last(j.config.run_dir, "inference/kl") for j in jobs) / len(jobs)
+        fresh = sum(_last(j.config.run_dir, "inference/kl_collected") for j in jobs) / len(jobs)
+        table[arm] = {"mean": mean, "se": two_se / 2, "per_seed": values, "kl_replay": trained, "kl_fresh": fresh}
         lines.append(f"| {arm} | {_pm(100 * mean, 50 * two_se, 1)}% | {len(values)} | {1 / len(results.pool):.0%} "
-                     f"| {thesis} |")
+                     f"| {thesis} | {trained:.2f} / {fresh:.2f} |")
     return "\n".join(lines) + "\n", table
 
 
@@ -185,9 +196,12 @@ def write_report(results: PipelineResults) -> Path:
         *[f"**{title}**\n\n![{title}]({path.relative_to(out)})\n" for title, path in figures],
         "## Wall clock",
         "",
-        "| stage | seconds |",
+        "| stage | seconds in this call (reused work takes none) |",
         "|---|---:|",
         *[f"| {stage} | {seconds:.0f} |" for stage, seconds in results.stages.items()],
+        "",
+        f"The training runs took {sum(r['wall_clock_s'] for r in results.runs.values()) / 60:.1f} minutes in all "
+        f"(each its own `result.json`), {config.jobs} at a time.",
         "",
     ]
     summary = {"task": task, "pool": results.pool.name, "returns": returns, "iicr_held_out": embeddings,

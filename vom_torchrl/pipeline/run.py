@@ -58,8 +58,8 @@ def plan(config: PipelineConfig, out: Path) -> list[Job]:
         kind = MODEL_KIND.get(base.variant)
         model = str(out / "models" / f"{kind}.safetensors") if kind else None
         for seed in config.seeds:
-            train = replace(base, task=spec.name, pool=config.pool_name(), seed=seed, opponent_model=model, threads=1, progress=False,
-                            run_dir=str(out / "arms" / f"{arm}-s{seed}"))
+            train = replace(base, task=spec.name, pool=config.pool_name(), seed=seed, opponent_model=model,
+                            threads=1, progress=False, run_dir=str(out / "arms" / f"{arm}-s{seed}"))
             check_config(train)
             jobs.append(Job(arm, seed, train))
     return jobs

@@ -10,6 +10,7 @@ reuses what is already there, so a killed pipeline resumes where it stopped.
 from __future__ import annotations
 
 import json
+import logging
 import multiprocessing
 import time
 from collections.abc import Callable
@@ -96,6 +97,8 @@ class Job:
 def _train_job(config: TrainConfig) -> dict:
     """One arm x seed, in a worker process: resumed if a checkpoint is there, skipped if finished."""
     from vom_torchrl.training.loop import CHECKPOINT, read_result, train
+
+    logging.getLogger("torchrl").setLevel(logging.WARNING)  # a storage notice per replay would drown the bar
 
     done = read_result(config.run_dir)
     if done is not None and done["frames"] >= config.total_frames:
