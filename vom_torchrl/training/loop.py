@@ -121,6 +121,12 @@ def check_config(config: TrainConfig) -> None:
     check_variant_keys(config)
 
 
+def make_eval_env(config: TrainConfig, pool) -> EnvBase:
+    """``eval_episodes`` sub-environments with the pool's members spread evenly over them."""
+    return make_env(config.task, config.backend, config.eval_episodes, pool, seed=config.seed,
+                    opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
+
+
 def default_run_dir(config: TrainConfig) -> Path:
     return Path("runs") / f"{config.task}-{config.variant}-{config.backend}-s{config.seed}"
 
@@ -140,8 +146,7 @@ def learner_setup(config: TrainConfig) -> Setup:
         actor = TensorDictSequential(context.actor_module or context.module, *actor.module)
         critic = TensorDictSequential(context.module, critic)
     env = make_env(spec.name, config.backend, config.num_envs, pool, seed=config.seed)
-    eval_env = make_env(spec.name, config.backend, config.eval_episodes, pool, seed=config.seed,
-                        opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
+    eval_env = make_eval_env(config, pool)
     for built in (env, eval_env):
         for transform in context.env_transforms():
             built.append_transform(transform)
@@ -184,8 +189,7 @@ def play_only(config: TrainConfig) -> TrainResult:
     pool = resolve_pool(spec.name, config.pool)
     run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
     started = time.perf_counter()
-    eval_env = make_env(spec.name, config.backend, config.eval_episodes, pool, seed=config.seed,
-                        opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
+    eval_env = make_eval_env(config, pool)
     torch.manual_seed(config.seed)
     metrics = evaluate(eval_env, RandomPolicy(eval_env.full_action_spec), spec.episode_length,
                        config.seed + EVAL_SEED_OFFSET)
@@ -193,7 +197,7 @@ def play_only(config: TrainConfig) -> TrainResult:
     torch.set_num_threads(config.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
-    atomic_write_text(run_dir / "metrics.csv", ",".join(FIELDS) + "\n")
+    atomic_write_text(run_dir / "metrics.csv", ",".join(FIELDS) + "\n")  # a random run is replayed whole
     logger = MetricsLogger(run_dir, asdict(config), config.wandb, config.wandb_project)
     for frames in (0, config.total_frames):
         logger.log(frames, metrics)

@@ -4,11 +4,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from vom_torchrl.envs.make_env import make_env, resolve_pool
+from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.opponents.reference import centroid_listener, decoding_listener
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.evaluate import evaluate
-from vom_torchrl.training.loop import EVAL_SEED_OFFSET
+from vom_torchrl.training.loop import EVAL_SEED_OFFSET, make_eval_env
 
 
 def reference_returns(config: Any) -> dict[str, float]:
@@ -20,8 +20,7 @@ def reference_returns(config: Any) -> dict[str, float]:
     pool = resolve_pool(spec.name, config.pool)
     if spec.name != "speaker_listener" or pool.kind != "speaker_code":
         return {}
-    ids = [i % len(pool) for i in range(config.eval_episodes)]
-    env = make_env(spec.name, config.backend, config.eval_episodes, pool, seed=config.seed, opponent_id=ids)
+    env = make_eval_env(config, pool)
     seed = config.seed + EVAL_SEED_OFFSET
     return {
         "centroid listener": evaluate(env, centroid_listener(), spec.episode_length, seed)["eval/return_mean"],
