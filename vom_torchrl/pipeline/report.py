@@ -67,11 +67,13 @@ def returns_table(results: PipelineResults) -> tuple[str, dict]:
     finals = {arm: [results.runs[j.name]["final_eval"]["eval/return_mean"] for j in jobs] for arm, jobs in arms.items()}
     stats = {arm: mean_and_2se(values) for arm, values in finals.items()}
     nom, tom = stats.get("nom"), stats.get("tom")
+    # a share of a gap that the seeds cannot tell from zero would be noise: left out
+    gap = nom is not None and tom is not None and abs(tom[0] - nom[0]) > max(tom[1], nom[1])
     lines = ["| arm | variant | final greedy return (mean ± 2 s.e.) | seeds | share of the NOM → TOM gap |",
              "|---|---|---:|---:|---:|"]
     table = {}
     for arm, (mean, err) in stats.items():
-        share = (mean - nom[0]) / (tom[0] - nom[0]) if nom and tom and tom[0] != nom[0] else None
+        share = (mean - nom[0]) / (tom[0] - nom[0]) if gap else None
         table[arm] = {"mean": mean, "two_se": err, "per_seed": finals[arm], "nom_to_tom_share": share}
         lines.append(f"| {arm} | {arms[arm][0].config.variant} | {_pm(mean, err)} | {len(finals[arm])} | "
                      f"{'' if share is None else f'{share:.0%}'} |")
@@ -177,7 +179,7 @@ def write_report(results: PipelineResults) -> Path:
         returns_md,
         "Final greedy return: the last evaluation of each run "
         f"({train.eval_episodes} episodes, opponents spread evenly over the pool). The share of the gap is "
-        "(arm − NOM) / (TOM − NOM).",
+        "(arm − NOM) / (TOM − NOM), left blank where TOM and NOM differ by less than two standard errors.",
         "",
         "## Embeddings",
         "",
