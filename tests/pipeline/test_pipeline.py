@@ -47,7 +47,7 @@ def test_report_has_every_table_and_figure(finished: Path) -> None:
     results = json.loads((finished / "results.json").read_text())
     assert set(results["returns"]) == {"random", "nom", "tom", "grover", "inference", "inference_ar"}
     assert all(len(arm["per_seed"]) == 2 for arm in results["returns"].values())
-    assert results["returns"]["tom"]["nom_to_tom_share"] == pytest.approx(1.0)
+    assert results["returns"]["tom"]["nom_to_tom_share"] in (None, pytest.approx(1.0))
     assert 0.0 <= results["identification"]["inference"]["mean"] <= 1.0
     assert set(results["iicr_held_out"]) == {"vae", "grover"}
 
@@ -116,3 +116,21 @@ def test_run_command_bad_input_is_one_line(capsys: pytest.CaptureFixture[str]) -
         assert main(argv) == 2
         err = capsys.readouterr().err.strip()
         assert err.startswith("vom: error: ") and message in err and "\n" not in err
+
+
+def test_gap_shares_only_where_the_seeds_separate_tom_from_nom() -> None:
+    from vom_torchrl.pipeline.report import PipelineResults, returns_table
+    from vom_torchrl.pipeline.stages import Job
+
+    def results(finals: dict[str, list[float]]) -> PipelineResults:
+        jobs = [Job(arm, seed, TrainConfig(variant=arm)) for arm, values in finals.items() for seed in range(len(values))]
+        runs = {f"{arm}-s{seed}": {"final_eval": {"eval/return_mean": v}}
+                for arm, values in finals.items() for seed, v in enumerate(values)}
+        return PipelineResults(PipelineConfig(), Path("."), None, None, {}, jobs, runs, {}, {})
+
+    _, table = returns_table(results({"nom": [-10.0, -11.0, -12.0], "tom": [-4.0, -5.0, -6.0],
+                                      "inference": [-7.0, -8.0, -9.0]}))
+    assert table["inference"]["nom_to_tom_share"] == pytest.approx(0.5)
+    assert table["tom"]["two_se"] == pytest.approx(2 * 1.0 / 3 ** 0.5)
+    _, table = returns_table(results({"nom": [-10.0, -11.0, -12.0], "tom": [-9.0, -11.0, -13.0]}))
+    assert table["tom"]["nom_to_tom_share"] is None
