@@ -113,8 +113,14 @@ def test_model_of_another_pool_size_or_embedding_size(dataset, saved_models, tin
 
     from vom_torchrl.training.loop import restore, train
 
-    with pytest.raises(VomError, match="was trained against 5 opponents; pool 'scripted:0,1' has 2"):
-        train(tiny(variant="tom", opponent_model=str(saved_models["vae"]), pool="scripted:0,1"))
+    from vom_torchrl.opponents import OpponentPool
+
+    # a pool file of the model's pool name, given by path, that has since lost three members
+    two = OpponentPool.shipped("speaker_listener").subset([0, 1])
+    manifest = OpponentPool("speaker_listener", two.kind, two.params, two.members, two.command,
+                            name="scripted").save(tmp_path / "pools")
+    with pytest.raises(VomError, match="was trained against 5 opponents; pool 'scripted' has 2"):
+        train(tiny(variant="tom", opponent_model=str(saved_models["vae"]), pool=str(manifest)))
     # an agent trained on one model, whose model file is then replaced by one with another z size
     model = tmp_path / "model"
     for suffix in (".safetensors", ".json"):

@@ -75,7 +75,7 @@ def _load_model(pool: OpponentPool, config: TrainConfig, kind: str):
 
     if config.opponent_model is None:
         raise VomError(f"variant {config.variant!r} needs a trained opponent model: set opponent_model=PATH")
-    encoder, manifest = load_opponent_model(config.opponent_model, config.task, config.pool)
+    encoder, manifest = load_opponent_model(config.opponent_model, config.task, pool.name)
     if manifest["pool_size"] != len(pool):
         raise VomError(f"opponent model {config.opponent_model} was trained against {manifest['pool_size']} opponents; "
                        f"pool {pool.name!r} has {len(pool)}")
