@@ -5,3 +5,5 @@ variant: inference
 inference_inputs: [observation, action, reward]   # the ablation of figure 5.5 changes this line
 lr_inference: 1.0e-4      # thesis table 5.2
 grad_clip_inference: 0.2
+inference_batch_episodes: null  # whole episodes per inference update; null: batch_size // 25
+inference_actor_input: embedding  # what the actor update reads: embedding (thesis 4.5) | inference

@@ -132,3 +132,16 @@ def test_model_of_another_pool_size_or_embedding_size(dataset, saved_models, tin
     save_opponent_model(model, train_opponent_model(dataset, wider), dataset, wider)
     with pytest.raises(VomError, match="belongs to another run: opponent_model="):
         restore(result.run_dir)
+
+
+def test_inference_actor_input(saved_models, tiny) -> None:
+    from vom_torchrl.training.loop import train
+
+    model = str(saved_models["vae"])
+    result = train(tiny(variant="inference", opponent_model=model, inference_actor_input="inference",
+                        inference_batch_episodes=2, total_frames=200))
+    assert result.frames == 200
+    with pytest.raises(VomError, match="inference_actor_input must be one of embedding, inference"):
+        train(tiny(variant="inference", opponent_model=model, inference_actor_input="oracle"))
+    with pytest.raises(VomError, match="inference_batch_episodes must be at least 1"):
+        train(tiny(variant="inference", opponent_model=model, inference_batch_episodes=0))
