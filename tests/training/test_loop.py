@@ -41,6 +41,7 @@ def test_recipes_build_on_nom_by_changing_the_wiring() -> None:
     base = load_config(TrainConfig(), RECIPES / "nom.yaml")
     expected = {
         "oracle_id.yaml": {"variant": "oracle_id"},
+        "random.yaml": {"variant": "random"},
         "tom.yaml": {"variant": "tom"},
         "grover.yaml": {"variant": "grover"},
         "inference.yaml": {"variant": "inference"},
