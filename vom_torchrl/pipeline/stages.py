@@ -61,8 +61,8 @@ def dataset_stage(out: Path, pool: OpponentPool, backend: str, episodes: int, he
 # ------------------------------------------------------------------------------------- stage 2
 @dataclass
 class ModelSummary:
-    path: Path
-    kind: str
+    """What the report needs of one embedding network (keyed by its kind)."""
+
     iicr_held_out: float
     held_out_embeddings: torch.Tensor  # [N, z] last-step embeddings of the held-out episodes
     held_out_labels: torch.Tensor  # [N]
@@ -78,7 +78,7 @@ def model_stage(out: Path, dataset: OpponentDataset, config: OpponentModelConfig
         atomic_write_text(path.with_suffix(".history.jsonl"), history)
     encoder, manifest = load_opponent_model(path, dataset.task, dataset.pool)
     _, held_out = dataset.split()
-    return ModelSummary(path, config.kind, manifest["iicr_held_out"], embed_last_step(encoder, held_out, config.kind),
+    return ModelSummary(manifest["iicr_held_out"], embed_last_step(encoder, held_out, config.kind),
                         held_out["opponent_id"][:, 0, 0])
 
 
