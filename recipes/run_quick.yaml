@@ -44,6 +44,8 @@ train:                    # TrainConfig keys (recipes/nom.yaml comments them); s
   lr_actor: 1.0e-3
   lr_critic: 1.0e-3
   lr_inference: 1.0e-3
+  inference_warm_start_episodes: 10000  # random-learner episodes the inference replay starts with:
+  inference_warm_start_updates: 10000   # the run's own ~1,200 episodes alone are memorised
   eval_every: 2500
   eval_episodes: 60
   checkpoint_every: 5000

@@ -145,5 +145,10 @@ def test_inference_kl_sees_what_the_env_computed_step_by_step() -> None:
     stepwise = gaussian_kl(episodes["inference", "loc"], episodes["inference", "scale"],
                            episodes["embedding", "loc"], episodes["embedding", "scale"]).mean()
     assert loss.item() == pytest.approx(stepwise.item(), rel=1e-4)
+    # the embedding stored by the env is the frozen network's: reading it gives the same loss
+    stored = InferenceKLLoss(inference)
+    assert ("opponent", "action") not in stored.in_keys and ("embedding", "loc") in stored.in_keys
+    with torch.no_grad():
+        assert stored(episodes)["kl"].item() == pytest.approx(loss.item(), rel=1e-4)
     with pytest.raises(VomError, match="start at episode starts"):
         InferenceKLLoss(inference, encoder)(episodes[:, 1:])

@@ -17,7 +17,8 @@ from vom_torchrl.training.opponent_model import OpponentModelConfig
 
 
 def tiny_pipeline(out: Path, **changes) -> PipelineConfig:
-    train = TrainConfig(**{**TINY, "total_frames": 300, "checkpoint_every": 150, "frames_per_batch": 50})
+    train = TrainConfig(**{**TINY, "total_frames": 300, "checkpoint_every": 150, "frames_per_batch": 50,
+                           "inference_warm_start_episodes": 4, "inference_warm_start_updates": 2})
     config = PipelineConfig(
         seeds=[0, 1], out=str(out), jobs=2, progress=False, dataset_episodes=8, train=train,
         opponent_model=OpponentModelConfig(steps=20, width=16, z_dim=4, log_every=10),
@@ -88,7 +89,13 @@ def test_bad_input(tmp_path: Path, finished: Path) -> None:
         run_pipeline(tiny_pipeline(tmp_path / "d", arms=["peek"], define_arms={
             "peek": {"variant": "inference", "inference_inputs": ["opponent_action"]}}))
     with pytest.raises(VomError, match="collected against pool 'cyclic3', not 'scripted'"):
+        run_pipeline(tiny_pipeline(finished, pool="scripted", arms=["nom"], seeds=[5]))
+    with pytest.raises(VomError, match=r"arms/nom-s0 holds a run trained with other settings \(pool: 'cyclic3' -> 'scripted'\)"):
         run_pipeline(tiny_pipeline(finished, pool="scripted", arms=["nom"]))
+    # a finished arm is reused only if it was trained with the settings asked for now
+    faster = replace(tiny_pipeline(finished).train, lr_actor=2e-4)
+    with pytest.raises(VomError, match=r"arms/nom-s0 holds a run trained with other settings \(lr_actor: 0.0001 -> 0.0002\)"):
+        run_pipeline(tiny_pipeline(finished, arms=["nom"], train=faster))
 
 
 def test_a_user_defined_arm(tmp_path: Path) -> None:

@@ -145,3 +145,51 @@ def test_inference_actor_input(saved_models, tiny) -> None:
         train(tiny(variant="inference", opponent_model=model, inference_actor_input="oracle"))
     with pytest.raises(VomError, match="inference_batch_episodes must be at least 1"):
         train(tiny(variant="inference", opponent_model=model, inference_batch_episodes=0))
+
+
+def test_inference_warm_start(saved_models, tiny, tmp_path) -> None:
+    import torch
+
+    from vom_torchrl.training.logger import read_metrics
+    from vom_torchrl.training.loop import CHECKPOINT, train
+
+    def config(run: str, frames: int, **changes):
+        warm = dict(inference_warm_start_episodes=20, inference_warm_start_updates=6)
+        return tiny(variant="inference", opponent_model=str(saved_models["vae"]), total_frames=frames,
+                    run_dir=str(tmp_path / run), **{**warm, **changes})
+
+    result = train(config("straight", 400))
+    first = {r["metric"]: float(r["value"]) for r in read_metrics(result.run_dir / "metrics.csv") if r["frames"] == "0"}
+    assert first["inference/warm_start_episodes"] == 20
+    assert first["inference/kl_warm_start"] >= 0
+    state = torch.load(result.run_dir / CHECKPOINT, weights_only=True)
+    stored = state["auxiliaries"]["inference"]["replay"]["_storage"]["_storage"]
+    # the replay keeps the loss's inputs only, not whole batches with every recurrent state
+    assert {"agent.prev_reward", "embedding.loc", "embedding.scale"} <= set(stored)
+    assert not any(k.startswith(("embedding.h", "embedding.c", "inference", "next", "opponent")) for k in stored)
+    rows = state["auxiliaries"]["inference"]["replay"]["_storage"]["_len"] // 2
+    assert stored["is_init"][:rows].sum() == 20 + 400 // 25  # the warm-start episodes, then the run's
+    # a killed warm-started run resumes to the same parameters, warm start and all
+    train(config("resumed", 200))
+    train(config("resumed", 400), resume=True)
+    b = torch.load(tmp_path / "resumed" / CHECKPOINT, weights_only=True)
+    for name in ("loss",):
+        assert all(torch.equal(state[name][k], b[name][k]) for k in state[name])
+    aux_a, aux_b = state["auxiliaries"]["inference"]["loss"], b["auxiliaries"]["inference"]["loss"]
+    assert all(torch.equal(aux_a[k], aux_b[k]) for k in aux_a)
+    # without the warm start the inference network ends elsewhere
+    cold = torch.load(train(config("cold", 400, inference_warm_start_episodes=0,
+                                   inference_warm_start_updates=0)).run_dir / CHECKPOINT, weights_only=True)
+    assert not all(torch.equal(aux_a[k], cold["auxiliaries"]["inference"]["loss"][k]) for k in aux_a)
+
+
+@pytest.mark.parametrize(("changes", "message"), [
+    (dict(inference_warm_start_episodes=5), r"inference_warm_start_episodes \(5\) must be a multiple of num_envs \(2\)"),
+    (dict(inference_warm_start_episodes=-2), "inference_warm_start_episodes must be at least 0"),
+    (dict(inference_warm_start_updates=3), "inference_warm_start_updates needs inference_warm_start_episodes"),
+])
+def test_inference_warm_start_bad_values(changes: dict, message: str, saved_models, tiny) -> None:
+    from vom_torchrl.training.loop import train
+
+    with pytest.raises(VomError, match=message):
+        train(tiny(variant="inference", opponent_model=str(saved_models["vae"]), **changes))

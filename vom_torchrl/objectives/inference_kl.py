@@ -24,8 +24,18 @@ def gaussian_kl(loc_q: torch.Tensor, scale_q: torch.Tensor, loc_p: torch.Tensor,
 class InferenceKLLoss(LossModule):
     """Mode-seeking KL from the inference distribution to the (fixed) embedding distribution.
 
-    Both networks run over the same ``[B, T]`` episodes; the embedding network is evaluated without
-    gradient, so only the inference network learns (thesis 4.4: the embedding is held fixed).
+    Only the inference network learns (thesis 4.4: the embedding is held fixed). Given an
+    ``embedding_network``, it runs over the same ``[B, T]`` episodes without gradient; without one,
+    the embedding's ``loc`` and ``scale`` are read from the data, as the env's
+    ``OpponentEmbedding`` wrote them at collection: the network is frozen, so they are the same
+    numbers (a test checks it), at no cost per update and with no opponent data in the replay.
+
+    Examples:
+        >>> from vom_torchrl.modules.opponent_model import make_recurrent_encoder
+        >>> inference = make_recurrent_encoder([("agent", "observation")], 13, z_dim=4, width=16, prefix="inference")
+        >>> loss = InferenceKLLoss(inference)
+        >>> sorted(map(str, loss.in_keys))[:2]
+        ["('agent', 'observation')", "('embedding', 'loc')"]
     """
 
     @dataclass
@@ -39,18 +49,25 @@ class InferenceKLLoss(LossModule):
     tensor_keys: _AcceptedKeys
     out_keys = ["loss_inference", "kl"]
 
-    def __init__(self, inference_network: TensorDictModuleBase, embedding_network: TensorDictModuleBase) -> None:
+    def __init__(self, inference_network: TensorDictModuleBase,
+                 embedding_network: TensorDictModuleBase | None = None) -> None:
         super().__init__()
         self.inference_network = inference_network
         self.embedding_network = embedding_network
 
+    def _networks(self) -> list[TensorDictModuleBase]:
+        return [n for n in (self.inference_network, self.embedding_network) if n is not None]
+
     @property
     def in_keys(self) -> list[NestedKey]:
-        return sorted(set(data_in_keys(self.inference_network)) | set(data_in_keys(self.embedding_network)), key=str)
+        keys = {k for net in self._networks() for k in data_in_keys(net)}
+        if self.embedding_network is None:
+            keys |= {self.tensor_keys.embedding_loc, self.tensor_keys.embedding_scale}
+        return sorted(keys, key=str)
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        """KL over ``[B, T]`` whole episodes, both networks started from a zero state.
+        """KL over ``[B, T]`` whole episodes, the networks started from a zero state.
 
         The recurrent states stored beside the data are those the env computed at collection, with
         older weights, and a sequence-mode LSTM would start from the first step's; starting from
@@ -60,12 +77,13 @@ class InferenceKLLoss(LossModule):
         starts = tensordict.get("is_init")[:, 0]
         if not bool(starts.all()):
             raise VomError("InferenceKLLoss wants [B, T] sequences that start at episode starts (is_init at t=0)")
-        states = [k for net in (self.inference_network, self.embedding_network)
-                  for k in net.in_keys if k not in data_in_keys(net)]
+        states = [k for net in self._networks() for k in net.in_keys if k not in data_in_keys(net)]
         tensordict = tensordict.exclude(*states)
         with set_recurrent_mode(True):
-            with torch.no_grad():
-                target = self.embedding_network(tensordict.copy())
+            target = tensordict
+            if self.embedding_network is not None:
+                with torch.no_grad():
+                    target = self.embedding_network(tensordict.copy())
             q = self.inference_network(tensordict.copy())
         kl = gaussian_kl(q.get(keys.inference_loc), q.get(keys.inference_scale),
                          target.get(keys.embedding_loc), target.get(keys.embedding_scale)).mean()

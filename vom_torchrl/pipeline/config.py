@@ -21,8 +21,9 @@ def _quick_train() -> TrainConfig:
     return TrainConfig(
         backend="vmas", total_frames=30_000, warmup_frames=2_500,
         updates_per_batch=125, batch_size=256, replay_capacity=30_000, depth=3, width=128,
-        gamma=0.9, lr_actor=1e-3, lr_inference=1e-3, eval_every=2_500, eval_episodes=60,
-        checkpoint_every=5_000, progress=False,
+        gamma=0.9, lr_actor=1e-3, lr_inference=1e-3, inference_warm_start_episodes=10_000,
+        inference_warm_start_updates=10_000, eval_every=2_500, eval_episodes=60, checkpoint_every=5_000,
+        progress=False,
     )
 
 

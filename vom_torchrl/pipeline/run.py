@@ -29,7 +29,7 @@ from vom_torchrl.io import atomic_write_text
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
 from vom_torchrl.pipeline.report import PipelineResults, write_report
 from vom_torchrl.pipeline.stages import (
-    MODEL_KIND, Job, arms_stage, dataset_stage, identification_stage, model_stage, timed,
+    MODEL_KIND, Job, arms_stage, dataset_stage, identification_stage, model_stage, refuse_changed_run, timed,
 )
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.config import TrainConfig
@@ -61,8 +61,14 @@ def plan(config: PipelineConfig, out: Path) -> list[Job]:
             train = replace(base, task=spec.name, pool=config.pool_name(), seed=seed, opponent_model=model,
                             threads=1, progress=False, run_dir=str(out / "arms" / f"{arm}-s{seed}"))
             check_config(train)
+            refuse_changed_run(train)
             jobs.append(Job(arm, seed, train))
     return jobs
+
+
+#: a run's cost beside NOM's, measured on the quick default; the stage starts the longest first so
+#: that no worker idles at the end while one long run finishes alone
+RELATIVE_COST = {"random": 0.0, "nom": 1.0, "oracle_id": 1.0, "tom": 1.6, "grover": 1.6, "inference": 4.0}
 
 
 def run_pipeline(config: PipelineConfig) -> Path:
@@ -89,7 +95,8 @@ def run_pipeline(config: PipelineConfig) -> Path:
     kinds = sorted({MODEL_KIND[j.config.variant] for j in jobs if j.config.variant in MODEL_KIND})
     models = {kind: timed(stages, f"opponent model ({kind})", lambda kind=kind: model_stage(
         out, dataset, replace(config.opponent_model, kind=kind), config.progress)) for kind in kinds}
-    runs = timed(stages, "variants", lambda: arms_stage(jobs, config.jobs, config.progress))
+    longest_first = sorted(jobs, key=lambda j: -RELATIVE_COST.get(j.config.variant, 1.0))
+    runs = timed(stages, "variants", lambda: arms_stage(longest_first, config.jobs, config.progress))
     inference_runs = {j.name: Path(j.config.run_dir) for j in jobs if j.config.variant == "inference"}
     identified = timed(stages, "identification", lambda: identification_stage(
         inference_runs, config.identification_episodes, len(pool), config.progress))

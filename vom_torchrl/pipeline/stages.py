@@ -15,13 +15,14 @@ import multiprocessing
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
+from vom_torchrl.config import load_config
 from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_dataset
 from vom_torchrl.envs.make_env import make_env
 from vom_torchrl.errors import VomError
@@ -105,6 +106,38 @@ def _train_job(config: TrainConfig) -> dict:
         return done
     train(config, resume=(Path(config.run_dir) / CHECKPOINT).is_file())
     return read_result(config.run_dir)
+
+
+#: keys a run folder may change and still hold the same run: where it lives, how it reports, and
+#: the opponent model's path (its weights are checked by digest when a run resumes)
+_SAME_RUN = ("run_dir", "progress", "wandb", "wandb_project", "opponent_model")
+
+
+def refuse_changed_run(config: TrainConfig) -> None:
+    """Stop before anything runs if ``config.run_dir`` holds a run of other settings."""
+    changed = changed_settings(config)
+    if changed:
+        raise VomError(f"{config.run_dir} holds a run trained with other settings ("
+                       + "; ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in changed.items())
+                       + "): give the pipeline another out= or delete that folder")
+
+
+def changed_settings(config: TrainConfig) -> dict[str, tuple]:
+    """The settings in which the run already in ``config.run_dir`` differs from ``config``, as
+    ``key: (then, now)``; reusing such a run would report numbers of another experiment.
+
+    A budget may grow (the run resumes) but not shrink; the inference network's keys do not
+    matter to the other variants.
+    """
+    saved_path = Path(config.run_dir) / "config.yaml"
+    if not saved_path.is_file():
+        return {}
+    then, now = asdict(load_config(TrainConfig(), saved_path)), asdict(config)
+    ignored = set(_SAME_RUN) | ({k for k in now if "inference" in k} if config.variant != "inference" else set())
+    changed = {k: (then[k], now[k]) for k in now if k not in ignored and then[k] != now[k]}
+    if now["total_frames"] > then["total_frames"]:
+        changed.pop("total_frames")
+    return changed
 
 
 def _frames_logged(run_dir: str) -> int:

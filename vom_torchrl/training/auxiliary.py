@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torch.nn.utils import clip_grad_norm_
 from torchrl.objectives.common import LossModule
 
@@ -30,6 +31,34 @@ class Auxiliary:
     grad_clip: float
     #: metrics of freshly collected data, before the network trains on it: what it does on unseen episodes
     monitor: Callable[[TensorDictBase], dict[str, float]] | None = None
+    #: the entries the replay keeps (the loss's inputs); None keeps whole batches
+    keys: list[NestedKey] | None = None
+    #: ``[num_envs, T]`` chunks stored (and trained on ``warm_start_updates`` times) before the run
+    warm_start_data: Callable[[], Iterable[TensorDictBase]] | None = None
+    warm_start_updates: int = 0
+
+    def store(self, batch: TensorDictBase) -> None:
+        self.replay.extend(batch.select(*self.keys) if self.keys is not None else batch)
+
+    def warm_start(self) -> dict[str, float]:
+        """Fill the replay with the warm-start episodes and train on them, once, before a fresh run.
+
+        The episodes stay in the replay, so the run's own episodes join them rather than replace
+        them until the ring buffer wraps: a small replay of the learner's own episodes alone is
+        memorised (docs/design.md, "The inference network needs data").
+        """
+        if self.warm_start_data is None:
+            return {}
+        episodes = 0
+        for chunk in self.warm_start_data():
+            self.store(chunk)
+            episodes += int(chunk["is_init"].sum())
+        losses = [self.update() for _ in range(self.warm_start_updates)]
+        metrics = {f"{self.name}/warm_start_episodes": float(episodes)}
+        if losses:
+            tail = losses[-min(100, len(losses)):]
+            metrics.update({f"{k}_warm_start": sum(d[k] for d in tail) / len(tail) for k in tail[0]})
+        return metrics
 
     def observe(self, batch: TensorDictBase) -> dict[str, float]:
         return {f"{self.name}/{k}": v for k, v in self.monitor(batch).items()} if self.monitor else {}

@@ -20,6 +20,8 @@ class TrainConfig:
     lr_inference: float = 1e-4  # thesis table 5.2
     grad_clip_inference: float = 0.2
     inference_batch_episodes: int | None = None  # episodes per inference update; None: batch_size // 25
+    inference_warm_start_episodes: int = 0  # random-learner episodes the inference replay starts with
+    inference_warm_start_updates: int = 0  # inference updates on them before the first frame
     seed: int = 0
     # collection: one batch is frames_per_batch frames over num_envs sub-environments
     num_envs: int = 10

@@ -39,7 +39,7 @@ from vom_torchrl.training.checkpoint import load_checkpoint, run_identity, save_
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate, reseed
 from vom_torchrl.training.logger import FIELDS, MetricsLogger
-from vom_torchrl.training.variants import check_variant_keys, get_variant
+from vom_torchrl.training.variants import WARM_START_SEED_OFFSET, check_variant_keys, get_variant
 
 CHECKPOINT = "checkpoint.pt"
 RESULT = "result.json"
@@ -108,6 +108,14 @@ def check_config(config: TrainConfig) -> None:
     for key in positive:
         if getattr(config, key) < 1:
             raise VomError(f"{key} must be at least 1, got {getattr(config, key)}")
+    for key in ("inference_warm_start_episodes", "inference_warm_start_updates"):
+        if getattr(config, key) < 0:
+            raise VomError(f"{key} must be at least 0, got {getattr(config, key)}")
+    if config.inference_warm_start_episodes % config.num_envs:
+        raise VomError(f"inference_warm_start_episodes ({config.inference_warm_start_episodes}) must be a multiple "
+                       f"of num_envs ({config.num_envs})")
+    if config.inference_warm_start_updates and not config.inference_warm_start_episodes:
+        raise VomError("inference_warm_start_updates needs inference_warm_start_episodes to train on")
     if config.inference_batch_episodes is not None and config.inference_batch_episodes < 1:
         raise VomError(f"inference_batch_episodes must be at least 1 (or null), got {config.inference_batch_episodes}")
     if config.updates_per_batch < 1:
@@ -289,8 +297,10 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
     started, start_frames = time.perf_counter(), frames
     last_eval: dict[str, float] = {}
     if frames == 0:
+        torch.manual_seed(config.seed + WARM_START_SEED_OFFSET)
+        warm = {k: v for aux in setup.auxiliaries for k, v in aux.warm_start().items()}
         last_eval = greedy_eval()
-        logger.log(0, last_eval)
+        logger.log(0, {**warm, **last_eval})
     bar = tqdm(total=config.total_frames, initial=frames, unit="frame", disable=not config.progress,
                desc=f"{config.variant} on {spec.name}")
     try:
@@ -310,7 +320,7 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
             for batch in collector:
                 replay.extend(batch)
                 for aux in setup.auxiliaries:
-                    aux.replay.extend(batch)
+                    aux.store(batch)
                 frames += batch.numel()
                 tick = time.perf_counter()
                 metrics = {"train/reward": batch["next", setup.reward_key].mean().item()}

@@ -21,6 +21,9 @@ from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.training.auxiliary import Auxiliary
 from vom_torchrl.training.config import TrainConfig
 
+#: the inference network's warm-start episodes coincide with no training or evaluation episode
+WARM_START_SEED_OFFSET = 2_000_003
+
 
 @dataclass(frozen=True)
 class Context:
@@ -124,7 +127,12 @@ def inference(pool: OpponentPool, config: TrainConfig) -> Context:
     The inference network trains beside TD3 on whole episodes with ``KL(q || p)`` (eq. 4.11) to the
     frozen VAE embedding ``p``; at execution it replaces the embedding, so the policy needs no
     opponent data. ``inference_inputs`` chooses its inputs (the ablation of figure 5.5).
+
+    With ``inference_warm_start_episodes`` the inference replay starts with that many episodes of a
+    uniformly random learner (opponent data used in training only, as the VAE's dataset is), and
+    the network trains ``inference_warm_start_updates`` times on them before the first frame.
     """
+    from vom_torchrl.data.random_episodes import random_learner_episodes
     from vom_torchrl.data.replay import make_episode_replay
     from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
     from vom_torchrl.envs.previous_step import PreviousActionReward
@@ -139,20 +147,28 @@ def inference(pool: OpponentPool, config: TrainConfig) -> Context:
     network = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in config.inference_inputs],
                                      sum(widths[n] for n in config.inference_inputs), z_dim, width, prefix="inference")
 
+    def data_transforms() -> list[Transform]:
+        return [PreviousActionReward(spec.learner_action_dim), OpponentEmbedding(encoder, z_dim, width)]
+
+    def warm_start_data():
+        return random_learner_episodes(config.task, config.backend, pool, config.inference_warm_start_episodes,
+                                       config.num_envs, data_transforms, seed=config.seed + WARM_START_SEED_OFFSET)
+
     def auxiliaries() -> list[Auxiliary]:
-        loss = InferenceKLLoss(network, encoder)
-        replay = make_episode_replay(config.replay_capacity - config.replay_capacity % config.num_envs,
+        loss = InferenceKLLoss(network)  # the targets: the embedding the env computed, stored in the replay
+        warm_frames = config.inference_warm_start_episodes * spec.episode_length
+        replay = make_episode_replay(warm_frames + config.replay_capacity - config.replay_capacity % config.num_envs,
                                      config.num_envs, spec.episode_length,
                                      config.inference_batch_episodes or max(1, config.batch_size // spec.episode_length))
         optimiser = torch.optim.Adam(list(network.parameters()), lr=config.lr_inference)
         return [Auxiliary("inference", loss, "loss_inference", optimiser, replay, config.grad_clip_inference,
-                          monitor=_collected_kl)]
+                          monitor=_collected_kl, keys=[*loss.in_keys, "is_init"],
+                          warm_start_data=warm_start_data if warm_frames else None,
+                          warm_start_updates=config.inference_warm_start_updates)]
 
     return Context(
         EmbeddingContext(in_key=("inference", "z")), (CONTEXT,), z_dim,
-        env_transforms=lambda: [PreviousActionReward(spec.learner_action_dim),
-                                OpponentEmbedding(encoder, z_dim, width),
-                                OpponentEmbedding(network, z_dim, width, prefix="inference")],
+        env_transforms=lambda: [*data_transforms(), OpponentEmbedding(network, z_dim, width, prefix="inference")],
         actor_module=EmbeddingContext(in_key=ACTOR_INPUTS[config.inference_actor_input]),
         auxiliaries=auxiliaries,
     )
