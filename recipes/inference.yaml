@@ -7,3 +7,8 @@ lr_inference: 1.0e-4      # thesis table 5.2
 grad_clip_inference: 0.2
 inference_batch_episodes: null  # whole episodes per inference update; null: batch_size // 25
 inference_actor_input: embedding  # what the actor update reads: embedding (thesis 4.5) | inference
+# The run's own replay (6,000 episodes at 150k frames) is memorised rather than generalised from
+# (docs/design.md); the replay therefore starts with random-learner episodes against the pool,
+# trained on before the first frame. 0 and 0: the thesis's protocol, the run's own episodes only.
+inference_warm_start_episodes: 10000  # a multiple of num_envs
+inference_warm_start_updates: 10000

@@ -40,6 +40,7 @@ def test_report_has_every_table_and_figure(finished: Path) -> None:
         assert heading in report
     for arm in ("random", "nom", "tom", "grover", "inference", "inference_ar"):
         assert f"| {arm} |" in report
+    assert "Inference networks start from 4 random-learner episodes" in report
     figures = {p.name for p in (finished / "figures").iterdir()}
     assert {"returns_tom_vs_grover.png", "returns_inference.png", "returns_ablation.png", "returns_all.png",
             "pca_vae.png", "pca_grover.png", "pca_inference-s0.png", "pca_inference_ar-s0.png"} <= figures

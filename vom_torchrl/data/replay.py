@@ -83,6 +83,9 @@ class EpisodeReplay(TensorDictReplayBuffer):
                 strict_length=True,
                 init_key=None,
                 truncated_key=None,
+                # episode bounds are found by scanning the whole storage; every extend clears the
+                # cache, so with many updates per batch this scans once per batch, not per sample
+                cache_values=True,
             ),
             batch_size=num_sequences * seq_len,
         )

@@ -62,6 +62,17 @@ def _arm_seeds(results: PipelineResults) -> dict[str, list[Job]]:
     return arms
 
 
+def _warm_start_note(results: PipelineResults) -> str:
+    """Says what extra data the inference arms trained on, since their frame count does not."""
+    warm = {j.config.inference_warm_start_episodes for j in results.jobs if j.config.variant == "inference"}
+    if not warm or warm == {0}:
+        return ""
+    updates = {j.config.inference_warm_start_updates for j in results.jobs if j.config.variant == "inference"}
+    return (f" Inference networks start from {', '.join(map(str, sorted(warm)))} random-learner episodes against "
+            f"the pool, trained on {', '.join(map(str, sorted(updates)))} times before the first frame "
+            "(opponent data in training only).")
+
+
 def returns_table(results: PipelineResults) -> tuple[str, dict]:
     arms = _arm_seeds(results)
     finals = {arm: [results.runs[j.name]["final_eval"]["eval/return_mean"] for j in jobs] for arm, jobs in arms.items()}
@@ -171,8 +182,8 @@ def write_report(results: PipelineResults) -> Path:
         f"`{train.backend}`, seeds {list(config.seeds)}, {train.total_frames} frames per run, networks "
         f"{train.depth}×{train.width}, {train.updates_per_batch} updates per {train.frames_per_batch} frames, "
         f"batch {train.batch_size}. Dataset: {results.dataset.episodes.shape[0]} episodes against the "
-        f"{results.dataset.learner} ({int(results.dataset.held_out.sum())} held out). The resolved config is "
-        "`pipeline.yaml`; running the same `vom run` again reuses everything here.",
+        f"{results.dataset.learner} ({int(results.dataset.held_out.sum())} held out).{_warm_start_note(results)} "
+        "The resolved config is `pipeline.yaml`; running the same `vom run` again reuses everything here.",
         "",
         "## Returns",
         "",
