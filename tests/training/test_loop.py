@@ -39,15 +39,16 @@ def test_recipes_run_on_every_task(variant: str, backend: str, task: str, tmp_pa
 
 def test_recipes_build_on_nom_by_changing_the_wiring() -> None:
     base = load_config(TrainConfig(), RECIPES / "nom.yaml")
+    warm = {"inference_warm_start_episodes": 10_000, "inference_warm_start_updates": 10_000}
     expected = {
         "oracle_id.yaml": {"variant": "oracle_id"},
         "random.yaml": {"variant": "random"},
         "tom.yaml": {"variant": "tom"},
         "grover.yaml": {"variant": "grover"},
-        "inference.yaml": {"variant": "inference"},
-        "inference_oa.yaml": {"variant": "inference", "inference_inputs": ["observation", "action"]},
-        "inference_o.yaml": {"variant": "inference", "inference_inputs": ["observation"]},
-        "inference_ar.yaml": {"variant": "inference", "inference_inputs": ["action", "reward"]},
+        "inference.yaml": {"variant": "inference", **warm},
+        "inference_oa.yaml": {"variant": "inference", "inference_inputs": ["observation", "action"], **warm},
+        "inference_o.yaml": {"variant": "inference", "inference_inputs": ["observation"], **warm},
+        "inference_ar.yaml": {"variant": "inference", "inference_inputs": ["action", "reward"], **warm},
     }
     for name, changes in expected.items():
         recipe = load_config(TrainConfig(), RECIPES / name)
