@@ -39,7 +39,7 @@ from vom_torchrl.training.checkpoint import load_checkpoint, run_identity, save_
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate, reseed
 from vom_torchrl.training.logger import FIELDS, MetricsLogger
-from vom_torchrl.training.variants import WARM_START_SEED_OFFSET, check_variant_keys, get_variant
+from vom_torchrl.training.variants import check_variant_keys, get_variant
 
 CHECKPOINT = "checkpoint.pt"
 RESULT = "result.json"
@@ -297,7 +297,6 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
     started, start_frames = time.perf_counter(), frames
     last_eval: dict[str, float] = {}
     if frames == 0:
-        torch.manual_seed(config.seed + WARM_START_SEED_OFFSET)
         warm = {k: v for aux in setup.auxiliaries for k, v in aux.warm_start().items()}
         last_eval = greedy_eval()
         logger.log(0, {**warm, **last_eval})

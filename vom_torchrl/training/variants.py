@@ -151,6 +151,7 @@ def inference(pool: OpponentPool, config: TrainConfig) -> Context:
         return [PreviousActionReward(spec.learner_action_dim), OpponentEmbedding(encoder, z_dim, width)]
 
     def warm_start_data():
+        torch.manual_seed(config.seed + WARM_START_SEED_OFFSET)  # the random learner and the warm-start updates
         return random_learner_episodes(config.task, config.backend, pool, config.inference_warm_start_episodes,
                                        config.num_envs, data_transforms, seed=config.seed + WARM_START_SEED_OFFSET)
 
