@@ -67,22 +67,34 @@ def _cmd_pretrain_pool(args: argparse.Namespace) -> int:
 
     from vom_torchrl.config import load_config
     from vom_torchrl.opponents.pool import SHIPPED_POOLS
-    from vom_torchrl.training.pretrain_pool import ACCEPT_MARGIN, POOL_DEFAULTS, pretrain_pool
+    from vom_torchrl.training.pool_report import acceptance_table, agreement_summary
+    from vom_torchrl.training.pretrain_pool import POOL_DEFAULTS, pretrain_pool
 
     config = load_config(POOL_DEFAULTS, args.config, [f"task={args.task}", *args.overrides])
     pool_dir = Path(args.pool_dir) if args.pool_dir else SHIPPED_POOLS
     verdict = pretrain_pool(config, args.seeds, Path(args.runs), pool_dir)
-    print(f"| member | team return |  (scripted mean {verdict['scripted_mean']:.2f}, random mean "
-          f"{verdict['random_mean']:.2f}, threshold {verdict['threshold']:.2f} = best baseline + "
-          f"{ACCEPT_MARGIN:.0%} of their gap)")
-    print("|---|---|")
-    for seed, value in zip(args.seeds, verdict["members"]):
-        print(f"| seed {seed} | {value:.2f} |")
-    if not verdict["accepted"]:
-        print(f"pool for {config.task} NOT accepted: not every member beats the threshold; nothing written")
+    print(acceptance_table(verdict, [f"seed {s}" for s in args.seeds]), end="")
+    print(agreement_summary(verdict["agreement"]))
+    if not verdict["written"]:
+        why = "not every member is competent" if not verdict["accepted"] else "two members act alike"
+        print(f"pool for {config.task} NOT accepted: {why}; nothing written")
         return 1
     print(f"pool accepted and written to {pool_dir / config.task}")
     return 0
+
+
+def _cmd_pool_report(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from vom_torchrl.io import atomic_write_text
+    from vom_torchrl.training.pool_report import shipped_pools_report
+
+    text = shipped_pools_report(args.episodes)
+    if args.out:
+        atomic_write_text(Path(args.out), text)
+        print(f"wrote {args.out}")
+    else:
+        print(text, end="")
 
 
 def _cmd_plot(args: argparse.Namespace) -> None:
@@ -160,6 +172,10 @@ def build_parser() -> argparse.ArgumentParser:
     plot.add_argument("--out", default="curves.png")
     plot.set_defaults(run=_cmd_plot)
     sub.add_parser("pools", help="list the shipped opponent pools").set_defaults(run=_cmd_pools)
+    report = sub.add_parser("pool-report", help="competence and member agreement of every shipped pool (docs/pools.md)")
+    report.add_argument("--out", help="write the markdown here (e.g. docs/pools.md) instead of printing it")
+    report.add_argument("--episodes", type=int, default=200, help="episodes per member for the team returns")
+    report.set_defaults(run=_cmd_pool_report)
     make = sub.add_parser("make-scripted-pools", help="regenerate the shipped scripted pools")
     make.add_argument("--directory", help="write here instead of the package's pools folder")
     make.set_defaults(run=_cmd_make_scripted_pools)

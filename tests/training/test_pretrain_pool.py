@@ -14,9 +14,8 @@ from vom_torchrl.envs import make_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponents import OpponentPool
 from vom_torchrl.training.loop import run
-from vom_torchrl.training.pretrain_pool import (
-    TEAM, acceptance, get_team, member_params, pretrain_pool, random_team, team_setup,
-)
+from vom_torchrl.training.pool_report import acceptance, random_team
+from vom_torchrl.training.pretrain_pool import TEAM, get_team, member_params, pretrain_pool, team_setup
 
 TASKS = ["double_speaker_listener", "predator_prey", "spread"]
 
@@ -53,14 +52,37 @@ def test_pool_members_act_as_the_trained_team(task: str, tiny_team) -> None:
 
 
 def test_pretrain_pool_judges_and_writes_only_accepted_pools(tiny_team, tmp_path: Path) -> None:
+    """A tiny budget trains nothing competent: the verdict says so and no pool file appears."""
     verdict = pretrain_pool(tiny_team("spread"), [0, 1], tmp_path / "runs", tmp_path / "pools")
     assert len(verdict["members"]) == 2
-    assert verdict["threshold"] > max(verdict["scripted_mean"], verdict["random_mean"]) - 1e-9
+    gap = verdict["scripted_mean"] - verdict["random_mean"]
+    assert verdict["threshold"] == pytest.approx(verdict["random_mean"] + 0.5 * gap)
+    assert verdict["accepted"] == all(r >= verdict["threshold"] for r in verdict["members"])
+    assert len(verdict["agreement"]["matrix"]) == 2
     written = tmp_path / "pools" / "spread" / "maddpg.json"
-    assert written.exists() == verdict["accepted"]
+    assert written.exists() == verdict["written"] == (verdict["accepted"] and verdict["agreement"]["distinct"])
     # a second call resumes the finished runs instead of training again
     again = pretrain_pool(tiny_team("spread"), [0, 1], tmp_path / "runs")
     assert again["members"] == verdict["members"]
+
+
+def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The manifest carries the acceptance table, the agreement and each member's frames and wall clock."""
+    from vom_torchrl.training import pretrain_pool as module
+
+    def accept(task, pool, backend="vmas"):
+        return {"members": [1.0] * len(pool), "scripted_mean": 1.0, "random_mean": 0.0, "threshold": 0.5,
+                "accepted": True, "episodes_per_member": 200, "reference_learner": "test", "rule": "test"}
+
+    monkeypatch.setattr(module, "acceptance", accept)
+    config = tiny_team("predator_prey")
+    verdict = pretrain_pool(config, [3, 4], tmp_path / "runs", tmp_path / "pools")
+    assert verdict["written"], verdict["agreement"]
+    pool = OpponentPool.load(tmp_path / "pools" / "predator_prey" / "maddpg.json", task="predator_prey")
+    assert pool.report["acceptance"]["accepted"] and pool.report["agreement"]["matrix"] == verdict["agreement"]["matrix"]
+    assert [m["seed"] for m in pool.members] == [3, 4]
+    assert all(m["frames"] == 200 and m["wall_clock_s"] > 0 for m in pool.members)
+    assert pool.command.startswith("vom pretrain-pool predator_prey --seeds 3 4 ") and "total_frames=200" in pool.command
 
 
 def test_acceptance_of_the_scripted_pool_against_random() -> None:

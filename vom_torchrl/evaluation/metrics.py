@@ -50,3 +50,23 @@ def pca_2d(embeddings: torch.Tensor) -> torch.Tensor:
     from sklearn.decomposition import PCA
 
     return torch.from_numpy(PCA(n_components=2).fit_transform(embeddings.double().numpy())).float()
+
+
+def action_agreement(actions: torch.Tensor) -> torch.Tensor:
+    """``[M, M]`` share of the N steps on which members i and j act alike.
+
+    ``actions`` is ``[M, N, ...]``: member m's action at each of N shared steps (every opponent
+    agent and every one-hot head of it); a step counts as agreement only if all of it is equal.
+
+    Examples:
+        >>> a = torch.tensor([[0, 1, 2, 3], [0, 1, 0, 0], [1, 1, 1, 1]])[..., None]
+        >>> action_agreement(a)
+        tensor([[1.0000, 0.5000, 0.2500],
+                [0.5000, 1.0000, 0.2500],
+                [0.2500, 0.2500, 1.0000]])
+    """
+    if actions.dim() < 2 or actions.shape[1] == 0:
+        raise VomError(f"action_agreement needs actions [M, N, ...] with N >= 1, got {list(actions.shape)}")
+    flat = actions.flatten(2)
+    same = (flat[:, None] == flat[None]).all(-1)  # [M, M, N]
+    return same.float().mean(-1)

@@ -26,6 +26,13 @@ FORMAT = "vom-torchrl/opponent-pool"
 FORMAT_VERSION = 1
 SHIPPED_POOLS = Path(__file__).parent / "pools"
 SCRIPTED_COMMAND = "vom make-scripted-pools"
+#: Pool names that stand for another pool per task. ``thesis``: the opponents of the thesis's
+#: experiment (section 5.3): speakers whose codes overlap for speaker-listener, MADDPG teams (double
+#: speaker-listener's speaking those same codes) for the other three tasks.
+POOL_ALIASES: dict[str, dict[str, str]] = {
+    "thesis": {"speaker_listener": "overlapping", "double_speaker_listener": "maddpg",
+               "predator_prey": "maddpg", "spread": "maddpg"},
+}
 #: every policy kind a manifest may name: functions of this package, never code from the file
 POLICY_KINDS = {**SCRIPTED_KINDS, **LEARNED_KINDS}
 
@@ -39,6 +46,8 @@ class OpponentPool:
         params: tensors with a leading dimension of size M, one slice per member.
         members: one manifest entry per member (at least a ``description``).
         command: the command that regenerates this pool.
+        name: the pool's name, also its file name (``NAME.json``).
+        report: how the pool was judged (acceptance table, member agreement), kept in the manifest.
 
     Examples:
         >>> pool = OpponentPool.shipped("speaker_listener")
@@ -55,6 +64,7 @@ class OpponentPool:
         members: list[dict[str, Any]],
         command: str,
         name: str = "pool",
+        report: dict[str, Any] | None = None,
     ) -> None:
         self.task: TaskSpec = get_task(task)
         if kind not in POLICY_KINDS:
@@ -67,6 +77,7 @@ class OpponentPool:
         self.members = members
         self.command = command
         self.name = name
+        self.report = report or {}
         self._act = POLICY_KINDS[kind]
 
     def __len__(self) -> int:
@@ -127,6 +138,7 @@ class OpponentPool:
             "size": len(self),
             "command": self.command,
             "members": self.members,
+            **({"report": self.report} if self.report else {}),
         }
 
     def save(self, directory: str | Path) -> Path:
@@ -156,12 +168,18 @@ class OpponentPool:
             members=manifest["members"],
             command=manifest["command"],
             name=manifest["name"],
+            report=manifest.get("report"),
         )
 
     @classmethod
     def shipped(cls, task: str, name: str = "scripted") -> OpponentPool:
-        """A pool that ships with the package (``vom_torchrl/opponents/pools/TASK/NAME``)."""
+        """A pool that ships with the package (``vom_torchrl/opponents/pools/TASK/NAME``).
+
+        ``name`` may be an alias of :data:`POOL_ALIASES`: ``thesis`` is the pool of the thesis's own
+        experiment on every task.
+        """
         spec = get_task(task)
+        name = POOL_ALIASES.get(name, {}).get(spec.name, name)
         path = SHIPPED_POOLS / spec.name / f"{name}.json"
         if not path.is_file():
             available = sorted(p.stem for p in (SHIPPED_POOLS / spec.name).glob("*.json"))

@@ -37,6 +37,20 @@ def cyclic_codes(n_members: int = POOL_SIZE, n_symbols: int = THESIS_SYMBOLS) ->
     return torch.stack([(colours + m) % n_symbols for m in range(n_members)])
 
 
+#: Five codes (rows: member; columns: red, green, blue) that overlap as the thesis's speakers do
+#: (section 5.3.1: "many agents generate the same communication message when they observe the same
+#: color"): for every colour three members send the same symbol, every code is injective (a listener
+#: told the speaker can always decode it), and no two codes are equal, so members agree on at most two
+#: colours of three. Symbol 0, say, means red to members 0-2 and green to member 3: a listener that
+#: does not know the speaker is misled a quarter of the time it hears it.
+OVERLAPPING_CODES = ((0, 1, 2), (0, 1, 3), (0, 2, 1), (1, 0, 2), (3, 1, 2))
+
+
+def overlapping_codes() -> torch.Tensor:
+    """:data:`OVERLAPPING_CODES` as a ``[5, 3]`` tensor: the thesis's speaker pool."""
+    return torch.tensor(OVERLAPPING_CODES)
+
+
 def decoders(codes: torch.Tensor) -> torch.Tensor:
     """Inverse of each code: symbol -> colour (landmark) index, -1 for symbols a code never uses."""
     decode = torch.full((codes.shape[0], THESIS_SYMBOLS), -1, dtype=torch.long)
@@ -172,6 +186,8 @@ def scripted_families(task: str) -> dict[str, ScriptedFamily]:
     name = get_task(task).name
     families = {"scripted": _five_members(name)}
     if name == "speaker_listener":
+        families["overlapping"] = ScriptedFamily(name, "speaker_code", {"code": overlapping_codes()}, tuple(
+            f"speaker with the overlapping code (red, green, blue) -> {code}" for code in OVERLAPPING_CODES))
         # the quick start's problem: three codes to learn, and still no symbol that gives the goal away
         families["cyclic3"] = ScriptedFamily(name, "speaker_code", {"code": cyclic_codes(3, N_COLOURS)}, tuple(
             f"speaker with code colour c -> symbol (c + {m}) mod 3" for m in range(3)))

@@ -273,6 +273,7 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
     models, env, eval_env = setup.models, setup.env, setup.eval_env
     replay = make_transition_replay(config.replay_capacity, config.batch_size)
     frames = updates = 0
+    elapsed_before = 0.0  # wall clock of earlier sittings: a resumed run reports its whole time
     if state is not None:
         load_learned(setup, state, checkpoint_path)
         models.opt_actor.load_state_dict(state["opt_actor"])
@@ -282,6 +283,7 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
             aux.optimiser.load_state_dict(state["auxiliaries"][aux.name]["optimiser"])
             aux.replay.load_state_dict(state["auxiliaries"][aux.name]["replay"])
         frames, updates = state["frames"], state["updates"]
+        elapsed_before = state.get("wall_clock_s", 0.0)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
     logger = MetricsLogger(run_dir, asdict(config), config.wandb, config.wandb_project)
@@ -346,6 +348,7 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
             collector.shutdown(close_env=False)
             save_checkpoint(checkpoint_path, {
                 "identity": identity, "frames": frames, "updates": updates,
+                "wall_clock_s": elapsed_before + time.perf_counter() - started,
                 "loss": models.loss.state_dict(),
                 "opt_actor": models.opt_actor.state_dict(), "opt_critic": models.opt_critic.state_dict(),
                 "replay": replay.state_dict(),
@@ -359,4 +362,4 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
         last_eval = greedy_eval()
     eval_env.close(raise_if_closed=False)
     torch.set_num_threads(config.threads)  # closing a SerialEnv resets torch's thread count
-    return _finish(TrainResult(run_dir, frames, updates, last_eval, time.perf_counter() - started))
+    return _finish(TrainResult(run_dir, frames, updates, last_eval, elapsed_before + time.perf_counter() - started))

@@ -4,18 +4,19 @@ Each task's opponent side is trained as a *team* of cooperating agents with per-
 centralised twin critic over every team member's observation and action (MADDPG, with the same
 :class:`GumbelTD3Loss` as the learner); one seed gives one pool member.
 
-* double_speaker_listener: both agents learn to move while speaking member ``m``'s fixed code, so
+* double_speaker_listener: both agents learn to move while speaking member ``m``'s fixed code (the
+  thesis's overlapping speaker codes, :data:`~vom_torchrl.opponents.scripted.OVERLAPPING_CODES`), so
   member ``m``'s partner (agent_1) has learned to follow messages in its own code;
 * predator_prey: the three predators learn to catch a prey that runs away (:func:`fleeing_prey`);
 * spread: all three agents learn to cover the landmarks; agents 1-2 become the opponent team.
 
-A pool is accepted only if every member's team return, against a fixed reference learner, beats
-both the scripted pool's and a random team's by ``ACCEPT_MARGIN`` of the gap between those two.
+A pool is accepted only if every member is competent against the task's reference learner and the
+members differ (:mod:`vom_torchrl.training.pool_report` says what both mean).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -23,31 +24,31 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
-from vom_torchrl.envs.make_env import make_env, multi_agent_env
+from vom_torchrl.envs.make_env import multi_agent_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.modules.actor import GumbelOneHot
 from vom_torchrl.modules.agentwise import AgentwiseMLP, CentralCritic
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.opponents.reference import fleeing_prey, reference_learner
-from vom_torchrl.opponents.scripted import N_COLOURS, cyclic_codes, speak_code
+from vom_torchrl.opponents.reference import fleeing_prey
+from vom_torchrl.opponents.scripted import N_COLOURS, overlapping_codes, speak_code
 from vom_torchrl.tasks import MOVE_ACTIONS, THESIS_SYMBOLS, get_task
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.evaluate import evaluate
 from vom_torchrl.training.loop import CHECKPOINT, Setup, make_models, run
+from vom_torchrl.training.pool_report import acceptance, pool_agreement
 
 TEAM, PARTNER = "team", "partner"
-#: share of the random-to-scripted gap by which every learned member must beat both baselines
-ACCEPT_MARGIN = 0.1
-ACCEPT_EPISODES = 200
 POOL_NAME = "maddpg"
 
 
-#: the embedded pretraining default; ``recipes/maddpg_pool.yaml`` spells out the same values
+#: The embedded pretraining default, the schedule of the original MADDPG (Lowe et al. 2017, and the
+#: maddpg-pytorch code the thesis built on): lr 1e-2, batch 1024, 2 layers of 64, gamma 0.95, tau 0.01,
+#: one update per 100 frames, a 1e6 replay. One update per 4 frames starved MADDPG of data for hours;
+#: this trains a predator team in minutes. ``recipes/maddpg_pool.yaml`` spells out the same values.
 POOL_DEFAULTS = replace(
-    TrainConfig(), variant="maddpg", backend="vmas", num_envs=20, total_frames=60_000, frames_per_batch=500,
-    warmup_frames=5_000, updates_per_batch=125, batch_size=256, replay_capacity=60_000, gamma=0.95,
-    lr_actor=1e-3, lr_critic=1e-3, depth=3, width=64, eval_every=5_000, eval_episodes=50,
-    checkpoint_every=10_000, progress=False,
+    TrainConfig(), variant="maddpg", backend="vmas", num_envs=100, total_frames=1_500_000, frames_per_batch=2_500,
+    warmup_frames=25_000, updates_per_batch=25, batch_size=1_024, replay_capacity=1_000_000, gamma=0.95, tau=0.01,
+    lr_actor=1e-2, lr_critic=1e-2, depth=2, width=64, eval_every=50_000, eval_episodes=100,
+    checkpoint_every=250_000, progress=False,
 )
 
 
@@ -94,7 +95,7 @@ def _team_actor(config: TrainConfig, team: Team, obs_dim: int, member: int) -> T
     moves = TensorDictModule(GumbelOneHot([MOVE_ACTIONS]), in_keys=[(TEAM, "logits")], out_keys=[move_key])
     if not team.speaks_code:
         return TensorDictSequential(logits, moves)
-    speaker = TensorDictModule(_CodeSpeaker(cyclic_codes()[member]), in_keys=[(TEAM, "observation"), move_key],
+    speaker = TensorDictModule(_CodeSpeaker(overlapping_codes()[member]), in_keys=[(TEAM, "observation"), move_key],
                                out_keys=[(TEAM, "action")])
     return TensorDictSequential(logits, moves, speaker)
 
@@ -106,7 +107,7 @@ def team_setup(config: TrainConfig) -> Setup:
     obs_dim = spec.opponent_obs_dim
     action_dim = MOVE_ACTIONS + (THESIS_SYMBOLS if team.speaks_code else 0)
     torch.manual_seed(config.seed)
-    actor = _team_actor(config, team, obs_dim, config.seed % len(cyclic_codes()))
+    actor = _team_actor(config, team, obs_dim, config.seed % len(overlapping_codes()))
     critic = TensorDictModule(
         CentralCritic(len(team.agents), obs_dim, action_dim, config.depth, config.width),
         in_keys=[(TEAM, "observation"), (TEAM, "action")], out_keys=[(TEAM, "state_action_value")],
@@ -137,44 +138,20 @@ def member_params(run_dir: Path, task: str, seed: int) -> dict[str, torch.Tensor
         for i, key in enumerate(sorted(layers, key=lambda k: int(k.rsplit(".", 1)[1]))):
             params[f"{short}{i}"] = loss[key][team.kept].clone()
     if team.speaks_code:
-        params["code"] = cyclic_codes()[seed % len(cyclic_codes())]
+        params["code"] = overlapping_codes()[seed % len(overlapping_codes())]
     return params
 
 
-def team_return(task: str, pool: OpponentPool, backend: str = "vmas", episodes: int = ACCEPT_EPISODES,
-                seed: int = 7) -> list[float]:
-    """Each member's mean team return (the opponents' reward) against the reference learner."""
-    ids = [i % len(pool) for i in range(episodes * len(pool))]
-    env = make_env(task, backend, len(ids), pool, seed=seed, opponent_id=ids)
-    metrics = evaluate(env, reference_learner(task, pool), get_task(task).episode_length, seed,
-                       reward_key=("opponent", "reward"))
-    return [metrics[f"eval/return_opponent_{m}"] for m in range(len(pool))]
-
-
-def random_team(task: str, size: int) -> OpponentPool:
-    spec = get_task(task)
-    heads = torch.tensor(spec.opponent_action_heads).expand(size, -1)
-    members = [{"id": i, "description": "uniformly random team (baseline)"} for i in range(size)]
-    return OpponentPool(task, "uniform_random", {"heads": heads}, members, "baseline", name="random")
-
-
-def acceptance(task: str, pool: OpponentPool, backend: str = "vmas") -> dict[str, Any]:
-    """The acceptance table of a candidate pool: member returns beside both baselines."""
-    learned = team_return(task, pool, backend)
-    scripted = team_return(task, OpponentPool.shipped(task), backend)
-    randomised = team_return(task, random_team(task, len(pool)), backend)
-    scripted_mean, random_mean = sum(scripted) / len(scripted), sum(randomised) / len(randomised)
-    bar = max(scripted_mean, random_mean) + ACCEPT_MARGIN * abs(scripted_mean - random_mean)
-    return {
-        "members": learned, "scripted_mean": scripted_mean, "random_mean": random_mean,
-        "threshold": bar, "accepted": all(r > bar for r in learned),
-    }
-
-
 def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir: Path | None = None) -> dict[str, Any]:
-    """Train one MADDPG team per seed (resuming finished or killed runs), judge, and write the pool."""
+    """Train one MADDPG team per seed (resuming finished or killed runs), judge, and write the pool.
+
+    The pool is written (to ``pool_dir/TASK/maddpg.*``) only if every member is competent and no two
+    members act alike (:mod:`vom_torchrl.training.pool_report`); the verdict says why either way and
+    lands in the manifest's ``report`` beside the command that regenerates the pool.
+    """
     spec = get_task(config.task)
-    get_team(spec.name)
+    team = get_team(spec.name)
+    command = pretrain_command(spec.name, seeds, config)
     members, params = [], []
     for seed in seeds:
         run_config = replace(config, seed=seed, variant="maddpg", run_dir=str(out_dir / f"{spec.name}-s{seed}"))
@@ -183,20 +160,27 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
         params.append(member_params(result.run_dir, spec.name, seed))
         members.append({
             "id": len(members), "description": f"MADDPG team, seed {seed}", "made_by": "maddpg", "seed": seed,
-            "frames": result.frames, "final_team_return": result.final_eval["eval/return_mean"],
-            "command": pretrain_command(spec.name, seeds, config),
+            "frames": result.frames, "updates": result.updates, "wall_clock_s": round(result.wall_clock_s, 1),
+            "final_team_return": result.final_eval["eval/return_mean"], "command": command,
         })
-    kind = "team_mlp_code" if get_team(spec.name).speaks_code else "team_mlp"
+    kind = "team_mlp_code" if team.speaks_code else "team_mlp"
     stacked = {k: torch.stack([p[k] for p in params]) for k in params[0]}
-    pool = OpponentPool(spec.name, kind, stacked, members, pretrain_command(spec.name, seeds, config), name=POOL_NAME)
+    pool = OpponentPool(spec.name, kind, stacked, members, command, name=POOL_NAME)
     verdict = acceptance(spec.name, pool, config.backend)
+    agreement = pool_agreement(spec.name, pool, config.backend)
+    verdict.update(agreement=agreement, written=verdict["accepted"] and agreement["distinct"] and pool_dir is not None)
     for member, value in zip(pool.members, verdict["members"]):
         member["acceptance_team_return"] = value
-    if verdict["accepted"] and pool_dir is not None:
+    pool.report = {"acceptance": {k: v for k, v in verdict.items() if k not in ("agreement", "written")},
+                   "agreement": agreement}
+    if verdict["written"]:
         pool.save(pool_dir / spec.name)
     return verdict
 
 
 def pretrain_command(task: str, seeds: list[int], config: TrainConfig) -> str:
-    return f"vom pretrain-pool {task} --seeds {' '.join(map(str, seeds))} total_frames={config.total_frames}"
-
+    """The command that regenerates the pool: every key that differs from the embedded default."""
+    keep = {"task", "seed", "variant", "run_dir"}
+    changed = [f"{k}={getattr(config, k)}" for k in asdict(config)
+               if k not in keep and getattr(config, k) != getattr(POOL_DEFAULTS, k)]
+    return " ".join([f"vom pretrain-pool {task} --seeds {' '.join(map(str, seeds))}", *changed])
