@@ -1,0 +1,97 @@
+"""Training trains: the update moves what it should, as often as it should, within the clip.
+
+The loop's plumbing tests (resume, boundaries) pass just as well with an update that never steps
+the actor or a clip that never clips; these tests would not.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torch.nn.utils import clip_grad_norm_
+
+from tests.training.conftest import TINY
+from vom_torchrl.modules import make_actor, make_critic
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.loop import _update, make_models
+
+OBS, HEAD = 6, 5
+
+
+def _models(config: TrainConfig):
+    torch.manual_seed(0)
+    return make_models(config, make_actor(OBS, [HEAD], depth=2, width=16), make_critic(OBS, HEAD, depth=2, width=16))
+
+
+def _batch(seed: int, scale: float = 1.0) -> TensorDict:
+    g = torch.Generator().manual_seed(seed)
+    return TensorDict({
+        ("agent", "observation"): scale * torch.randn(32, 1, OBS, generator=g),
+        ("agent", "action"): torch.eye(HEAD)[torch.randint(HEAD, (32, 1), generator=g)],
+        ("next", "agent", "observation"): scale * torch.randn(32, 1, OBS, generator=g),
+        ("next", "agent", "reward"): scale * torch.randn(32, 1, 1, generator=g),
+        ("next", "done"): torch.rand(32, 1, generator=g) < 0.2,
+        ("next", "terminated"): torch.rand(32, 1, generator=g) < 0.1,
+    }, [32])
+
+
+def _snapshot(params) -> dict:
+    return {k: v.detach().clone() for k, v in params.items(True, True)}
+
+
+def _moved(before: dict, params) -> bool:
+    return any(not torch.equal(before[k], v) for k, v in params.items(True, True))
+
+
+@pytest.mark.parametrize("every", [1, 3])
+def test_actor_steps_every_k_updates_and_critics_every_update(every: int) -> None:
+    """``actor_update_every = k``: of updates 0..8 the actor moves at 0, k, 2k, ... (9 / k of
+    them), the critics at every one, and the target networks follow (soft update) every time."""
+    config = replace(TrainConfig(**TINY), actor_update_every=every)
+    models = _models(config)
+    loss = models.loss
+    actor_moves, critic_moves, target_moves = [], [], []
+    for i in range(9):
+        actor, critic = _snapshot(loss.actor_network_params), _snapshot(loss.qvalue_network_params)
+        target = _snapshot(loss.target_qvalue_network_params)
+        _update(models, _batch(i), config, i)
+        actor_moves.append(_moved(actor, loss.actor_network_params))
+        critic_moves.append(_moved(critic, loss.qvalue_network_params))
+        target_moves.append(_moved(target, loss.target_qvalue_network_params))
+    assert actor_moves == [i % every == 0 for i in range(9)]
+    assert sum(actor_moves) == 9 // every
+    assert all(critic_moves) and all(target_moves)
+
+
+def test_gradient_clipping_bounds_each_networks_gradient_norm() -> None:
+    """With rewards and observations scaled up, the raw gradients are far above ``grad_clip``; after
+    an update the gradients that were stepped have norm ``grad_clip`` (the clip is applied)."""
+    config = replace(TrainConfig(**TINY), grad_clip=0.01)
+    models = _models(config)
+    batch = _batch(0, scale=30.0)
+    raw = _models(config)  # same initial weights: the unclipped gradient norms
+    torch.manual_seed(1)
+    out = raw.loss(batch)
+    (out["loss_qvalue"] + out["loss_actor"]).backward()
+    raw_critic = clip_grad_norm_(raw.opt_critic.param_groups[0]["params"], float("inf"))
+    raw_actor = clip_grad_norm_(raw.opt_actor.param_groups[0]["params"], float("inf"))
+    assert raw_critic > 10 * config.grad_clip and raw_actor > 10 * config.grad_clip  # both would be clipped
+    torch.manual_seed(1)
+    _update(models, batch, config, 0)
+    for opt in (models.opt_critic, models.opt_actor):
+        grads = [p.grad for p in opt.param_groups[0]["params"] if p.grad is not None]
+        assert torch.linalg.vector_norm(torch.stack([g.norm() for g in grads])) == pytest.approx(config.grad_clip, rel=1e-3)
+
+
+def test_updates_lower_the_critic_error_on_a_fixed_batch() -> None:
+    """Sixty updates on one batch fit its TD targets better: the critics learn at all."""
+    config = replace(TrainConfig(**TINY), lr_critic=3e-3)
+    models = _models(config)
+    batch = _batch(0)
+    first = _update(models, batch, config, 0)["loss_qvalue"]
+    for i in range(1, 60):
+        last = _update(models, batch, config, i)["loss_qvalue"]
+    assert last < 0.5 * first
