@@ -8,30 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from tests.training.conftest import TINY
+from tests.pipeline.conftest import tiny_pipeline
 from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.config import PipelineConfig
-from vom_torchrl.pipeline.run import arm_config, run_pipeline
+from vom_torchrl.pipeline.run import arm_config, plan, run_pipeline
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.opponent_model import OpponentModelConfig
-
-
-def tiny_pipeline(out: Path, **changes) -> PipelineConfig:
-    train = TrainConfig(**{**TINY, "total_frames": 300, "checkpoint_every": 150, "frames_per_batch": 50,
-                           "inference_warm_start_episodes": 4, "inference_warm_start_updates": 2})
-    config = PipelineConfig(
-        seeds=[0, 1], out=str(out), jobs=2, progress=False, dataset_episodes=8, train=train,
-        opponent_model=OpponentModelConfig(steps=20, width=16, z_dim=4, log_every=10),
-        arms=["random", "nom", "tom", "grover", "inference", "inference_ar"], identification_episodes=20,
-    )
-    return replace(config, **changes)
-
-
-@pytest.fixture(scope="module")
-def finished(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("pipeline")
-    run_pipeline(tiny_pipeline(out))
-    return out
 
 
 def test_report_has_every_table_and_figure(finished: Path) -> None:
@@ -49,9 +30,9 @@ def test_report_has_every_table_and_figure(finished: Path) -> None:
     results = json.loads((finished / "results.json").read_text())
     assert set(results["returns"]) == {"random", "nom", "tom", "grover", "inference", "inference_ar"}
     assert all(len(arm["per_seed"]) == 2 for arm in results["returns"].values())
-    assert results["returns"]["tom"]["nom_to_tom_share"] in (None, pytest.approx(1.0))
-    assert 0.0 <= results["identification"]["inference"]["mean"] <= 1.0
     assert set(results["iicr_held_out"]) == {"vae", "grover"}
+    assert set(results["identification"]) == {"inference", "inference_ar"}
+    # the numbers themselves are recomputed from the arms' files in test_report_consistency.py
 
 
 def test_a_second_call_reuses_every_stage(finished: Path) -> None:
@@ -64,19 +45,30 @@ def test_a_second_call_reuses_every_stage(finished: Path) -> None:
 
 
 def test_a_killed_arm_resumes_to_the_same_numbers(finished: Path, tmp_path: Path) -> None:
-    """An arm cut after its first checkpoint ends where the uninterrupted pipeline did."""
+    """An arm cut after its first checkpoint (150 of 300 frames) ends where the uninterrupted
+    pipeline did: the arm is replaced by one that ran its first segment only, then resumed."""
     import shutil
 
-    from vom_torchrl.training.loop import RESULT
+    import torch
+
+    from vom_torchrl.training.loop import CHECKPOINT, RESULT, train
 
     out = tmp_path / "again"
     shutil.copytree(finished, out)
-    arm = out / "arms" / "tom-s1"
-    (arm / RESULT).unlink()  # as if killed after its last checkpoint, before it finished
-    run_pipeline(tiny_pipeline(out, arms=["tom"], seeds=[1]))
-    ours = json.loads((arm / RESULT).read_text())["final_eval"]
-    theirs = json.loads((finished / "arms" / "tom-s1" / RESULT).read_text())["final_eval"]
-    assert ours == theirs
+    config = tiny_pipeline(out, arms=["tom"], seeds=[1])
+    (job,) = plan(config, out)
+    arm = Path(job.config.run_dir)
+    shutil.rmtree(arm)
+    train(replace(job.config, total_frames=job.config.checkpoint_every))
+    (arm / RESULT).unlink()  # as if killed after its first checkpoint, before it finished
+    assert torch.load(arm / CHECKPOINT, weights_only=True)["frames"] == 150 < job.config.total_frames
+    run_pipeline(config)
+    ours = json.loads((arm / RESULT).read_text())
+    theirs = json.loads((finished / "arms" / "tom-s1" / RESULT).read_text())
+    assert ours["frames"] == theirs["frames"] == 300 and ours["final_eval"] == theirs["final_eval"]
+    a = torch.load(arm / CHECKPOINT, weights_only=True)["loss"]
+    b = torch.load(finished / "arms" / "tom-s1" / CHECKPOINT, weights_only=True)["loss"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_bad_input(tmp_path: Path, finished: Path) -> None:

@@ -1,0 +1,33 @@
+"""The tiny pipeline and its finished run folder, shared by the pipeline tests of this package."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from tests.training.conftest import TINY
+from vom_torchrl.pipeline.config import PipelineConfig
+from vom_torchrl.pipeline.run import run_pipeline
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.opponent_model import OpponentModelConfig
+
+
+def tiny_pipeline(out: Path, **changes) -> PipelineConfig:
+    train = TrainConfig(**{**TINY, "total_frames": 300, "checkpoint_every": 150, "frames_per_batch": 50,
+                           "inference_warm_start_episodes": 4, "inference_warm_start_updates": 2})
+    config = PipelineConfig(
+        seeds=[0, 1], out=str(out), jobs=2, progress=False, dataset_episodes=8, train=train,
+        opponent_model=OpponentModelConfig(steps=20, width=16, z_dim=4, log_every=10),
+        arms=["random", "nom", "tom", "grover", "inference", "inference_ar"], identification_episodes=20,
+    )
+    return replace(config, **changes)
+
+
+@pytest.fixture(scope="package")
+def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """One pipeline run for every test of the package: it is the slowest fixture of the suite."""
+    out = tmp_path_factory.mktemp("pipeline")
+    run_pipeline(tiny_pipeline(out))
+    return out

@@ -1,0 +1,111 @@
+"""Every number of ``report.md`` and ``results.json`` recomputed from the files the arms wrote.
+
+The report is what a reader quotes; these tests rebuild it from the sources (each arm's
+``result.json`` and ``metrics.csv``, each model's manifest and history) with the standard library,
+so a number that drifts from its source (a wrong seed's file, a s.e. for a 2 s.e., the wrong row
+of a log) fails here.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import statistics
+from pathlib import Path
+
+import pytest
+
+from tests.pipeline.conftest import tiny_pipeline
+from vom_torchrl.pipeline.stages import identify
+
+ARMS = {"random": "random", "nom": "nom", "tom": "tom", "grover": "grover", "inference": "inference",
+        "inference_ar": "inference"}
+SEEDS = (0, 1)
+
+
+def _rows(run: Path) -> list[dict[str, str]]:
+    with (run / "metrics.csv").open(newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def _last(run: Path, metric: str) -> float:
+    values = [(int(r["frames"]), float(r["value"])) for r in _rows(run) if r["metric"] == metric]
+    return max(values)[1]
+
+
+def _two_se(values: list[float]) -> float:
+    return 2 * statistics.stdev(values) / math.sqrt(len(values))
+
+
+@pytest.fixture(scope="module")
+def report(finished: Path) -> tuple[dict, str]:
+    return json.loads((finished / "results.json").read_text()), (finished / "report.md").read_text()
+
+
+def test_returns_equal_the_arms_final_evaluations(finished: Path, report) -> None:
+    results, md = report
+    table = results["returns"]
+    assert set(table) == set(ARMS)
+    stats = {}
+    for arm, variant in ARMS.items():
+        runs = [finished / "arms" / f"{arm}-s{seed}" for seed in SEEDS]
+        finals = [json.loads((run / "result.json").read_text())["final_eval"]["eval/return_mean"] for run in runs]
+        # the result is the run's last logged evaluation
+        assert finals == pytest.approx([_last(run, "eval/return_mean") for run in runs], rel=1e-5)  # 6 digits
+        mean, two_se = sum(finals) / len(finals), _two_se(finals)
+        stats[arm] = (mean, two_se)
+        assert table[arm]["per_seed"] == finals
+        assert table[arm]["mean"] == pytest.approx(mean) and table[arm]["two_se"] == pytest.approx(two_se)
+        assert f"| {arm} | {variant} | {mean:.2f} ± {two_se:.2f} | {len(SEEDS)} |" in md
+    (nom, nom_e), (tom, tom_e) = stats["nom"], stats["tom"]
+    separated = abs(tom - nom) > max(nom_e, tom_e)
+    for arm, (mean, _) in stats.items():
+        share = (mean - nom) / (tom - nom) if separated else None
+        assert table[arm]["nom_to_tom_share"] == (None if share is None else pytest.approx(share))
+        row = next(line for line in md.splitlines() if line.startswith(f"| {arm} | {ARMS[arm]} |"))
+        assert row.endswith(f"| {'' if share is None else f'{share:.0%}'} |")
+
+
+def test_iicr_equals_the_models_manifest_and_history(finished: Path, report) -> None:
+    results, md = report
+    for kind in ("vae", "grover"):
+        manifest = json.loads((finished / "models" / f"{kind}.json").read_text())
+        history = [json.loads(line) for line in (finished / "models" / f"{kind}.history.jsonl").read_text().splitlines()]
+        assert history[-1]["step"] == 20  # the last row is the trained model's
+        assert results["iicr_held_out"][kind] == manifest["iicr_held_out"] == history[-1]["opponent_model/iicr_held_out"]
+        assert f"| {kind} | {manifest['iicr_held_out']:.3f} |" in md
+
+
+def test_identification_equals_a_replay_of_each_inference_arm(finished: Path, report) -> None:
+    """Identification is a deterministic function of a run's checkpoint: played again, each seed's
+    accuracy is the reported one; mean and s.e. (one, not two) are recomputed from them, and the KL
+    columns from the last rows of the arms' logs."""
+    results, md = report
+    config = tiny_pipeline(finished)
+    for arm in ("inference", "inference_ar"):
+        runs = [finished / "arms" / f"{arm}-s{seed}" for seed in SEEDS]
+        accuracies = [identify(run, config.identification_episodes, 3).accuracy for run in runs]
+        entry = results["identification"][arm]
+        assert entry["per_seed"] == accuracies
+        assert all(abs(a * 20 - round(a * 20)) < 1e-9 for a in accuracies)  # a share of 20 episodes
+        mean, se = sum(accuracies) / 2, _two_se(accuracies) / 2
+        assert entry["mean"] == pytest.approx(mean) and entry["se"] == pytest.approx(se)
+        kl = sum(_last(run, "inference/kl") for run in runs) / 2
+        fresh = sum(_last(run, "inference/kl_collected") for run in runs) / 2
+        assert entry["kl_replay"] == pytest.approx(kl) and entry["kl_fresh"] == pytest.approx(fresh)
+        assert (f"| {arm} | {100 * mean:.1f} ± {100 * se:.1f}% | 2 | 33% | 34.9 ± 2.1% | "
+                f"{kl:.2f} / {fresh:.2f} |") in md
+
+
+def test_header_and_wall_clock_equal_the_config_and_the_runs(finished: Path, report) -> None:
+    results, md = report
+    assert results["task"] == "speaker_listener" and results["pool"] == "cyclic3"
+    assert "seeds [0, 1], 300 frames per run, networks 2×32, 4 updates per 50 frames, batch 32" in md
+    dataset = "Dataset: 24 episodes against the"  # 8 per member of the 3-member pool
+    assert dataset in md
+    minutes = sum(json.loads((run / "result.json").read_text())["wall_clock_s"]
+                  for run in (finished / "arms").iterdir()) / 60
+    assert f"The training runs took {minutes:.1f} minutes in all" in md
+    for stage, seconds in results["wall_clock_s"].items():
+        assert f"| {stage} | {seconds:.0f} |" in md
