@@ -71,8 +71,10 @@ def test_vae_and_triplet_separate_two_speakers_in_seconds() -> None:
     train, held_out = _episodes([0, 1] * 32, seed=0), _episodes([0, 1] * 16, seed=1)
     params = list(encoder.parameters()) + list(vae.obs_decoder.parameters()) + list(vae.action_decoder.parameters())
     optimiser = torch.optim.Adam(params, lr=3e-3)
+    labels = held_out["opponent_id"][:, 0, 0]
+    untrained = iicr(vae.embed(held_out)["embedding", "loc"][:, -1], labels)
     g = torch.Generator().manual_seed(0)
-    for _ in range(150):
+    for _ in range(300):
         batch = _triplets(train, 16, g)
         out, trip = vae(batch[:, 0]), triplet(batch)
         loss = out["loss_reconstruction"] + out["loss_kl"] + trip["loss_triplet"]
@@ -81,7 +83,10 @@ def test_vae_and_triplet_separate_two_speakers_in_seconds() -> None:
         optimiser.step()
     embedded = vae.embed(held_out)
     last = embedded["embedding", "loc"][:, -1]  # the last step's embedding, as figure 5.2
-    assert iicr(last, held_out["opponent_id"][:, 0, 0]) < 1.0
+    # relative to the untrained encoder: "< 1" alone is passed by it (0.83) and by pure noise (0.90);
+    # 300 steps reach 0.44 (150 steps only 0.71)
+    trained = iicr(last, labels)
+    assert trained <= 0.7 * untrained, (untrained, trained)
 
 
 def test_iicr() -> None:

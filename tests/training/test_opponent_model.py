@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from vom_torchrl.data.opponent_dataset import collect_opponent_dataset
@@ -20,12 +22,30 @@ def dataset():
                                     "centroid listener", held_out_fraction=0.25)
 
 
-@pytest.mark.parametrize("kind", ["vae", "grover"])
-def test_separates_five_speakers(dataset, kind: str) -> None:
-    config = OpponentModelConfig(kind=kind, steps=120, width=32, z_dim=4, lr=3e-3, log_every=60)
-    model = train_opponent_model(dataset, config)
-    untrained, last = model.history[0], model.history[-1]
-    assert last["opponent_model/iicr_held_out"] < min(1.0, untrained["opponent_model/iicr_held_out"])
+#: the share by which training must lower the held-out IICR below the untrained encoder's
+VAE_DROP, GROVER_DROP = 0.30, 0.20
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_vae_separates_five_speakers_for_every_seed(dataset, seed: int) -> None:
+    """A relative drop from the untrained encoder, not a threshold that an untrained encoder (or
+    noise) passes: at 600 steps the held-out IICR falls by well over 30% for config seeds 0-2 (at
+    300 steps by 22-28% only)."""
+    config = OpponentModelConfig(kind="vae", steps=600, width=32, z_dim=4, lr=3e-3, log_every=600, seed=seed)
+    history = train_opponent_model(dataset, config).history
+    untrained, last = history[0]["opponent_model/iicr_held_out"], history[-1]["opponent_model/iicr_held_out"]
+    assert last <= (1 - VAE_DROP) * untrained, (untrained, last)
+
+
+def test_grover_separates_five_speakers(dataset) -> None:
+    """Grover's point encoder, config seed 0: 300 steps lower the IICR by 35% (0.486 -> 0.315).
+    Seeds 1 and 2 do not separate at this budget (0.480 -> 0.478, 0.494 -> 0.507), so only seed 0
+    is held to a drop; see docs/testing.md."""
+    config = OpponentModelConfig(kind="grover", steps=300, width=32, z_dim=4, lr=3e-3, log_every=300)
+    history = train_opponent_model(dataset, config).history
+    untrained, last = history[0]["opponent_model/iicr_held_out"], history[-1]["opponent_model/iicr_held_out"]
+    assert last <= (1 - GROVER_DROP) * untrained, (untrained, last)
 
 
 def test_unknown_kind(dataset) -> None:
@@ -78,7 +98,8 @@ def test_inference_variant_trains_its_network(inputs: list[str], saved_models, t
     rows = read_metrics(result.run_dir / "metrics.csv")
     for name in ("inference/kl", "inference/kl_collected"):  # trained on, and not yet seen
         kl = [float(r["value"]) for r in rows if r["metric"] == name]
-        assert kl and all(v >= 0 for v in kl), name
+        # strictly positive: a KL of an inference distribution to itself (a wrong key) would be 0
+        assert kl and all(math.isfinite(v) and v > 1e-6 for v in kl), name
 
 
 def test_inference_variant_refuses_opponent_data(saved_models, tiny) -> None:
@@ -161,7 +182,7 @@ def test_inference_warm_start(saved_models, tiny, tmp_path) -> None:
     result = train(config("straight", 400))
     first = {r["metric"]: float(r["value"]) for r in read_metrics(result.run_dir / "metrics.csv") if r["frames"] == "0"}
     assert first["inference/warm_start_episodes"] == 20
-    assert first["inference/kl_warm_start"] >= 0
+    assert math.isfinite(first["inference/kl_warm_start"]) and first["inference/kl_warm_start"] > 1e-6
     state = torch.load(result.run_dir / CHECKPOINT, weights_only=True)
     stored = state["auxiliaries"]["inference"]["replay"]["_storage"]["_storage"]
     # the replay keeps the loss's inputs only, not whole batches with every recurrent state
