@@ -141,3 +141,18 @@ def test_embedding_plot_colours_each_opponent(figure, tmp_path: Path) -> None:
     groups = {c.get_label(): c.get_offsets().tolist() for c in ax.collections}
     assert groups == {"opponent 0": [[2.0, 3.0]], "opponent 1": [[0.0, 1.0], [4.0, 5.0], [6.0, 7.0]]}
     assert ax.get_title() == "pca"
+
+
+def test_metrics_refuse_mismatched_shapes_and_accept_the_smallest_input() -> None:
+    """Each shape check on its own (labels of another length with 2-D embeddings; 1-D embeddings),
+    and k-means on exactly ``pool_size`` episodes, the smallest input it can cluster."""
+    from vom_torchrl.errors import VomError
+
+    with pytest.raises(VomError, match=r"got \[4, 2\] and \[3\]"):
+        iicr(torch.zeros(4, 2), torch.zeros(3, dtype=torch.long))
+    with pytest.raises(VomError, match=r"got \[4\] and \[4\]"):
+        iicr(torch.zeros(4), torch.zeros(4, dtype=torch.long))
+    points = 10 * torch.eye(3, 5)  # five features, so that "got 2" can only be the episode count
+    assert identification_accuracy(points, points + 0.1, 3) == 1.0
+    with pytest.raises(VomError, match="needs at least 3 episodes, got 2"):
+        identification_accuracy(points[:2], points[:2], 3)
