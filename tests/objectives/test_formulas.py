@@ -23,7 +23,6 @@ from vom_torchrl.objectives.triplet import inverse_squared_softmax
 from vom_torchrl.objectives.vae import gaussian_kl_to_standard, previous_step
 
 
-
 def _gaussians(seed: int, shape: tuple[int, ...] = (7, 3, 4)) -> tuple[torch.Tensor, ...]:
     """Two Gaussians per entry, far from N(0, 1) and from each other (scales in [0.3, 2.3])."""
     g = torch.Generator().manual_seed(seed)
