@@ -10,7 +10,7 @@ machinery. For each task and backend it runs, in one process:
   written after the last batch, not) and the updates/s of the update phases (replay sampling
   included). Frames/s without the update phases is the collection side: env, policy, replay
   writes, logging and that first evaluation.
-* **update-only**: the loop's own ``_update`` (loss, one backward, clipping, two Adam steps, the
+* **update-only**: the loop's own ``Learner.update`` (loss, one backward, clipping, two Adam steps, the
   soft target update) timed on batches sampled beforehand from the run's replay, restored with
   its models from the run's checkpoint; no sampling, collection or logging is timed.
 * **bare PyTorch**: the same TD3 update written with plain ``torch.nn``: twin critic MLPs and an
@@ -55,7 +55,7 @@ from tensordict import TensorDictBase
 from torch import nn
 from torch.nn.utils import clip_grad_norm_
 
-from vom_torchrl.data.replay import TransitionReplay, make_transition_replay
+from vom_torchrl.data.replay import TransitionReplay
 from vom_torchrl.envs.make_env import BACKENDS
 from vom_torchrl.modules.actor import ACTION, OBSERVATION
 from vom_torchrl.objectives.td3_gumbel import REWARD_NORM_EPS
@@ -63,7 +63,8 @@ from vom_torchrl.tasks import TASKS, get_task
 from vom_torchrl.training.checkpoint import load_checkpoint, run_identity
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.logger import metric_series
-from vom_torchrl.training.loop import CHECKPOINT, Models, _update, learner_setup, train
+from vom_torchrl.training.learner import Learner
+from vom_torchrl.training.loop import CHECKPOINT, learner_setup, load_learned, train
 
 #: first-batch losses of the library and the bare update must agree to this relative tolerance
 AGREEMENT_RTOL = 1e-4
@@ -128,19 +129,17 @@ def loop_rates(metrics: Path, config: TrainConfig, threads_after: int) -> LoopRa
     )
 
 
-def restore(config: TrainConfig) -> tuple[Models, TransitionReplay]:
-    """The run's models, optimisers and replay, as its checkpoint left them."""
-    state = load_checkpoint(Path(config.run_dir) / CHECKPOINT, run_identity(config))
+def restore(config: TrainConfig) -> tuple[Learner, TransitionReplay]:
+    """The run's policy learner (loss, optimisers, replay), as its checkpoint left it."""
+    path = Path(config.run_dir) / CHECKPOINT
+    state = load_checkpoint(path, run_identity(config))
     setup = learner_setup(config)
     setup.env.close()
     setup.eval_env.close()
-    models = setup.models
-    models.loss.load_state_dict(state["loss"])
-    models.opt_actor.load_state_dict(state["opt_actor"])
-    models.opt_critic.load_state_dict(state["opt_critic"])
-    replay = make_transition_replay(config.replay_capacity, config.batch_size)
-    replay.load_state_dict(state["replay"])
-    return models, replay
+    load_learned(setup, state, path)
+    learner = setup.learner
+    learner.load_state_dict(state["learners"][learner.name])
+    return learner, learner.replay
 
 
 def plain(batch: TensorDictBase) -> Batch:
@@ -188,9 +187,9 @@ class BareTD3:
         self.opt_actor = torch.optim.Adam(self.actor_params, lr=config.lr_actor, foreach=True)
         self.opt_critic = torch.optim.Adam(self.critic_params, lr=config.lr_critic, foreach=True)
 
-    def load_library_weights(self, models: Models) -> None:
+    def load_library_weights(self, learner: Learner) -> None:
         """Copy the weights (and target weights) of a ``GumbelTD3Loss``; leaves share layer order."""
-        loss = models.loss
+        loss = learner.loss
         pairs = [
             (self.actor_params, [loss.actor_network_params]),
             (self.critic_params, [loss.qvalue_network_params[i] for i in range(2)]),
@@ -238,10 +237,10 @@ class BareTD3:
 
 
 # ------------------------------------------------------------------------------------- timing
-def check_agreement(models: Models, bare: BareTD3, batch: TensorDictBase, seed: int) -> None:
+def check_agreement(learner: Learner, bare: BareTD3, batch: TensorDictBase, seed: int) -> None:
     """Both losses on one batch from the same seed: finite and equal, or the comparison is void."""
     torch.manual_seed(seed)
-    out = models.loss(batch)
+    out = learner.loss(batch)
     library = (out["loss_actor"].item(), out["loss_qvalue"].item())
     torch.manual_seed(seed)
     mine = tuple(loss.item() for loss in bare.losses(plain(batch)))
@@ -268,7 +267,7 @@ def measure(task: str, backend: str, args: argparse.Namespace) -> Row:
         print(f"{task} {backend}: loop, {config.total_frames} frames", file=sys.stderr)
         train(config)
         loop = loop_rates(Path(config.run_dir) / "metrics.csv", config, torch.get_num_threads())
-        models, replay = restore(config)
+        learner, replay = restore(config)
     # Closing a SerialEnv (mpe2) sets torch's threads back towards the pool size; the Collector
     # closes its env after its last batch, train() and restore() close theirs. Undo that here.
     torch.set_num_threads(args.threads)
@@ -276,10 +275,10 @@ def measure(task: str, backend: str, args: argparse.Namespace) -> Row:
     batches = [replay.sample() for _ in range(args.updates)]
     spec = get_task(task)
     bare = BareTD3(spec.learner_obs_dim, spec.learner_action_heads, config)
-    bare.load_library_weights(models)
-    check_agreement(models, bare, batches[0], args.seed)
+    bare.load_library_weights(learner)
+    check_agreement(learner, bare, batches[0], args.seed)
     print(f"{task} {backend}: {args.updates} updates, library then bare", file=sys.stderr)
-    update_only = updates_per_second(lambda b, i: _update(models, b, config, i), batches, args.warmup_updates)
+    update_only = updates_per_second(lambda b, i: learner.update(i, b), batches, args.warmup_updates)
     plain_batches = [plain(b) for b in batches]
     bare_ups = updates_per_second(lambda b, i: bare.update(b), plain_batches, args.warmup_updates)
     return Row(task, backend, loop, update_only, bare_ups)

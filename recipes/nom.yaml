@@ -3,6 +3,7 @@
 # Every key of vom_torchrl/training/config.py:TrainConfig may be set here or on the command line.
 
 variant: nom              # the one line that swaps the wiring: nom | oracle_id
+learner: gumbel_td3       # the one line that swaps the loss: gumbel_td3 (thesis) | discrete_sac (TorchRL's, one head)
 task: speaker_listener    # speaker_listener | double_speaker_listener | predator_prey | spread
 backend: vmas             # vmas (vectorised) | mpe2 (PettingZoo)
 pool: scripted            # a shipped pool name or a pool manifest path

@@ -1,8 +1,8 @@
 """The tour: every task on every backend, a random learner against every member of the pool.
 
-Until the learning pipeline lands this is the main job. It exercises everything the foundation
-builds (scenarios, backends, pools, the opponent-sampling transform) and prints what a random
-learner earns against each opponent, the floor that any learned agent must beat.
+A smoke run of the foundation (scenarios, backends, pools, the opponent-sampling transform) in
+seconds; it prints what a random learner earns against each opponent, the floor that any learned
+agent must beat. The main job is ``vom run``.
 """
 
 from __future__ import annotations

@@ -229,6 +229,6 @@ def test_actor_loss_and_logit_regulariser_by_hand() -> None:
     q2 = _q(loss.qvalue_network_params, 1, obs, chosen)
     assert (q1 - q2).abs().mean() > 1e-2  # the twins differ, so Q1 is pinned
     logit_term = reg * PEAK ** 2 / HEAD
-    assert out["loss_logits"].item() == pytest.approx(logit_term, rel=1e-5)
+    assert out["logit_penalty"].item() == pytest.approx(logit_term, rel=1e-5)
     assert out["loss_actor"].item() == pytest.approx(-q1.mean().item() + logit_term, rel=1e-5)
     assert out["state_action_value_actor"].item() == pytest.approx(q1.mean().item(), rel=1e-5, abs=1e-6)

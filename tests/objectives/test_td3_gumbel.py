@@ -59,14 +59,15 @@ def test_critic_loss_leaves_actor_alone() -> None:
     assert not _grads(loss.target_actor_network_params) and not _grads(loss.target_qvalue_network_params)
 
 
-def test_input_is_not_mutated() -> None:
+def test_input_gains_only_the_td_error() -> None:
+    """The loss writes each sample's TD error where a prioritised replay reads it, and nothing else."""
     loss = _loss()
     data = _data()
     before = data.clone()
     out = loss(data)
-    assert set(data.keys(True, True)) == set(before.keys(True, True))
-    assert (data == before).all()
-    assert out["td_error"].shape == (16,)
+    assert set(data.keys(True, True)) == set(before.keys(True, True)) | {"td_error"}
+    assert (data.exclude("td_error") == before).all()
+    assert out["td_error"].shape == (16,) and torch.equal(data["td_error"], out["td_error"])
 
 
 def test_twin_critics_with_min_target() -> None:
@@ -103,9 +104,9 @@ def test_logit_regulariser() -> None:
     torch.manual_seed(0)
     out = regularised(data)
     logits = regularised._act(data, regularised.actor_network_params)["agent", "logits"]
-    assert torch.allclose(out["loss_logits"], 0.5 * logits.pow(2).mean())
+    assert torch.allclose(out["logit_penalty"], 0.5 * logits.pow(2).mean())
     torch.manual_seed(0)
-    assert torch.allclose(out["loss_actor"] - out["loss_logits"], plain(data)["loss_actor"])
+    assert torch.allclose(out["loss_actor"] - out["logit_penalty"], plain(data)["loss_actor"])
 
 
 def test_two_heads() -> None:

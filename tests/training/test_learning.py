@@ -16,14 +16,14 @@ from torch.nn.utils import clip_grad_norm_
 from tests.training.conftest import TINY
 from vom_torchrl.modules import make_actor, make_critic
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.loop import _update, make_models
+from vom_torchrl.training.policy_learners import td3_learner
 
 OBS, HEAD = 6, 5
 
 
-def _models(config: TrainConfig):
+def _learner(config: TrainConfig):
     torch.manual_seed(0)
-    return make_models(config, make_actor(OBS, [HEAD], depth=2, width=16), make_critic(OBS, HEAD, depth=2, width=16))
+    return td3_learner(config, make_actor(OBS, [HEAD], depth=2, width=16), make_critic(OBS, HEAD, depth=2, width=16))
 
 
 def _batch(seed: int, scale: float = 1.0) -> TensorDict:
@@ -51,13 +51,13 @@ def test_actor_steps_every_k_updates_and_critics_every_update(every: int) -> Non
     """``actor_update_every = k``: of updates 0..8 the actor moves at 0, k, 2k, ... (9 / k of
     them), the critics at every one, and the target networks follow (soft update) every time."""
     config = replace(TrainConfig(**TINY), actor_update_every=every)
-    models = _models(config)
-    loss = models.loss
+    learner = _learner(config)
+    loss = learner.loss
     actor_moves, critic_moves, target_moves = [], [], []
     for i in range(9):
         actor, critic = _snapshot(loss.actor_network_params), _snapshot(loss.qvalue_network_params)
         target = _snapshot(loss.target_qvalue_network_params)
-        _update(models, _batch(i), config, i)
+        learner.update(i, _batch(i))
         actor_moves.append(_moved(actor, loss.actor_network_params))
         critic_moves.append(_moved(critic, loss.qvalue_network_params))
         target_moves.append(_moved(target, loss.target_qvalue_network_params))
@@ -70,18 +70,18 @@ def test_gradient_clipping_bounds_each_networks_gradient_norm() -> None:
     """With rewards and observations scaled up, the raw gradients are far above ``grad_clip``; after
     an update the gradients that were stepped have norm ``grad_clip`` (the clip is applied)."""
     config = replace(TrainConfig(**TINY), grad_clip=0.01)
-    models = _models(config)
+    learner = _learner(config)
     batch = _batch(0, scale=30.0)
-    raw = _models(config)  # same initial weights: the unclipped gradient norms
+    raw = _learner(config)  # same initial weights: the unclipped gradient norms
     torch.manual_seed(1)
     out = raw.loss(batch)
     (out["loss_qvalue"] + out["loss_actor"]).backward()
-    raw_critic = clip_grad_norm_(raw.opt_critic.param_groups[0]["params"], float("inf"))
-    raw_actor = clip_grad_norm_(raw.opt_actor.param_groups[0]["params"], float("inf"))
+    raw_critic = clip_grad_norm_(raw.optimisers["critic"].param_groups[0]["params"], float("inf"))
+    raw_actor = clip_grad_norm_(raw.optimisers["actor"].param_groups[0]["params"], float("inf"))
     assert raw_critic > 10 * config.grad_clip and raw_actor > 10 * config.grad_clip  # both would be clipped
     torch.manual_seed(1)
-    _update(models, batch, config, 0)
-    for opt in (models.opt_critic, models.opt_actor):
+    learner.update(0, batch)
+    for opt in learner.optimisers.values():
         grads = [p.grad for p in opt.param_groups[0]["params"] if p.grad is not None]
         assert torch.linalg.vector_norm(torch.stack([g.norm() for g in grads])) == pytest.approx(config.grad_clip, rel=1e-3)
 
@@ -89,9 +89,9 @@ def test_gradient_clipping_bounds_each_networks_gradient_norm() -> None:
 def test_updates_lower_the_critic_error_on_a_fixed_batch() -> None:
     """Sixty updates on one batch fit its TD targets better: the critics learn at all."""
     config = replace(TrainConfig(**TINY), lr_critic=3e-3)
-    models = _models(config)
+    learner = _learner(config)
     batch = _batch(0)
-    first = _update(models, batch, config, 0)["loss_qvalue"]
+    first = learner.update(0, batch)["loss_qvalue"]
     for i in range(1, 60):
-        last = _update(models, batch, config, i)["loss_qvalue"]
+        last = learner.update(i, batch)["loss_qvalue"]
     assert last < 0.5 * first

@@ -43,6 +43,7 @@ def test_recipes_build_on_nom_by_changing_the_wiring() -> None:
     expected = {
         "oracle_id.yaml": {"variant": "oracle_id"},
         "random.yaml": {"variant": "random"},
+        "discrete_sac.yaml": {"learner": "discrete_sac"},
         "tom.yaml": {"variant": "tom"},
         "grover.yaml": {"variant": "grover"},
         "inference.yaml": {"variant": "inference", **warm},
@@ -84,7 +85,7 @@ def test_wandb_offline(tiny, monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def _params(run_dir: Path) -> dict[str, torch.Tensor]:
-    return torch.load(run_dir / CHECKPOINT, weights_only=True)["loss"]
+    return torch.load(run_dir / CHECKPOINT, weights_only=True)["learners"]["policy"]["loss"]
 
 
 def test_killed_run_resumes_to_the_same_parameters(tiny, tmp_path: Path) -> None:
@@ -141,7 +142,7 @@ def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tiny, monkeypatch: 
         train(config)
     state = load_checkpoint(Path(config.run_dir) / CHECKPOINT, {"task": "speaker_listener"})
     assert state["frames"] == 400
-    assert all(torch.isfinite(v).all() for v in state["loss"].values() if v.is_floating_point())
+    assert all(torch.isfinite(v).all() for v in state["learners"]["policy"]["loss"].values() if v.is_floating_point())
 
 
 @pytest.mark.parametrize(

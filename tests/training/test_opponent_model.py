@@ -124,8 +124,8 @@ def test_inference_variant_resumes_exactly(saved_models, tiny, tmp_path) -> None
     train(config("resumed", 400), resume=True)
     a = torch.load(tmp_path / "straight" / CHECKPOINT, weights_only=True)
     b = torch.load(tmp_path / "resumed" / CHECKPOINT, weights_only=True)
-    for part in (a["loss"], a["auxiliaries"]["inference"]["loss"]):
-        other = b["loss"] if part is a["loss"] else b["auxiliaries"]["inference"]["loss"]
+    for name in ("policy", "inference"):
+        part, other = a["learners"][name]["loss"], b["learners"][name]["loss"]
         assert all(torch.equal(part[k], other[k]) for k in part)
 
 
@@ -184,24 +184,24 @@ def test_inference_warm_start(saved_models, tiny, tmp_path) -> None:
     assert first["inference/warm_start_episodes"] == 20
     assert math.isfinite(first["inference/kl_warm_start"]) and first["inference/kl_warm_start"] > 1e-6
     state = torch.load(result.run_dir / CHECKPOINT, weights_only=True)
-    stored = state["auxiliaries"]["inference"]["replay"]["_storage"]["_storage"]
+    stored = state["learners"]["inference"]["replay"]["_storage"]["_storage"]
     # the replay keeps the loss's inputs only, not whole batches with every recurrent state
     assert {"agent.prev_reward", "embedding.loc", "embedding.scale"} <= set(stored)
     assert not any(k.startswith(("embedding.h", "embedding.c", "inference", "next", "opponent")) for k in stored)
-    rows = state["auxiliaries"]["inference"]["replay"]["_storage"]["_len"] // 2
+    rows = state["learners"]["inference"]["replay"]["_storage"]["_len"] // 2
     assert stored["is_init"][:rows].sum() == 20 + 400 // 25  # the warm-start episodes, then the run's
     # a killed warm-started run resumes to the same parameters, warm start and all
     train(config("resumed", 200))
     train(config("resumed", 400), resume=True)
     b = torch.load(tmp_path / "resumed" / CHECKPOINT, weights_only=True)
-    for name in ("loss",):
-        assert all(torch.equal(state[name][k], b[name][k]) for k in state[name])
-    aux_a, aux_b = state["auxiliaries"]["inference"]["loss"], b["auxiliaries"]["inference"]["loss"]
+    policy_a, policy_b = state["learners"]["policy"]["loss"], b["learners"]["policy"]["loss"]
+    assert all(torch.equal(policy_a[k], policy_b[k]) for k in policy_a)
+    aux_a, aux_b = state["learners"]["inference"]["loss"], b["learners"]["inference"]["loss"]
     assert all(torch.equal(aux_a[k], aux_b[k]) for k in aux_a)
     # without the warm start the inference network ends elsewhere
     cold = torch.load(train(config("cold", 400, inference_warm_start_episodes=0,
                                    inference_warm_start_updates=0)).run_dir / CHECKPOINT, weights_only=True)
-    assert not all(torch.equal(aux_a[k], cold["auxiliaries"]["inference"]["loss"][k]) for k in aux_a)
+    assert not all(torch.equal(aux_a[k], cold["learners"]["inference"]["loss"][k]) for k in aux_a)
 
 
 @pytest.mark.parametrize(("changes", "message"), [

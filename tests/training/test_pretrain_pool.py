@@ -39,14 +39,14 @@ def test_pool_members_act_as_the_trained_team(task: str, tiny_team) -> None:
     pool = OpponentPool(task, kind, {k: v[None] for k, v in params.items()}, members, "test")
 
     setup = team_setup(config)
-    setup.models.loss.load_state_dict(torch.load(result.run_dir / "checkpoint.pt", weights_only=True)["loss"])
+    setup.learner.loss.load_state_dict(torch.load(result.run_dir / "checkpoint.pt", weights_only=True)["learners"]["policy"]["loss"])
     env = make_env(task, "vmas", num_envs=3, pool=pool, seed=1)
     obs = env.rollout(10)["opponent", "observation"].flatten(0, 1)  # [N, n_opp, obs]
     team = get_team(task)
     full = torch.zeros(obs.shape[0], len(team.agents), obs.shape[-1])  # agents' MLPs are independent
     full[:, team.kept] = obs
     with set_exploration_type(ExplorationType.DETERMINISTIC):
-        expected = setup.models.actor(TensorDict({(TEAM, "observation"): full}, [obs.shape[0]]))
+        expected = setup.learner.loss.actor_network(TensorDict({(TEAM, "observation"): full}, [obs.shape[0]]))
     assert torch.equal(pool.act(obs, torch.zeros(obs.shape[0], dtype=torch.long)),
                        expected[TEAM, "action"][:, team.kept])
 

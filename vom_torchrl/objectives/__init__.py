@@ -1,7 +1,15 @@
-"""LossModules over TensorDicts."""
+"""LossModules over TensorDicts: the policy's TD3 and the opponent models' losses.
+
+Each is a TorchRL ``LossModule`` whose output holds ``loss_*`` terms, so any of them trains under the
+same update mechanism (:class:`vom_torchrl.training.learner.Learner`).
+"""
 
 from __future__ import annotations
 
+from vom_torchrl.objectives.grover import GroverLoss
+from vom_torchrl.objectives.inference_kl import InferenceKLLoss
 from vom_torchrl.objectives.td3_gumbel import GumbelTD3Loss
+from vom_torchrl.objectives.triplet import TripletLoss
+from vom_torchrl.objectives.vae import VAELoss
 
-__all__ = ["GumbelTD3Loss"]
+__all__ = ["GroverLoss", "GumbelTD3Loss", "InferenceKLLoss", "TripletLoss", "VAELoss"]

@@ -42,9 +42,12 @@ class GumbelTD3Loss(LossModule):
         loss_function: critic regression loss (``"l2"`` is eq. 4.7's squared error).
         delay_actor / delay_qvalue: keep target actor / critics, updated by ``SoftUpdate``.
 
-    The loss returns ``loss_actor`` and ``loss_qvalue``; the actor loss puts no gradient on the
-    critics and the critic loss none on the actor, so one backward of their sum followed by one
-    optimiser step per network is a correct TD3 update. Delayed actor updates belong to the loop.
+    The loss returns ``loss_actor`` (with the logit penalty in it, also reported alone as
+    ``logit_penalty``, not a ``loss_*`` term, so that summing the terms counts it once) and
+    ``loss_qvalue``; the actor loss puts no gradient on the critics and the critic loss none on
+    the actor, so one backward of their sum followed by one optimiser step per network is a
+    correct TD3 update. Delayed actor updates belong to the optimiser groups
+    (:class:`vom_torchrl.training.learner.OptimiserGroup`).
 
     Examples:
         >>> from vom_torchrl.modules import make_actor, make_critic
@@ -74,8 +77,8 @@ class GumbelTD3Loss(LossModule):
             state_action_value: the critics' output.
             reward, done, terminated: read under ``"next"``; ``done``/``terminated`` may be
                 per-env while the reward is per-agent: they are broadcast to the reward's shape.
-            priority: the output entry holding each sample's TD error (max over the critics), for
-                prioritised replay; the input tensordict is never written to.
+            priority: where each sample's TD error (max over the critics) is written, in the input
+                tensordict and the output, for prioritised replay.
         """
 
         action: NestedKey = ("agent", "action")
@@ -89,7 +92,7 @@ class GumbelTD3Loss(LossModule):
     tensor_keys: _AcceptedKeys
     default_keys = _AcceptedKeys
     default_value_estimator = ValueEstimators.TD0
-    out_keys = ["loss_actor", "loss_qvalue", "loss_logits", "state_action_value_actor", "pred_value", "target_value"]
+    out_keys = ["loss_actor", "loss_qvalue", "logit_penalty", "state_action_value_actor", "pred_value", "target_value"]
 
     actor_network: TensorDictModule
     qvalue_network: TensorDictModule
@@ -158,12 +161,20 @@ class GumbelTD3Loss(LossModule):
     def in_keys(self, values: list[NestedKey]) -> None:
         self._in_keys = values
 
-    def make_value_estimator(self, value_type: ValueEstimators | None = None, **hyperparams) -> None:
+    SUPPORTED_VALUE_ESTIMATORS = (ValueEstimators.TD0, ValueEstimators.TD1, ValueEstimators.TDLambda)
+
+    def make_value_estimator(self, value_type: ValueEstimators | type | object | None = None,
+                             **hyperparams) -> GumbelTD3Loss:
+        """As TorchRL's losses: a :class:`ValueEstimators` member, a ``ValueEstimatorBase``
+        subclass or instance; returns ``self``. The next-state value is the min target critic the
+        loss writes before estimating, so no value network is given to the estimator."""
         value_type, hyperparams = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
+        if value_type is None:  # an estimator class or instance, installed by LossModule
+            return self
         dispatch_value_estimator(
             self,
-            value_type or self.default_value_estimator,
-            supported=(ValueEstimators.TD0, ValueEstimators.TD1, ValueEstimators.TDLambda),
+            value_type,
+            supported=self.SUPPORTED_VALUE_ESTIMATORS,
             tensor_keys={
                 "value": self.tensor_keys.state_action_value,
                 "reward": self.tensor_keys.reward,
@@ -173,6 +184,7 @@ class GumbelTD3Loss(LossModule):
             value_network=None,
             **hyperparams,
         )
+        return self
 
     # ---------------------------------------------------------------------------------- pieces
     @property
@@ -197,10 +209,10 @@ class GumbelTD3Loss(LossModule):
         context = tensordict.exclude(*acted.keys(True, True)).select(*self.qvalue_network.in_keys, strict=False)
         values = self._critics(acted.update(context), self._cached_detach_qvalue_network_params)
         loss_q = -values[0].mean()
-        loss_logits = self.logit_regularization * acted.get(self.tensor_keys.logits).pow(2).mean()
-        return loss_q + loss_logits, {
+        penalty = self.logit_regularization * acted.get(self.tensor_keys.logits).pow(2).mean()
+        return loss_q + penalty, {
             "state_action_value_actor": values[0].detach().mean(),
-            "loss_logits": loss_logits.detach(),
+            "logit_penalty": penalty.detach(),
         }
 
     def value_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
@@ -237,8 +249,10 @@ class GumbelTD3Loss(LossModule):
             raise VomError("call loss.make_value_estimator(gamma=...) before computing the loss")
         loss_actor, actor_info = self.actor_loss(tensordict)
         loss_qvalue, value_info = self.value_loss(tensordict)
-        # the input is left untouched: the per-sample TD error (max over critics) is an output
+        # the per-sample TD error (max over critics and agents), where a prioritised replay's
+        # ``update_tensordict_priority`` reads it: in the sampled tensordict, as TorchRL's losses do
         td_error = value_info.pop("td_error").max(0).values.reshape(*tensordict.shape, -1).max(-1).values
+        tensordict.set(self.tensor_keys.priority, td_error)
         out = TensorDict(
             {
                 "loss_actor": loss_actor,

@@ -12,9 +12,9 @@ import torch
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2  # 2: optimisers and replay per learner, by name
 #: the config keys a resumed run must share with the checkpoint it resumes
-IDENTITY_KEYS = ("task", "backend", "variant", "pool", "opponent_model", "seed", "num_envs", "depth", "width")
+IDENTITY_KEYS = ("task", "backend", "variant", "learner", "pool", "opponent_model", "seed", "num_envs", "depth", "width")
 
 
 def run_identity(config: Any) -> dict[str, Any]:

@@ -13,6 +13,7 @@ class TrainConfig:
     task: str = "speaker_listener"
     backend: str = "vmas"
     variant: str = "nom"
+    learner: str = "gumbel_td3"  # the policy's loss: gumbel_td3 (thesis 4.3) | discrete_sac (TorchRL's)
     pool: str = "scripted"
     opponent_model: str | None = None  # a trained opponent model (.safetensors) for tom / grover / inference
     inference_inputs: list[str] = field(default_factory=lambda: ["observation", "action", "reward"])

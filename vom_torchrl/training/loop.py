@@ -20,25 +20,21 @@ import torch
 from omegaconf import OmegaConf
 from tensordict.nn import TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
-from torch.nn.utils import clip_grad_norm_
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import RandomPolicy
-from torchrl.objectives import SoftUpdate
 from tqdm import tqdm
 
-from vom_torchrl.data.replay import make_transition_replay
 from vom_torchrl.envs.make_env import BACKENDS, make_env, resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text
-from vom_torchrl.modules import make_actor, make_critic
-from vom_torchrl.objectives import GumbelTD3Loss
 from vom_torchrl.tasks import get_task
-from vom_torchrl.training.auxiliary import Auxiliary
 from vom_torchrl.training.checkpoint import load_checkpoint, run_identity, save_checkpoint
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate, reseed
+from vom_torchrl.training.learner import Learner, first_non_finite, mean_outputs
 from vom_torchrl.training.logger import FIELDS, MetricsLogger
+from vom_torchrl.training.policy_learners import POLICY, get_learner
 from vom_torchrl.training.variants import check_variant_keys, get_variant
 
 CHECKPOINT = "checkpoint.pt"
@@ -57,45 +53,24 @@ class TrainResult:
 
 
 @dataclass
-class Models:
-    """The trained actor with its loss, target updater and one optimiser per network."""
-
-    actor: TensorDictModuleBase
-    loss: GumbelTD3Loss
-    updater: SoftUpdate
-    opt_actor: torch.optim.Optimizer
-    opt_critic: torch.optim.Optimizer
-
-
-@dataclass
 class Setup:
     """What one job trains, built either by a variant (a learner against a pool) or by pool
-    pretraining (a team of opponents); the loop itself does not care which."""
+    pretraining (a team of opponents); the loop itself does not care which.
+
+    ``learners`` are stepped in order at every update; the first is the policy's.
+    """
 
     env: EnvBase
     eval_env: EnvBase
     policy: TensorDictModuleBase  # what acts in ``env``: the actor, plus any scripted parts
-    models: Models
+    learners: list[Learner]
     reward_key: NestedKey = ("agent", "reward")
     id_key: NestedKey | None = "opponent_id"
-    auxiliaries: list[Auxiliary] = field(default_factory=list)
 
-
-def make_models(config: TrainConfig, actor: TensorDictModuleBase, critic: TensorDictModuleBase, **keys: NestedKey) -> Models:
-    """Wrap an actor and a critic into a ``GumbelTD3Loss`` (``keys`` go to ``set_keys``)."""
-    loss = GumbelTD3Loss(
-        actor, critic, logit_regularization=config.logit_regularization, normalize_rewards=config.normalize_rewards
-    )
-    if keys:
-        loss.set_keys(**keys)
-    loss.make_value_estimator(gamma=config.gamma)
-    return Models(
-        actor=actor,
-        loss=loss,
-        updater=SoftUpdate(loss, tau=config.tau),
-        opt_actor=torch.optim.Adam(list(loss.actor_network_params.values(True, True)), lr=config.lr_actor, foreach=True),
-        opt_critic=torch.optim.Adam(list(loss.qvalue_network_params.values(True, True)), lr=config.lr_critic, foreach=True),
-    )
+    @property
+    def learner(self) -> Learner:
+        """The policy's learner."""
+        return self.learners[0]
 
 
 def check_config(config: TrainConfig) -> None:
@@ -124,6 +99,7 @@ def check_config(config: TrainConfig) -> None:
         raise VomError(f"frames_per_batch ({config.frames_per_batch}) must be a multiple of num_envs ({config.num_envs})")
     if config.checkpoint_every % config.frames_per_batch:
         raise VomError(f"checkpoint_every ({config.checkpoint_every}) must be a multiple of frames_per_batch ({config.frames_per_batch})")
+    get_learner(config.learner)
     if config.batch_size > config.replay_capacity:
         raise VomError(f"batch_size {config.batch_size} is larger than the replay holds ({config.replay_capacity} frames)")
     check_variant_keys(config)
@@ -140,44 +116,18 @@ def default_run_dir(config: TrainConfig) -> Path:
 
 
 def learner_setup(config: TrainConfig) -> Setup:
-    """A learner against the pool, conditioned on its variant's context."""
+    """A learner against the pool, conditioned on its variant's context, trained by ``config.learner``."""
     spec = get_task(config.task)
     pool = resolve_pool(spec.name, config.pool)
     torch.manual_seed(config.seed)  # before the variant: it may build networks of its own
     context = get_variant(config.variant, pool, config)
-    obs_dim, heads = spec.learner_obs_dim, spec.learner_action_heads
-    actor = make_actor(obs_dim, heads, context.keys, context.dim, config.depth, config.width)
-    critic: TensorDictModuleBase = make_critic(obs_dim, sum(heads), context.keys, context.dim, config.depth, config.width)
-    policy = actor
-    if context.module is not None:
-        policy = TensorDictSequential(context.module, *actor.module)
-        actor = TensorDictSequential(context.actor_module or context.module, *actor.module)
-        critic = TensorDictSequential(context.module, critic)
+    policy, learner = get_learner(config.learner)(config, spec, context)
     env = make_env(spec.name, config.backend, config.num_envs, pool, seed=config.seed)
     eval_env = make_eval_env(config, pool)
     for built in (env, eval_env):
         for transform in context.env_transforms():
             built.append_transform(transform)
-    return Setup(env, eval_env, policy, make_models(config, actor, critic), auxiliaries=context.auxiliaries())
-
-
-def _update(models: Models, batch, config: TrainConfig, update_index: int) -> dict[str, float]:
-    out = models.loss(batch)
-    for key in ("loss_actor", "loss_qvalue"):
-        if not torch.isfinite(out[key]):
-            raise VomError(f"non-finite {key} ({out[key].item()}) at update {update_index}; the last good checkpoint is kept")
-    # The two losses touch disjoint parameters (see GumbelTD3Loss), so one backward serves both;
-    # it must come before either step, since the actor loss reads the critics' current weights.
-    models.opt_critic.zero_grad()
-    models.opt_actor.zero_grad()
-    (out["loss_qvalue"] + out["loss_actor"]).backward()
-    clip_grad_norm_(models.opt_critic.param_groups[0]["params"], config.grad_clip, foreach=True)
-    models.opt_critic.step()
-    if update_index % config.actor_update_every == 0:
-        clip_grad_norm_(models.opt_actor.param_groups[0]["params"], config.grad_clip, foreach=True)
-        models.opt_actor.step()
-    models.updater.step()
-    return {k: out[k].item() for k in ("loss_actor", "loss_qvalue", "loss_logits", "pred_value")}
+    return Setup(env, eval_env, policy, [learner, *context.auxiliaries()])
 
 
 def train(config: TrainConfig, resume: bool = False) -> TrainResult:
@@ -243,9 +193,8 @@ def load_learned(setup: Setup, state: dict, path: Path) -> None:
     """The learned weights of a checkpoint into ``setup``; a checkpoint of other shapes (say, an
     opponent model with another embedding size now sits at the run's path) is refused."""
     try:
-        setup.models.loss.load_state_dict(state["loss"])
-        for aux in setup.auxiliaries:
-            aux.loss.load_state_dict(state["auxiliaries"][aux.name]["loss"])
+        for learner in setup.learners:
+            learner.loss.load_state_dict(state["learners"][learner.name]["loss"])
     except (RuntimeError, KeyError) as err:
         raise VomError(f"checkpoint {path} does not fit the networks its config builds "
                        f"(embedding size or network sizes changed?): {str(err).strip().splitlines()[0]}") from None
@@ -270,18 +219,13 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
     (run_dir / RESULT).unlink(missing_ok=True)  # a resumed run is unfinished until it ends again
 
     setup = build(config)
-    models, env, eval_env = setup.models, setup.env, setup.eval_env
-    replay = make_transition_replay(config.replay_capacity, config.batch_size)
+    env, eval_env, learners = setup.env, setup.eval_env, setup.learners
     frames = updates = 0
     elapsed_before = 0.0  # wall clock of earlier sittings: a resumed run reports its whole time
     if state is not None:
         load_learned(setup, state, checkpoint_path)
-        models.opt_actor.load_state_dict(state["opt_actor"])
-        models.opt_critic.load_state_dict(state["opt_critic"])
-        replay.load_state_dict(state["replay"])
-        for aux in setup.auxiliaries:
-            aux.optimiser.load_state_dict(state["auxiliaries"][aux.name]["optimiser"])
-            aux.replay.load_state_dict(state["auxiliaries"][aux.name]["replay"])
+        for learner in learners:
+            learner.load_state_dict(state["learners"][learner.name])
         frames, updates = state["frames"], state["updates"]
         elapsed_before = state.get("wall_clock_s", 0.0)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -299,7 +243,7 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
     started, start_frames = time.perf_counter(), frames
     last_eval: dict[str, float] = {}
     if frames == 0:
-        warm = {k: v for aux in setup.auxiliaries for k, v in aux.warm_start().items()}
+        warm = {k: v for learner in learners for k, v in learner.warm_start().items()}
         last_eval = greedy_eval()
         logger.log(0, {**warm, **last_eval})
     bar = tqdm(total=config.total_frames, initial=frames, unit="frame", disable=not config.progress,
@@ -319,22 +263,27 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
             )
             segment_end = frames + segment_frames
             for batch in collector:
-                replay.extend(batch)
-                for aux in setup.auxiliaries:
-                    aux.store(batch)
+                for learner in learners:
+                    learner.store(batch)
                 frames += batch.numel()
                 tick = time.perf_counter()
                 metrics = {"train/reward": batch["next", setup.reward_key].mean().item()}
-                for aux in setup.auxiliaries:
-                    metrics.update(aux.observe(batch))
-                if frames >= config.warmup_frames and len(replay) >= config.batch_size:
-                    losses = [
-                        {**_update(models, replay.sample(), config, updates + i),
-                         **{k: v for aux in setup.auxiliaries if aux.ready() for k, v in aux.update().items()}}
-                        for i in range(config.updates_per_batch)
-                    ]
+                for learner in learners:
+                    metrics.update(learner.observe(batch))
+                due = [learner for learner in learners if learner.ready(frames)]
+                if due and due[0] is setup.learner:  # auxiliaries train beside the policy, not before it
+                    outputs: dict[str, list] = {learner.name: [] for learner in due}
+                    for i in range(config.updates_per_batch):
+                        for learner in due:
+                            outputs[learner.name].append(learner.update(updates + i))
+                    for learner in due:
+                        bad = first_non_finite(outputs[learner.name], updates)
+                        if bad is not None:
+                            raise VomError(f"non-finite {bad[0]} of the {learner.name} learner ({bad[2]}) at update "
+                                           f"{bad[1]}; the last good checkpoint is kept")
+                        prefix = "train" if learner.name == POLICY else learner.name
+                        metrics.update(mean_outputs(outputs[learner.name], prefix))
                     updates += config.updates_per_batch
-                    metrics.update({k if "/" in k else f"train/{k}": sum(d[k] for d in losses) / len(losses) for k in losses[0]})
                     metrics["timers/updates_per_second"] = config.updates_per_batch / (time.perf_counter() - tick)
                 metrics["timers/frames_per_second"] = (frames - start_frames) / (time.perf_counter() - started)
                 if frames // config.eval_every > (frames - batch.numel()) // config.eval_every:
@@ -349,10 +298,7 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
             save_checkpoint(checkpoint_path, {
                 "identity": identity, "frames": frames, "updates": updates,
                 "wall_clock_s": elapsed_before + time.perf_counter() - started,
-                "loss": models.loss.state_dict(),
-                "opt_actor": models.opt_actor.state_dict(), "opt_critic": models.opt_critic.state_dict(),
-                "replay": replay.state_dict(),
-                "auxiliaries": {aux.name: aux.state_dict() for aux in setup.auxiliaries},
+                "learners": {learner.name: learner.state_dict() for learner in learners},
             })
     finally:
         bar.close()

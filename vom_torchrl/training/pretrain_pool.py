@@ -33,7 +33,8 @@ from vom_torchrl.opponents.reference import fleeing_prey
 from vom_torchrl.opponents.scripted import N_COLOURS, overlapping_codes, speak_code
 from vom_torchrl.tasks import MOVE_ACTIONS, THESIS_SYMBOLS, get_task
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.loop import CHECKPOINT, Setup, make_models, run
+from vom_torchrl.training.loop import CHECKPOINT, Setup, run
+from vom_torchrl.training.policy_learners import POLICY, td3_learner
 from vom_torchrl.training.pool_report import acceptance, pool_agreement
 
 TEAM, PARTNER = "team", "partner"
@@ -121,16 +122,16 @@ def team_setup(config: TrainConfig) -> Setup:
     def env(num_envs: int):
         return multi_agent_env(spec.name, config.backend, num_envs, config.seed, "serial", groups)
 
-    models = make_models(config, actor, critic, action=(TEAM, "action"), logits=(TEAM, "logits"),
-                         state_action_value=(TEAM, "state_action_value"), reward=(TEAM, "reward"))
-    return Setup(env(config.num_envs), env(config.eval_episodes), policy, models,
+    learner = td3_learner(config, actor, critic, action=(TEAM, "action"), logits=(TEAM, "logits"),
+                          state_action_value=(TEAM, "state_action_value"), reward=(TEAM, "reward"))
+    return Setup(env(config.num_envs), env(config.eval_episodes), policy, [learner],
                  reward_key=(TEAM, "reward"), id_key=None)
 
 
 def member_params(run_dir: Path, task: str, seed: int) -> dict[str, torch.Tensor]:
     """The kept agents' actor weights from a finished run, in the pool's layout (no member dim)."""
     team = get_team(task)
-    loss = torch.load(run_dir / CHECKPOINT, weights_only=True)["loss"]
+    loss = torch.load(run_dir / CHECKPOINT, weights_only=True)["learners"][POLICY]["loss"]
     prefix = "actor_network_params.module.0.module."
     params = {}
     for kind, short in (("weights", "w"), ("biases", "b")):

@@ -18,7 +18,7 @@ from torchrl.envs.transforms import Transform
 from vom_torchrl.errors import VomError
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext, OpponentIdOneHot
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.training.auxiliary import Auxiliary
+from vom_torchrl.training.learner import Learner, OptimiserGroup
 from vom_torchrl.training.config import TrainConfig
 
 #: the inference network's warm-start episodes coincide with no training or evaluation episode
@@ -39,7 +39,7 @@ class Context:
     dim: int = 0
     env_transforms: Callable[[], list[Transform]] = list
     actor_module: TensorDictModule | None = None  # the actor update's context, if not ``module``'s
-    auxiliaries: Callable[[], list[Auxiliary]] = list
+    auxiliaries: Callable[[], list[Learner]] = list  # trained beside the policy, one replay each
     learns: bool = True  # False: the variant plays uniformly at random and nothing trains
 
 
@@ -155,17 +155,21 @@ def inference(pool: OpponentPool, config: TrainConfig) -> Context:
         return random_learner_episodes(config.task, config.backend, pool, config.inference_warm_start_episodes,
                                        config.num_envs, data_transforms, seed=config.seed + WARM_START_SEED_OFFSET)
 
-    def auxiliaries() -> list[Auxiliary]:
+    def auxiliaries() -> list[Learner]:
         loss = InferenceKLLoss(network)  # the targets: the embedding the env computed, stored in the replay
         warm_frames = config.inference_warm_start_episodes * spec.episode_length
         replay = make_episode_replay(warm_frames + config.replay_capacity - config.replay_capacity % config.num_envs,
                                      config.num_envs, spec.episode_length,
                                      config.inference_batch_episodes or max(1, config.batch_size // spec.episode_length))
-        optimiser = torch.optim.Adam(list(network.parameters()), lr=config.lr_inference)
-        return [Auxiliary("inference", loss, "loss_inference", optimiser, replay, config.grad_clip_inference,
-                          monitor=_collected_kl, keys=[*loss.in_keys, "is_init"],
-                          warm_start_data=warm_start_data if warm_frames else None,
-                          warm_start_updates=config.inference_warm_start_updates)]
+
+        def ready(frames: int) -> bool:  # every sub-environment has stored at least one whole sequence
+            return len(replay) >= max(replay.num_envs * replay.seq_len, replay.num_sequences * replay.seq_len)
+
+        group = OptimiserGroup("inference", ("loss_inference",), list(network.parameters()), config.lr_inference,
+                               config.grad_clip_inference)
+        return [Learner("inference", loss, [group], replay, ready, monitor=_collected_kl,
+                        keys=[*loss.in_keys, "is_init"], warm_start_data=warm_start_data if warm_frames else None,
+                        warm_start_updates=config.inference_warm_start_updates)]
 
     return Context(
         EmbeddingContext(in_key=("inference", "z")), (CONTEXT,), z_dim,

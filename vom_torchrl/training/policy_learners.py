@@ -1,0 +1,174 @@
+"""The learner's loss, chosen by one config key (``learner:``): a registry of policy learners.
+
+An entry builds the networks a loss needs (conditioned on the variant's context), the loss, its
+optimiser groups and its replay, and returns the policy that acts in the env with the
+:class:`~vom_torchrl.training.learner.Learner` that trains it. The loop never sees which loss it
+runs. Two ship:
+
+* ``gumbel_td3`` (default): :class:`~vom_torchrl.objectives.GumbelTD3Loss`, the thesis's TD3 for
+  one-hot actions, any number of action heads;
+* ``discrete_sac``: TorchRL's own :class:`~torchrl.objectives.DiscreteSACLoss` over one
+  categorical head, with its learned temperature.
+
+Register another with :func:`register_learner`; ``learner: NAME`` then selects it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import torch
+from tensordict import TensorDictBase
+from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.utils import NestedKey
+from torch import nn
+from torchrl.modules import OneHotCategorical, ProbabilisticActor
+from torchrl.objectives import DiscreteSACLoss, SoftUpdate
+
+from vom_torchrl.data.replay import make_transition_replay
+from vom_torchrl.errors import VomError
+from vom_torchrl.modules import make_actor, make_critic
+from vom_torchrl.modules.actor import ACTION, LOGITS, OBSERVATION
+from vom_torchrl.modules.networks import ConcatMLP
+from vom_torchrl.objectives import GumbelTD3Loss
+from vom_torchrl.tasks import TaskSpec
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.learner import Learner, OptimiserGroup
+from vom_torchrl.training.variants import Context
+
+#: the policy learner's name in checkpoints; its metrics are logged as ``train/...``
+POLICY = "policy"
+ACTION_VALUE: NestedKey = ("agent", "action_value")
+
+LearnerFactory = Callable[[TrainConfig, TaskSpec, Context], tuple[TensorDictModuleBase, Learner]]
+LEARNERS: dict[str, LearnerFactory] = {}
+
+
+def register_learner(name: str) -> Callable[[LearnerFactory], LearnerFactory]:
+    """Add a policy learner under ``name``; a second registration of a name is refused."""
+    def add(factory: LearnerFactory) -> LearnerFactory:
+        if name in LEARNERS:
+            raise VomError(f"a learner named {name!r} is registered already ({LEARNERS[name].__module__})")
+        LEARNERS[name] = factory
+        return factory
+
+    return add
+
+
+def get_learner(name: str) -> LearnerFactory:
+    if name not in LEARNERS:
+        raise VomError(f"unknown learner {name!r}; known learners: {', '.join(LEARNERS)}")
+    return LEARNERS[name]
+
+
+def _params(params) -> list[nn.Parameter]:
+    return list(params.values(True, True))
+
+
+def transition_learner(config: TrainConfig, loss, groups: list[OptimiserGroup], **kwargs) -> Learner:
+    """A policy learner on uniformly sampled transitions, ready once warm-up is over."""
+    replay = make_transition_replay(config.replay_capacity, config.batch_size)
+
+    def ready(frames: int) -> bool:
+        return frames >= config.warmup_frames and len(replay) >= config.batch_size
+
+    return Learner(POLICY, loss, groups, replay, ready, target_updater=SoftUpdate(loss, tau=config.tau), **kwargs)
+
+
+def td3_learner(config: TrainConfig, actor: TensorDictModuleBase, critic: TensorDictModuleBase,
+                **keys: NestedKey) -> Learner:
+    """``GumbelTD3Loss`` over ``actor`` and ``critic`` (``keys`` go to ``set_keys``): the critics'
+    group and the actor's, which steps every ``actor_update_every`` updates (TD3's delay)."""
+    loss = GumbelTD3Loss(actor, critic, logit_regularization=config.logit_regularization,
+                         normalize_rewards=config.normalize_rewards)
+    if keys:
+        loss.set_keys(**keys)
+    loss.make_value_estimator(gamma=config.gamma)
+    groups = [
+        OptimiserGroup("critic", ("loss_qvalue",), _params(loss.qvalue_network_params), config.lr_critic,
+                       config.grad_clip),
+        OptimiserGroup("actor", ("loss_actor",), _params(loss.actor_network_params), config.lr_actor,
+                       config.grad_clip, every=config.actor_update_every),
+    ]
+    return transition_learner(config, loss, groups)
+
+
+def with_context(context: Context, actor: TensorDictModuleBase, critic: TensorDictModuleBase):
+    """``(policy, actor, critic)`` with the variant's context computed in front of each: the
+    policy acts on ``context.module``'s context, the actor update may read another one."""
+    if context.module is None:
+        return actor, actor, critic
+    return (TensorDictSequential(context.module, *actor.module),
+            TensorDictSequential(context.actor_module or context.module, *actor.module),
+            TensorDictSequential(context.module, critic))
+
+
+@register_learner("gumbel_td3")
+def gumbel_td3(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple[TensorDictModuleBase, Learner]:
+    """TD3 with Gumbel-softmax actions (thesis 4.3): the default."""
+    obs_dim, heads = spec.learner_obs_dim, spec.learner_action_heads
+    actor = make_actor(obs_dim, heads, context.keys, context.dim, config.depth, config.width)
+    critic = make_critic(obs_dim, sum(heads), context.keys, context.dim, config.depth, config.width)
+    policy, actor, critic = with_context(context, actor, critic)
+    return policy, td3_learner(config, actor, critic)
+
+
+def _as_float(action: torch.Tensor) -> torch.Tensor:
+    return action.float()
+
+
+class _AgentFlags:
+    """Copies the env's ``done``/``terminated`` into the agent group, shaped like its reward:
+    TorchRL's losses read every key from one group, while the env keeps these flags per env."""
+
+    def __init__(self, group: str = "agent") -> None:
+        self.group = group
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        reward = batch.get(("next", self.group, "reward"))
+        for key in ("done", "terminated"):
+            flag = batch.get(("next", key))
+            batch.set(("next", self.group, key), flag.unsqueeze(-1).expand(reward.shape))
+        return batch
+
+
+@register_learner("discrete_sac")
+def discrete_sac(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple[TensorDictModuleBase, Learner]:
+    """TorchRL's ``DiscreteSACLoss``: a categorical policy, twin critics over every action, a
+    learned temperature; each of actor, critics and temperature in an optimiser group of its own."""
+    if len(spec.learner_action_heads) != 1:
+        raise VomError(f"learner discrete_sac acts with one categorical head; {spec.name} has heads "
+                       f"{spec.learner_action_heads}: use learner=gumbel_td3")
+    n = spec.learner_action_heads[0]
+    obs_dim = spec.learner_obs_dim
+
+    def logits(ctx: TensorDictModule | None) -> ProbabilisticTensorDictSequential:
+        net = TensorDictModule(body, in_keys=[OBSERVATION, *context.keys], out_keys=[LOGITS])
+        modules = [ctx, net] if ctx is not None else [net]
+        return ProbabilisticActor(TensorDictSequential(*modules), in_keys={"logits": LOGITS}, out_keys=[ACTION],
+                                  distribution_class=OneHotCategorical, return_log_prob=False)
+
+    body = ConcatMLP(obs_dim + context.dim, n, config.depth, config.width)
+    actor = logits(context.actor_module or context.module)
+    # the categorical samples integer one-hots; the env, and its random warm-up actions, use floats
+    policy = TensorDictSequential(logits(context.module), TensorDictModule(_as_float, in_keys=[ACTION], out_keys=[ACTION]))
+    critic: TensorDictModuleBase = TensorDictModule(
+        ConcatMLP(obs_dim + context.dim, n, config.depth, config.width),
+        in_keys=[OBSERVATION, *context.keys], out_keys=[ACTION_VALUE])
+    if context.module is not None:
+        critic = TensorDictSequential(context.module, critic)
+    loss = DiscreteSACLoss(actor, critic, action_space="one-hot", num_actions=n, loss_function="l2")
+    loss.set_keys(action=ACTION, action_value=ACTION_VALUE, value=("agent", "state_value"),
+                  reward=("agent", "reward"), done=("agent", "done"), terminated=("agent", "terminated"))
+    loss.make_value_estimator(gamma=config.gamma)
+    groups = [
+        OptimiserGroup("critic", ("loss_qvalue",), _params(loss.qvalue_network_params), config.lr_critic,
+                       config.grad_clip),
+        OptimiserGroup("actor", ("loss_actor",), _params(loss.actor_network_params), config.lr_actor,
+                       config.grad_clip, every=config.actor_update_every),
+        OptimiserGroup("alpha", ("loss_alpha",), [loss.log_alpha], config.lr_actor, config.grad_clip),
+    ]
+    learner = transition_learner(config, loss, groups)
+    learner.replay.append_transform(_AgentFlags())
+    return policy, learner
+
