@@ -66,8 +66,8 @@ def test_a_killed_arm_resumes_to_the_same_numbers(finished: Path, tmp_path: Path
     ours = json.loads((arm / RESULT).read_text())
     theirs = json.loads((finished / "arms" / "tom-s1" / RESULT).read_text())
     assert ours["frames"] == theirs["frames"] == 300 and ours["final_eval"] == theirs["final_eval"]
-    a = torch.load(arm / CHECKPOINT, weights_only=True)["loss"]
-    b = torch.load(finished / "arms" / "tom-s1" / CHECKPOINT, weights_only=True)["loss"]
+    a = torch.load(arm / CHECKPOINT, weights_only=True)["learners"]["policy"]["loss"]
+    b = torch.load(finished / "arms" / "tom-s1" / CHECKPOINT, weights_only=True)["learners"]["policy"]["loss"]
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 

@@ -15,9 +15,11 @@ import statistics
 from pathlib import Path
 
 import pytest
+import torch
+from tensordict import TensorDict
 
 from tests.pipeline.conftest import tiny_pipeline
-from vom_torchrl.pipeline.stages import identify
+from vom_torchrl.pipeline.stages import identification_from_rollout, identify
 
 ARMS = {"random": "random", "nom": "nom", "tom": "tom", "grover": "grover", "inference": "inference",
         "inference_ar": "inference"}
@@ -109,3 +111,24 @@ def test_header_and_wall_clock_equal_the_config_and_the_runs(finished: Path, rep
     assert f"The training runs took {minutes:.1f} minutes in all" in md
     for stage, seconds in results["wall_clock_s"].items():
         assert f"| {stage} | {seconds:.0f} |" in md
+
+
+def test_identification_reads_the_last_step_of_each_episode() -> None:
+    """Only after the last step do the inference means sit on their opponents' embedding clusters;
+    every earlier step (and the pre-step entries) points at the wrong cluster."""
+    n, t, z = 9, 4, 2
+    ids = torch.arange(n) % 3
+    centres = torch.tensor([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    embedding = centres[ids][:, None].expand(n, t, z).clone()
+    wrong = centres[(ids + 1) % 3][:, None].expand(n, t, z).clone()
+    inferred = wrong.clone()
+    inferred[:, -1] = centres[ids] + 0.1
+    rollout = TensorDict({
+        "opponent_id": ids[:, None, None].expand(n, t, 1),
+        ("embedding", "loc"): wrong, ("inference", "loc"): inferred,
+        ("next", "embedding", "loc"): embedding, ("next", "inference", "loc"): inferred,
+    }, [n, t])
+    result = identification_from_rollout(rollout, pool_size=3, seed=0)
+    assert result.accuracy == 1.0 and torch.equal(result.labels, ids)
+    rollout["next", "inference", "loc"] = wrong  # read at any other step, it would find none
+    assert identification_from_rollout(rollout, pool_size=3, seed=0).accuracy == 0.0

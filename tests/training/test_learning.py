@@ -95,3 +95,23 @@ def test_updates_lower_the_critic_error_on_a_fixed_batch() -> None:
     for i in range(1, 60):
         last = learner.update(i, batch)["loss_qvalue"]
     assert last < 0.5 * first
+
+
+@pytest.mark.slow
+def test_oracle_id_learner_beats_the_random_learner_over_three_seeds(tmp_path) -> None:
+    """A data-rich schedule (50 sub-environments, 1,800 updates over 10k frames) takes the oracle-id
+    listener far past the random learner on ``cyclic3`` for every seed (measured margins 18-22,
+    seeds 0-2): a loop that updated nothing, or the wrong sign, would not."""
+    from vom_torchrl.training.loop import train
+
+    margins = []
+    for seed in range(3):
+        config = TrainConfig(variant="oracle_id", pool="cyclic3", seed=seed, num_envs=50, total_frames=10_000,
+                             frames_per_batch=500, warmup_frames=1_000, updates_per_batch=100, batch_size=128,
+                             replay_capacity=10_000, depth=2, width=64, gamma=0.9, lr_actor=1e-3, lr_critic=1e-3,
+                             eval_every=10_000, eval_episodes=60, checkpoint_every=10_000, progress=False,
+                             run_dir=str(tmp_path / f"oracle-{seed}"))
+        learned = train(config).final_eval["eval/return_mean"]
+        floor = train(replace(config, variant="random", run_dir=str(tmp_path / f"random-{seed}")))
+        margins.append(learned - floor.final_eval["eval/return_mean"])
+    assert min(margins) > 8 and sum(margins) / 3 > 12, margins

@@ -19,6 +19,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import torch
+from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from tqdm import tqdm
 
@@ -205,9 +206,15 @@ def identify(run_dir: Path, episodes: int, pool_size: int) -> Identification:
         rollout = env.rollout(get_task(config.task).episode_length, setup.policy, break_when_any_done=False)
     env.close(raise_if_closed=False)
     torch.set_num_threads(config.threads)
+    return identification_from_rollout(rollout, pool_size, config.seed)
+
+
+def identification_from_rollout(rollout: TensorDictBase, pool_size: int, seed: int) -> Identification:
+    """Table 5.4 from ``[episodes, T]`` rollouts: both networks' means after the *last* step of
+    each episode (``("next", ...)`` at ``t = T - 1``), when the whole trajectory has been seen."""
     last = rollout[:, -1]["next"]
     embeddings, inferred = last["embedding", "loc"], last["inference", "loc"]
-    return Identification(identification_accuracy(embeddings, inferred, pool_size, config.seed),
+    return Identification(identification_accuracy(embeddings, inferred, pool_size, seed),
                           embeddings, inferred, rollout[:, 0]["opponent_id"].flatten())
 
 
