@@ -130,6 +130,23 @@ def learner_setup(config: TrainConfig) -> Setup:
     return Setup(env, eval_env, policy, [learner, *context.auxiliaries()])
 
 
+def update_learners(learners: list[Learner], first_update: int, count: int) -> dict[str, float]:
+    """``count`` updates of every learner, interleaved (each learner once per update, in order);
+    their mean outputs, read once, or a one-line stop at the first non-finite ``loss_*`` term."""
+    outputs: dict[str, list] = {learner.name: [] for learner in learners}
+    for i in range(count):
+        for learner in learners:
+            outputs[learner.name].append(learner.update(first_update + i))
+    metrics = {}
+    for learner in learners:
+        bad = first_non_finite(outputs[learner.name], first_update)
+        if bad is not None:
+            raise VomError(f"non-finite {bad[0]} of the {learner.name} learner ({bad[2]}) at update {bad[1]}; "
+                           "the last good checkpoint is kept")
+        metrics.update(mean_outputs(outputs[learner.name], "train" if learner.name == POLICY else learner.name))
+    return metrics
+
+
 def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     """Train ``config.variant`` on ``config.task``; with ``resume`` continue the run in ``run_dir``."""
     check_config(config)
@@ -272,17 +289,7 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
                     metrics.update(learner.observe(batch))
                 due = [learner for learner in learners if learner.ready(frames)]
                 if due and due[0] is setup.learner:  # auxiliaries train beside the policy, not before it
-                    outputs: dict[str, list] = {learner.name: [] for learner in due}
-                    for i in range(config.updates_per_batch):
-                        for learner in due:
-                            outputs[learner.name].append(learner.update(updates + i))
-                    for learner in due:
-                        bad = first_non_finite(outputs[learner.name], updates)
-                        if bad is not None:
-                            raise VomError(f"non-finite {bad[0]} of the {learner.name} learner ({bad[2]}) at update "
-                                           f"{bad[1]}; the last good checkpoint is kept")
-                        prefix = "train" if learner.name == POLICY else learner.name
-                        metrics.update(mean_outputs(outputs[learner.name], prefix))
+                    metrics.update(update_learners(due, updates, config.updates_per_batch))
                     updates += config.updates_per_batch
                     metrics["timers/updates_per_second"] = config.updates_per_batch / (time.perf_counter() - tick)
                 metrics["timers/frames_per_second"] = (frames - start_frames) / (time.perf_counter() - started)

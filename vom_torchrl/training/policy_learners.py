@@ -23,7 +23,7 @@ from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, T
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import OneHotCategorical, ProbabilisticActor
-from torchrl.objectives import DiscreteSACLoss, SoftUpdate
+from torchrl.objectives import DiscreteSACLoss, LossModule, SoftUpdate
 
 from vom_torchrl.data.replay import make_transition_replay
 from vom_torchrl.errors import VomError
@@ -65,32 +65,37 @@ def _params(params) -> list[nn.Parameter]:
     return list(params.values(True, True))
 
 
-def transition_learner(config: TrainConfig, loss, groups: list[OptimiserGroup], **kwargs) -> Learner:
+def actor_critic_groups(config: TrainConfig, loss: LossModule) -> list[OptimiserGroup]:
+    """The critics' group and the actor's, which steps every ``actor_update_every`` updates (TD3's
+    delay), for any loss with ``qvalue_network_params`` and ``actor_network_params``."""
+    return [
+        OptimiserGroup("critic", ("loss_qvalue",), _params(loss.qvalue_network_params), config.lr_critic,
+                       config.grad_clip),
+        OptimiserGroup("actor", ("loss_actor",), _params(loss.actor_network_params), config.lr_actor,
+                       config.grad_clip, every=config.actor_update_every),
+    ]
+
+
+def transition_learner(config: TrainConfig, loss: LossModule, groups: list[OptimiserGroup]) -> Learner:
     """A policy learner on uniformly sampled transitions, ready once warm-up is over."""
     replay = make_transition_replay(config.replay_capacity, config.batch_size)
 
     def ready(frames: int) -> bool:
         return frames >= config.warmup_frames and len(replay) >= config.batch_size
 
-    return Learner(POLICY, loss, groups, replay, ready, target_updater=SoftUpdate(loss, tau=config.tau), **kwargs)
+    return Learner(POLICY, loss, groups, replay, ready, target_updater=SoftUpdate(loss, tau=config.tau))
 
 
 def td3_learner(config: TrainConfig, actor: TensorDictModuleBase, critic: TensorDictModuleBase,
                 **keys: NestedKey) -> Learner:
-    """``GumbelTD3Loss`` over ``actor`` and ``critic`` (``keys`` go to ``set_keys``): the critics'
-    group and the actor's, which steps every ``actor_update_every`` updates (TD3's delay)."""
+    """``GumbelTD3Loss`` over ``actor`` and ``critic`` (``keys`` go to ``set_keys``), trained by
+    :func:`actor_critic_groups`."""
     loss = GumbelTD3Loss(actor, critic, logit_regularization=config.logit_regularization,
                          normalize_rewards=config.normalize_rewards)
     if keys:
         loss.set_keys(**keys)
     loss.make_value_estimator(gamma=config.gamma)
-    groups = [
-        OptimiserGroup("critic", ("loss_qvalue",), _params(loss.qvalue_network_params), config.lr_critic,
-                       config.grad_clip),
-        OptimiserGroup("actor", ("loss_actor",), _params(loss.actor_network_params), config.lr_actor,
-                       config.grad_clip, every=config.actor_update_every),
-    ]
-    return transition_learner(config, loss, groups)
+    return transition_learner(config, loss, actor_critic_groups(config, loss))
 
 
 def with_context(context: Context, actor: TensorDictModuleBase, critic: TensorDictModuleBase):
@@ -161,14 +166,8 @@ def discrete_sac(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple
     loss.set_keys(action=ACTION, action_value=ACTION_VALUE, value=("agent", "state_value"),
                   reward=("agent", "reward"), done=("agent", "done"), terminated=("agent", "terminated"))
     loss.make_value_estimator(gamma=config.gamma)
-    groups = [
-        OptimiserGroup("critic", ("loss_qvalue",), _params(loss.qvalue_network_params), config.lr_critic,
-                       config.grad_clip),
-        OptimiserGroup("actor", ("loss_actor",), _params(loss.actor_network_params), config.lr_actor,
-                       config.grad_clip, every=config.actor_update_every),
-        OptimiserGroup("alpha", ("loss_alpha",), [loss.log_alpha], config.lr_actor, config.grad_clip),
-    ]
-    learner = transition_learner(config, loss, groups)
+    alpha = OptimiserGroup("alpha", ("loss_alpha",), [loss.log_alpha], config.lr_actor, config.grad_clip)
+    learner = transition_learner(config, loss, [*actor_critic_groups(config, loss), alpha])
     learner.replay.append_transform(_AgentFlags())
     return policy, learner
 
