@@ -191,3 +191,58 @@ def test_learns_a_contextual_bandit_in_seconds() -> None:
         updater.step()
     greedy = loss._act(TensorDict({("agent", "observation"): torch.eye(3)[:, None]}, [3]), loss.actor_network_params)
     assert greedy["agent", "logits"].argmax(-1).flatten().tolist() == [0, 1, 2]
+
+
+# ------------------------------------------------------------------------------- TorchRL conformance
+@pytest.mark.parametrize("estimator", ["TD0", "TD1", "TDLambda", "class", "instance"])
+def test_make_value_estimator_takes_every_estimator_type_and_returns_self(estimator: str) -> None:
+    """As TorchRL's losses: a ``ValueEstimators`` member, an estimator class, or an instance."""
+    from torchrl.objectives import ValueEstimators
+    from torchrl.objectives.value import TD0Estimator
+
+    torch.manual_seed(0)
+    loss = GumbelTD3Loss(make_actor(OBS, (5,), depth=2, width=16), make_critic(OBS, 5, depth=2, width=16))
+    if estimator == "class":
+        returned = loss.make_value_estimator(TD0Estimator, gamma=GAMMA, value_network=None)
+    elif estimator == "instance":
+        returned = loss.make_value_estimator(TD0Estimator(gamma=GAMMA, value_network=None))
+    else:
+        returned = loss.make_value_estimator(getattr(ValueEstimators, estimator), gamma=GAMMA)
+    assert returned is loss
+    out = loss(_data())
+    assert torch.isfinite(out["loss_qvalue"]) and torch.isfinite(out["loss_actor"])
+
+
+def test_renamed_keys_reach_the_value_estimator() -> None:
+    """``set_keys`` renames the reward and the flags for the loss and for its value estimator alike:
+    the same data under other names gives the same losses."""
+    data = _data()
+    renamed = data.clone()
+    renamed.rename_key_(("next", "agent", "reward"), ("next", "agent", "payoff"))
+    renamed.rename_key_(("next", "done"), ("next", "finished"))
+    renamed.rename_key_(("next", "terminated"), ("next", "ended"))
+    plain, other = _loss(), _loss()
+    other.set_keys(reward=("agent", "payoff"), done="finished", terminated="ended")
+    torch.manual_seed(3)
+    expected = plain(data)
+    torch.manual_seed(3)
+    got = other(renamed)
+    assert torch.equal(got["loss_qvalue"], expected["loss_qvalue"]) and torch.equal(got["target_value"], expected["target_value"])
+
+
+def test_the_actor_loss_reads_the_critics_context_from_the_batch() -> None:
+    """A context the critic reads but the actor does not write (an opponent embedding) comes from
+    the batch: another context, another actor loss, from the same Gumbel noise."""
+    context = ("agent", "context")
+    torch.manual_seed(0)
+    actor = make_actor(OBS, (5,), depth=2, width=16)
+    critic = make_critic(OBS, 5, (context,), 3, depth=2, width=16)
+    loss = GumbelTD3Loss(actor, critic).make_value_estimator(gamma=GAMMA)
+    data = _data()
+    data[context] = torch.randn(16, 1, 3)
+    data["next", *context] = torch.randn(16, 1, 3)
+    torch.manual_seed(5)
+    first = loss(data)["loss_actor"]
+    data[context] = data[context] + 1.0
+    torch.manual_seed(5)
+    assert not torch.equal(loss(data)["loss_actor"], first)

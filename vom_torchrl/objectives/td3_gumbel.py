@@ -166,10 +166,12 @@ class GumbelTD3Loss(LossModule):
     def make_value_estimator(self, value_type: ValueEstimators | type | object | None = None,
                              **hyperparams) -> GumbelTD3Loss:
         """As TorchRL's losses: a :class:`ValueEstimators` member, a ``ValueEstimatorBase``
-        subclass or instance; returns ``self``. The next-state value is the min target critic the
-        loss writes before estimating, so no value network is given to the estimator."""
+        subclass or instance (given this loss's keys, which are nested under the agent group);
+        returns ``self``. The next-state value is the min target critic the loss writes before
+        estimating, so no value network is given to the estimator."""
         value_type, hyperparams = self._prepare_value_estimator_kwargs(value_type, **hyperparams)
-        if value_type is None:  # an estimator class or instance, installed by LossModule
+        if value_type is None:  # an estimator class or instance, installed by LossModule: give it our keys
+            self._forward_value_estimator_keys()
             return self
         dispatch_value_estimator(
             self,
