@@ -2,6 +2,7 @@
 #   vom train --config recipes/nom.yaml task=spread backend=mpe2 seed=1
 # Every key of vom_torchrl/training/config.py:TrainConfig may be set here or on the command line.
 
+imports: []               # your modules that register variants or learners, e.g. [my_lab.variants]
 variant: nom              # the one line that swaps the wiring: nom | oracle_id
 learner: gumbel_td3       # the one line that swaps the loss: gumbel_td3 (thesis) | discrete_sac (TorchRL's, one head)
 task: speaker_listener    # speaker_listener | double_speaker_listener | predator_prey | spread

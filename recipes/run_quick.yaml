@@ -3,6 +3,7 @@
 # command line, nested keys with dots:
 #   vom run speaker_listener seeds=[0,1,2,3] train.total_frames=60000 arms=[nom,tom,grover,inference]
 
+imports: []               # your modules that register variants or learners, e.g. [my_lab.variants]
 task: speaker_listener    # or name it first on the command line: vom run spread
 pool: null                # null: cyclic3 for speaker_listener (3 speakers), scripted (5 members) elsewhere
 seeds: [0, 1, 2]          # every arm runs with every seed; figures show mean ± 2 standard errors

@@ -7,6 +7,7 @@ does not have stops the job before it starts.
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -48,6 +49,16 @@ def _recipe_layers(path: Path, seen: tuple[Path, ...] = ()) -> list[Any]:
     base = layer.pop("base", None)
     below = _recipe_layers(path.parent / str(base), (*seen, path.resolve())) if base is not None else []
     return [*below, layer]
+
+
+def import_modules(names: list[str]) -> None:
+    """Import the user's modules a recipe names under ``imports:`` (their registrations of variants
+    and learners run on import), in this process and, given the same config, in every worker."""
+    for name in names:
+        try:
+            importlib.import_module(name)
+        except ImportError as err:
+            raise VomError(f"imports: cannot import {name!r}: {_first_line(err)}") from None
 
 
 def to_dict(config: Any) -> dict[str, Any]:

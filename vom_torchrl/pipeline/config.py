@@ -49,6 +49,7 @@ ARMS: dict[str, dict[str, Any]] = {
 class PipelineConfig:
     """Every key ``vom run`` reads (``recipes/run_*.yaml`` comment each one)."""
 
+    imports: list[str] = field(default_factory=list)  # user modules that register variants or learners
     task: str = "speaker_listener"
     pool: str | None = None  # a pool name or manifest path; None: QUICK_POOLS, else the task's scripted pool
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])

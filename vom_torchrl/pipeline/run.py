@@ -23,6 +23,7 @@ import torch
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
+from vom_torchrl.config import import_modules
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text
@@ -59,7 +60,8 @@ def plan(config: PipelineConfig, out: Path) -> list[Job]:
         model = str(out / "models" / f"{kind}.safetensors") if kind else None
         for seed in config.seeds:
             train = replace(base, task=spec.name, pool=config.pool_name(), seed=seed, opponent_model=model,
-                            threads=1, progress=False, run_dir=str(out / "arms" / f"{arm}-s{seed}"))
+                            imports=list(config.imports), threads=1, progress=False,
+                            run_dir=str(out / "arms" / f"{arm}-s{seed}"))
             check_config(train)
             refuse_changed_run(train)
             jobs.append(Job(arm, seed, train))
@@ -73,6 +75,7 @@ RELATIVE_COST = {"random": 0.0, "nom": 1.0, "oracle_id": 1.0, "tom": 1.6, "grove
 
 def run_pipeline(config: PipelineConfig) -> Path:
     """Run (or resume) the whole pipeline; returns the path of ``report.md``."""
+    import_modules(config.imports)  # here for the plan's checks; every worker imports them again
     spec = get_task(config.task)
     out = Path(config.out) if config.out else Path("runs") / spec.name
     if not config.seeds or not config.arms:

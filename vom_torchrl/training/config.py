@@ -10,6 +10,7 @@ class TrainConfig:
     """Every key a training recipe may set (``recipes/*.yaml`` comment each one)."""
 
     # what to train
+    imports: list[str] = field(default_factory=list)  # user modules that register variants or learners
     task: str = "speaker_listener"
     backend: str = "vmas"
     variant: str = "nom"

@@ -25,6 +25,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
+from vom_torchrl.config import import_modules
 from vom_torchrl.envs.make_env import BACKENDS, make_env, resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text
@@ -35,7 +36,7 @@ from vom_torchrl.training.evaluate import evaluate, reseed
 from vom_torchrl.training.learner import Learner, first_non_finite, mean_outputs
 from vom_torchrl.training.logger import FIELDS, MetricsLogger
 from vom_torchrl.training.policy_learners import POLICY, get_learner
-from vom_torchrl.training.variants import check_variant_keys, get_variant
+from vom_torchrl.training.variants import Context, check_variant_keys, get_variant
 
 CHECKPOINT = "checkpoint.pt"
 RESULT = "result.json"
@@ -115,12 +116,14 @@ def default_run_dir(config: TrainConfig) -> Path:
     return Path("runs") / f"{config.task}-{config.variant}-{config.backend}-s{config.seed}"
 
 
-def learner_setup(config: TrainConfig) -> Setup:
-    """A learner against the pool, conditioned on its variant's context, trained by ``config.learner``."""
+def learner_setup(config: TrainConfig, context: Context | None = None) -> Setup:
+    """A learner against the pool, conditioned on its variant's context (built here unless given,
+    right after seeding torch with ``config.seed``), trained by ``config.learner``."""
     spec = get_task(config.task)
     pool = resolve_pool(spec.name, config.pool)
-    torch.manual_seed(config.seed)  # before the variant: it may build networks of its own
-    context = get_variant(config.variant, pool, config)
+    if context is None:
+        torch.manual_seed(config.seed)  # before the variant: it may build networks of its own
+        context = get_variant(config.variant, pool, config)
     policy, learner = get_learner(config.learner)(config, spec, context)
     env = make_env(spec.name, config.backend, config.num_envs, pool, seed=config.seed)
     eval_env = make_eval_env(config, pool)
@@ -148,13 +151,19 @@ def update_learners(learners: list[Learner], first_update: int, count: int) -> d
 
 
 def train(config: TrainConfig, resume: bool = False) -> TrainResult:
-    """Train ``config.variant`` on ``config.task``; with ``resume`` continue the run in ``run_dir``."""
+    """Train ``config.variant`` on ``config.task``; with ``resume`` continue the run in ``run_dir``.
+
+    The variant's context (its opponent model, its inference network) is built once, here.
+    """
+    import_modules(config.imports)
     check_config(config)
-    context = get_variant(config.variant, resolve_pool(config.task, config.pool), config)  # a bad variant stops here
+    pool = resolve_pool(config.task, config.pool)
+    torch.manual_seed(config.seed)  # the context may build networks of its own
+    context = get_variant(config.variant, pool, config)  # a bad variant stops here
     torch.set_num_threads(config.threads)
     if not context.learns:
         return play_only(config)
-    return run(config, learner_setup, resume)
+    return run(config, lambda built: learner_setup(built, context), resume)
 
 
 def play_only(config: TrainConfig) -> TrainResult:

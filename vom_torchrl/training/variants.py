@@ -48,7 +48,10 @@ VARIANTS: dict[str, ContextFactory] = {}
 
 
 def register_variant(name: str) -> Callable[[ContextFactory], ContextFactory]:
+    """Add a variant under ``name``; a second registration of a name is refused, not overwritten."""
     def add(factory: ContextFactory) -> ContextFactory:
+        if name in VARIANTS:
+            raise VomError(f"a variant named {name!r} is registered already ({VARIANTS[name].__module__})")
         VARIANTS[name] = factory
         return factory
 
