@@ -35,6 +35,7 @@ def team_return(task: str, pool: OpponentPool, backend: str = "vmas", episodes: 
                 seed: int = 7) -> list[float]:
     """Each member's mean team return (the opponents' reward) against the reference learner."""
     ids = [i % len(pool) for i in range(episodes * len(pool))]
+    torch.manual_seed(seed)  # the random team draws its actions from torch's generator
     env = make_env(task, backend, len(ids), pool, seed=seed, opponent_id=ids)
     metrics = evaluate(env, reference_learner(task, pool), get_task(task).episode_length, seed,
                        reward_key=("opponent", "reward"))
