@@ -213,15 +213,20 @@ def test_make_value_estimator_takes_every_estimator_type_and_returns_self(estima
     assert torch.isfinite(out["loss_qvalue"]) and torch.isfinite(out["loss_actor"])
 
 
-def test_renamed_keys_reach_the_value_estimator() -> None:
+@pytest.mark.parametrize("estimator", ["TD0", "TDLambda"])
+def test_renamed_keys_reach_the_value_estimator(estimator: str) -> None:
     """``set_keys`` renames the reward and the flags for the loss and for its value estimator alike:
-    the same data under other names gives the same losses."""
+    the same data under other names gives the same losses (TD(lambda) reads ``done`` too)."""
+    from torchrl.objectives import ValueEstimators
+
     data = _data()
     renamed = data.clone()
     renamed.rename_key_(("next", "agent", "reward"), ("next", "agent", "payoff"))
     renamed.rename_key_(("next", "done"), ("next", "finished"))
     renamed.rename_key_(("next", "terminated"), ("next", "ended"))
     plain, other = _loss(), _loss()
+    for loss in (plain, other):
+        loss.make_value_estimator(getattr(ValueEstimators, estimator), gamma=GAMMA)
     other.set_keys(reward=("agent", "payoff"), done="finished", terminated="ended")
     torch.manual_seed(3)
     expected = plain(data)

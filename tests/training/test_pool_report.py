@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 import torch
 
@@ -23,6 +25,16 @@ def test_action_agreement_counts_a_step_only_when_every_head_agrees() -> None:
                             [[0, 0], [0, 0], [0, 0]]])  # [M=3, N=3, 2]
     expected = torch.tensor([[1, 1 / 3, 0], [1 / 3, 1, 1 / 3], [0, 1 / 3, 1]])
     assert torch.allclose(action_agreement(actions), expected)
+
+
+def test_action_agreement_wants_members_and_at_least_one_step() -> None:
+    from vom_torchrl.errors import VomError
+
+    assert torch.equal(action_agreement(torch.tensor([[1, 2], [1, 3]])), torch.tensor([[1.0, 0.5], [0.5, 1.0]]))
+    assert torch.equal(action_agreement(torch.tensor([[4], [4]])), torch.ones(2, 2))  # [M, N = 1]
+    for bad in (torch.zeros(3), torch.zeros(2, 0, 5)):
+        with pytest.raises(VomError, match=re.escape(f"needs actions [M, N, ...] with N >= 1, got {list(bad.shape)}")):
+            action_agreement(bad)
 
 
 def test_speaker_agreement_is_the_share_of_steps_whose_colour_both_codes_map_alike() -> None:

@@ -67,6 +67,6 @@ def action_agreement(actions: torch.Tensor) -> torch.Tensor:
     """
     if actions.dim() < 2 or actions.shape[1] == 0:
         raise VomError(f"action_agreement needs actions [M, N, ...] with N >= 1, got {list(actions.shape)}")
-    flat = actions.flatten(2)
+    flat = actions.reshape(*actions.shape[:2], -1)  # [M, N, everything else]; [M, N] alone too
     same = (flat[:, None] == flat[None]).all(-1)  # [M, M, N]
     return same.float().mean(-1)
