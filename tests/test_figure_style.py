@@ -1,0 +1,84 @@
+"""The figures look as designed: the README's figures are compared across runs, so their styling
+(line widths, colours, the dashed references, the y range, labels, size and resolution) is part of
+what they say. Each figure is caught just before it is closed and read back."""
+
+from __future__ import annotations
+
+import struct
+from pathlib import Path
+
+import pytest
+import torch
+from matplotlib.colors import to_rgba
+
+from vom_torchrl.evaluation import curves
+
+
+@pytest.fixture
+def caught(monkeypatch: pytest.MonkeyPatch) -> list:
+    figures: list = []
+    close = curves.plt.close
+
+    def catch(fig):
+        figures.append(fig)
+        close(fig)
+
+    monkeypatch.setattr(curves.plt, "close", catch)
+    return figures
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    width, height = struct.unpack(">II", path.read_bytes()[16:24])
+    return width, height
+
+
+def test_return_curves_style(tmp_path: Path, caught: list) -> None:
+    runs = {"tom": [([0, 10, 20], [-30.0, -20.0, -12.0]), ([0, 10, 20], [-28.0, -18.0, -10.0]),
+                    ([0, 10, 20], [-31.0, -19.0, -11.0])],
+            "nom": [([0, 10, 20], [-30.0, -25.0, -16.0])]}
+    references = {"centroid": -13.0, "decoding": -6.0}
+    out = curves.plot_return_curves(runs, references, tmp_path / "c.png", title="Figure 5.4")
+    (fig,) = caught
+    (ax,) = fig.axes
+    assert tuple(fig.get_size_inches()) == (7, 4.2) and _png_size(out) == (840, 504)  # dpi 120
+    assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_title()) == ("environment frames", "greedy episode return", "Figure 5.4")
+    tom, nom, centroid, decoding = ax.get_lines()
+    assert (tom.get_label(), nom.get_label()) == ("tom (3 seeds)", "nom")
+    assert tom.get_linewidth() == 1.8 and nom.get_linewidth() == 1.8 and tom.get_linestyle() == "-"
+    assert tom.get_color() == "C0" and nom.get_color() == "C1"
+    assert [c.get_linestyle() for c in (centroid, decoding)] == ["--", "--"]
+    assert [c.get_linewidth() for c in (centroid, decoding)] == [1.2, 1.2]
+    assert [c.get_color() for c in (centroid, decoding)] == ["C2", "C3"]
+    assert centroid.get_label() == "centroid (-13.00)"
+    (band,) = ax.collections  # one band: only tom has several seeds
+    assert band.get_alpha() == 0.2 and tuple(band.get_facecolor()[0][:3]) == to_rgba("C0")[:3]
+    span = 7.0  # decoding - centroid
+    assert ax.get_ylim() == pytest.approx((-13.0 - 1.5 * span, -6.0 + 0.2 * span))
+    legend = ax.get_legend()
+    assert legend._loc == 4 and legend.get_texts()[0].get_fontsize() == 8  # lower right
+    assert ax.xaxis.get_gridlines()[0].get_alpha() == 0.3
+
+
+def test_return_curves_without_references_keep_matplotlib_limits(tmp_path: Path, caught: list) -> None:
+    curves.plot_return_curves({"a": [([0, 1], [-5.0, -1.0])], "b": [([0, 1], [-9.0, -8.0])]}, {}, tmp_path / "c.png")
+    (ax,) = caught[0].axes
+    assert ax.get_ylim()[0] < -9.0 and ax.get_ylim()[1] > -1.0 and not ax.collections  # one seed each: no bands
+
+
+def test_a_finish_below_the_references_stays_in_view(tmp_path: Path, caught: list) -> None:
+    """A curve that ends far below the floor is not cut off by the y range."""
+    curves.plot_return_curves({"a": [([0, 1], [-5.0, -40.0])]}, {"lo": -10.0, "hi": -8.0}, tmp_path / "c.png")
+    (ax,) = caught[0].axes
+    assert ax.get_ylim()[0] == pytest.approx(-40.0 - 0.2 * 2.0)
+
+
+def test_embeddings_style(tmp_path: Path, caught: list) -> None:
+    points, labels = torch.randn(12, 2), torch.arange(12) % 3
+    out = curves.plot_embeddings(points, labels, tmp_path / "e.png", title="Figure 5.2")
+    (fig,) = caught
+    (ax,) = fig.axes
+    assert tuple(fig.get_size_inches()) == (5, 4.5) and _png_size(out) == (600, 540)
+    assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_title()) == ("principal component 1", "principal component 2", "Figure 5.2")
+    assert [c.get_label() for c in ax.collections] == ["opponent 0", "opponent 1", "opponent 2"]
+    assert all(c.get_sizes()[0] == 10 and c.get_alpha() == 0.7 for c in ax.collections)
+    assert ax.get_legend().get_texts()[0].get_fontsize() == 8
