@@ -63,6 +63,21 @@ def test_return_curves_without_references_keep_matplotlib_limits(tmp_path: Path,
     curves.plot_return_curves({"a": [([0, 1], [-5.0, -1.0])], "b": [([0, 1], [-9.0, -8.0])]}, {}, tmp_path / "c.png")
     (ax,) = caught[0].axes
     assert ax.get_ylim()[0] < -9.0 and ax.get_ylim()[1] > -1.0 and not ax.collections  # one seed each: no bands
+    assert ax.get_title() == ""
+
+
+def test_every_curve_of_two_or_more_seeds_gets_a_band_in_its_colour(tmp_path: Path, caught: list) -> None:
+    two = [([0, 1], [-5.0, -1.0]), ([0, 1], [-6.0, -2.0])]
+    curves.plot_return_curves({"a": two, "b": two}, {}, tmp_path / "c.png")
+    (ax,) = caught[0].axes
+    assert [tuple(b.get_facecolor()[0][:3]) for b in ax.collections] == [to_rgba("C0")[:3], to_rgba("C1")[:3]]
+
+
+def test_one_reference_line_still_sets_a_range(tmp_path: Path, caught: list) -> None:
+    """With one reference the spread is zero; the range hugs the reference and the curve."""
+    curves.plot_return_curves({"a": [([0, 1], [-12.0, -11.0])]}, {"only": -10.0}, tmp_path / "c.png")
+    (ax,) = caught[0].axes
+    assert ax.get_ylim() == pytest.approx((-11.0, -10.0), abs=1e-3)
 
 
 def test_a_finish_below_the_references_stays_in_view(tmp_path: Path, caught: list) -> None:
@@ -74,6 +89,8 @@ def test_a_finish_below_the_references_stays_in_view(tmp_path: Path, caught: lis
 
 def test_embeddings_style(tmp_path: Path, caught: list) -> None:
     points, labels = torch.randn(12, 2), torch.arange(12) % 3
+    curves.plot_embeddings(points, labels, tmp_path / "untitled.png")
+    assert caught.pop().axes[0].get_title() == ""
     out = curves.plot_embeddings(points, labels, tmp_path / "e.png", title="Figure 5.2")
     (fig,) = caught
     (ax,) = fig.axes
