@@ -39,6 +39,12 @@ def _data(batch: int = 16, heads=(5,), seed: int = 1) -> TensorDict:
     )
 
 
+def _seeded(loss: GumbelTD3Loss, data: TensorDict, seed: int = 0) -> TensorDict:
+    """The loss's output from a fixed seed: two losses compared see the same Gumbel noise."""
+    torch.manual_seed(seed)
+    return loss(data)
+
+
 def _grads(params) -> dict:
     return {k: v.grad for k, v in params.items(True, True) if v.grad is not None and v.grad.abs().sum() > 0}
 
@@ -134,10 +140,7 @@ def test_state_dict_round_trip() -> None:
     other = _loss()
     other.load_state_dict(loss.state_dict())
     data = _data()
-    torch.manual_seed(0)
-    a = loss(data)
-    torch.manual_seed(0)
-    b = other(data)
+    a, b = _seeded(loss, data), _seeded(other, data)
     assert torch.equal(a["loss_actor"], b["loss_actor"]) and torch.equal(a["loss_qvalue"], b["loss_qvalue"])
 
 
@@ -228,10 +231,7 @@ def test_renamed_keys_reach_the_value_estimator(estimator: str) -> None:
     for loss in (plain, other):
         loss.make_value_estimator(getattr(ValueEstimators, estimator), gamma=GAMMA)
     other.set_keys(reward=("agent", "payoff"), done="finished", terminated="ended")
-    torch.manual_seed(3)
-    expected = plain(data)
-    torch.manual_seed(3)
-    got = other(renamed)
+    expected, got = _seeded(plain, data), _seeded(other, renamed)
     assert torch.equal(got["loss_qvalue"], expected["loss_qvalue"]) and torch.equal(got["target_value"], expected["target_value"])
 
 
@@ -246,8 +246,6 @@ def test_the_actor_loss_reads_the_critics_context_from_the_batch() -> None:
     data = _data()
     data[context] = torch.randn(16, 1, 3)
     data["next", *context] = torch.randn(16, 1, 3)
-    torch.manual_seed(5)
-    first = loss(data)["loss_actor"]
+    first = _seeded(loss, data)["loss_actor"]
     data[context] = data[context] + 1.0
-    torch.manual_seed(5)
-    assert not torch.equal(loss(data)["loss_actor"], first)
+    assert not torch.equal(_seeded(loss, data)["loss_actor"], first)
