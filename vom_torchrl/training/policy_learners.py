@@ -31,6 +31,7 @@ from vom_torchrl.modules import make_actor, make_critic
 from vom_torchrl.modules.actor import ACTION, LOGITS, OBSERVATION
 from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.objectives import GumbelTD3Loss
+from vom_torchrl.registry import Registry
 from vom_torchrl.tasks import TaskSpec
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.learner import Learner, OptimiserGroup
@@ -41,24 +42,16 @@ POLICY = "policy"
 ACTION_VALUE: NestedKey = ("agent", "action_value")
 
 LearnerFactory = Callable[[TrainConfig, TaskSpec, Context], tuple[TensorDictModuleBase, Learner]]
-LEARNERS: dict[str, LearnerFactory] = {}
+LEARNERS: Registry[LearnerFactory] = Registry("learner")
 
 
 def register_learner(name: str) -> Callable[[LearnerFactory], LearnerFactory]:
     """Add a policy learner under ``name``; a second registration of a name is refused."""
-    def add(factory: LearnerFactory) -> LearnerFactory:
-        if name in LEARNERS:
-            raise VomError(f"a learner named {name!r} is registered already ({LEARNERS[name].__module__})")
-        LEARNERS[name] = factory
-        return factory
-
-    return add
+    return LEARNERS.register(name)
 
 
 def get_learner(name: str) -> LearnerFactory:
-    if name not in LEARNERS:
-        raise VomError(f"unknown learner {name!r}; known learners: {', '.join(LEARNERS)}")
-    return LEARNERS[name]
+    return LEARNERS.lookup(name)
 
 
 def _params(params) -> list[nn.Parameter]:

@@ -18,6 +18,7 @@ from torchrl.envs.transforms import Transform
 from vom_torchrl.errors import VomError
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext, OpponentIdOneHot
 from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.registry import Registry
 from vom_torchrl.training.learner import Learner, OptimiserGroup
 from vom_torchrl.training.config import TrainConfig
 
@@ -44,18 +45,12 @@ class Context:
 
 
 ContextFactory = Callable[[OpponentPool, TrainConfig], Context]
-VARIANTS: dict[str, ContextFactory] = {}
+VARIANTS: Registry[ContextFactory] = Registry("variant")
 
 
 def register_variant(name: str) -> Callable[[ContextFactory], ContextFactory]:
     """Add a variant under ``name``; a second registration of a name is refused, not overwritten."""
-    def add(factory: ContextFactory) -> ContextFactory:
-        if name in VARIANTS:
-            raise VomError(f"a variant named {name!r} is registered already ({VARIANTS[name].__module__})")
-        VARIANTS[name] = factory
-        return factory
-
-    return add
+    return VARIANTS.register(name)
 
 
 @register_variant("nom")
@@ -196,8 +191,7 @@ def _collected_kl(batch) -> dict[str, float]:
 def check_variant_keys(config: TrainConfig) -> None:
     """Refuse an unknown variant, or an inference network asked to read opponent data, before
     anything is built or loaded."""
-    if config.variant not in VARIANTS:
-        raise VomError(f"unknown variant {config.variant!r}; known variants: {', '.join(VARIANTS)}")
+    VARIANTS.lookup(config.variant)
     bad = [name for name in config.inference_inputs if name not in INFERENCE_INPUTS]
     if config.variant == "inference" and (bad or not config.inference_inputs):
         raise VomError(f"the inference network acts without opponent data: inference_inputs may hold only "
