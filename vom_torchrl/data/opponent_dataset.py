@@ -20,9 +20,10 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors
+from vom_torchrl.keys import IS_INIT, OPPONENT_ACTION, OPPONENT_ID, OPPONENT_OBSERVATION
 from vom_torchrl.tasks import get_task
 
-KEYS = (("opponent", "observation"), ("opponent", "action"), "is_init", "opponent_id")
+KEYS = (OPPONENT_OBSERVATION, OPPONENT_ACTION, IS_INIT, OPPONENT_ID)
 FORMAT = "vom-torchrl/opponent-dataset"
 
 

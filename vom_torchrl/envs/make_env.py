@@ -10,8 +10,9 @@ from pathlib import Path
 from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, StepCounter, Transform, TransformedEnv
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
-from vom_torchrl.envs.opponent_sampling import LEARNER, OPPONENT, OpponentSampling
+from vom_torchrl.envs.opponent_sampling import OpponentSampling
 from vom_torchrl.errors import VomError
+from vom_torchrl.keys import LEARNER, OPPONENT
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.tasks import TaskSpec, get_task
 

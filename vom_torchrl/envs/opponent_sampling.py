@@ -18,14 +18,11 @@ from torchrl.data import Categorical, Composite, MultiOneHot, OneHot, TensorSpec
 from torchrl.envs.transforms import Transform
 
 from vom_torchrl.errors import VomError
+from vom_torchrl.keys import ACTION, OPPONENT, OPPONENT_ACTION, OPPONENT_ID, OPPONENT_OBSERVATION
 from vom_torchrl.opponents.pool import OpponentPool
 
-LEARNER = "agent"
-OPPONENT = "opponent"
-LEARNER_ACTION = (LEARNER, "action")
-OPPONENT_OBS = (OPPONENT, "observation")
-OPPONENT_ACTION = (OPPONENT, "action")
-OPPONENT_ID = "opponent_id"
+LEARNER_ACTION = ACTION
+OPPONENT_OBS = OPPONENT_OBSERVATION
 
 
 def one_hot_spec(heads: Sequence[int], shape: Sequence[int]) -> TensorSpec:

@@ -11,11 +11,8 @@ from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 
+from vom_torchrl.keys import ACTION, LOGITS, OBSERVATION
 from vom_torchrl.modules.networks import THESIS_DEPTH, THESIS_WIDTH, ConcatMLP
-
-OBSERVATION: NestedKey = ("agent", "observation")
-LOGITS: NestedKey = ("agent", "logits")
-ACTION: NestedKey = ("agent", "action")
 
 
 class GumbelOneHot(nn.Module):

@@ -8,7 +8,7 @@ from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torch import nn
 
-CONTEXT: NestedKey = ("agent", "context")
+from vom_torchrl.keys import CONTEXT, OPPONENT_ID
 
 
 class _OneHotId(nn.Module):
@@ -29,7 +29,7 @@ class OpponentIdOneHot(TensorDictModule):
     """
 
     def __init__(self, pool_size: int, out_key: NestedKey = CONTEXT) -> None:
-        super().__init__(_OneHotId(pool_size), in_keys=["opponent_id"], out_keys=[out_key])
+        super().__init__(_OneHotId(pool_size), in_keys=[OPPONENT_ID], out_keys=[out_key])
 
 
 class _ToLearnerGroup(nn.Module):

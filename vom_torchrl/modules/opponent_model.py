@@ -16,14 +16,15 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import LSTMModule
 
+from vom_torchrl.keys import OPPONENT_ACTION, OPPONENT_OBSERVATION
 from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.tasks import TaskSpec
 
 #: thesis 5.2.2: 2 layers of 100 units in the embedding network; 10-dimensional embeddings
 EMBEDDING_WIDTH = 100
 EMBEDDING_DIM = 10
-OPP_OBS: NestedKey = ("opponent", "observation")
-OPP_ACTION: NestedKey = ("opponent", "action")
+OPP_OBS: NestedKey = OPPONENT_OBSERVATION
+OPP_ACTION: NestedKey = OPPONENT_ACTION
 
 
 def embedding_keys(prefix: str = "embedding") -> dict[str, NestedKey]:

@@ -13,6 +13,7 @@ from torchrl.modules import set_recurrent_mode
 from torchrl.objectives.common import LossModule
 
 from vom_torchrl.errors import VomError
+from vom_torchrl.keys import OPPONENT_ACTION, OPPONENT_OBSERVATION
 from vom_torchrl.modules.opponent_model import heads_cross_entropy
 from vom_torchrl.objectives.triplet import LAMBDA, inverse_squared_softmax
 
@@ -32,8 +33,8 @@ class GroverLoss(LossModule):
 
     @dataclass
     class _AcceptedKeys:
-        observation: NestedKey = ("opponent", "observation")
-        action: NestedKey = ("opponent", "action")
+        observation: NestedKey = OPPONENT_OBSERVATION
+        action: NestedKey = OPPONENT_ACTION
         embedding: NestedKey = ("embedding", "z")
 
     default_keys = _AcceptedKeys

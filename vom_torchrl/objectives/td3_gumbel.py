@@ -20,6 +20,7 @@ from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import ValueEstimators, _cache_values, _vmap_func, dispatch_value_estimator, distance_loss
 
 from vom_torchrl.errors import VomError
+from vom_torchrl.keys import ACTION, LOGITS, REWARD
 
 #: eq. 5.1: ``(r - mean) / (std + 1e-5)``
 REWARD_NORM_EPS = 1e-5
@@ -81,10 +82,10 @@ class GumbelTD3Loss(LossModule):
                 tensordict and the output, for prioritised replay.
         """
 
-        action: NestedKey = ("agent", "action")
-        logits: NestedKey = ("agent", "logits")
+        action: NestedKey = ACTION
+        logits: NestedKey = LOGITS
         state_action_value: NestedKey = ("agent", "state_action_value")
-        reward: NestedKey = ("agent", "reward")
+        reward: NestedKey = REWARD
         done: NestedKey = "done"
         terminated: NestedKey = "terminated"
         priority: NestedKey = "td_error"

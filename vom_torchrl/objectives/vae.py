@@ -14,6 +14,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 from torchrl.objectives.common import LossModule
 
+from vom_torchrl.keys import OPPONENT_ACTION, OPPONENT_OBSERVATION
 from vom_torchrl.modules.opponent_model import heads_cross_entropy
 
 #: thesis table 5.2
@@ -51,8 +52,8 @@ class VAELoss(LossModule):
     class _AcceptedKeys:
         """Keys read from the episodes; rename them with ``set_keys``."""
 
-        observation: NestedKey = ("opponent", "observation")
-        action: NestedKey = ("opponent", "action")
+        observation: NestedKey = OPPONENT_OBSERVATION
+        action: NestedKey = OPPONENT_ACTION
         is_init: NestedKey = "is_init"
         loc: NestedKey = ("embedding", "loc")
         scale: NestedKey = ("embedding", "scale")

@@ -14,6 +14,7 @@ import torch
 from tensordict.nn import TensorDictModule
 from torch import nn
 
+from vom_torchrl.keys import ACTION, OBSERVATION, OPPONENT_ID
 from vom_torchrl.opponents.control import move_towards
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.scripted import N_COLOURS, cyclic_codes, decoders, partner_code
@@ -44,7 +45,7 @@ class _Decoding(nn.Module):
 
 
 def centroid_listener() -> TensorDictModule:
-    return TensorDictModule(_Centroid(), in_keys=[("agent", "observation")], out_keys=[("agent", "action")])
+    return TensorDictModule(_Centroid(), in_keys=[OBSERVATION], out_keys=[ACTION])
 
 
 def decoding_listener(pool: OpponentPool) -> TensorDictModule:
@@ -52,7 +53,7 @@ def decoding_listener(pool: OpponentPool) -> TensorDictModule:
     if pool.kind != "speaker_code":
         raise ValueError(f"the decoding listener reads speaker codes; pool {pool.name!r} is of kind {pool.kind!r}")
     return TensorDictModule(
-        _Decoding(pool), in_keys=[("agent", "observation"), "opponent_id"], out_keys=[("agent", "action")]
+        _Decoding(pool), in_keys=[OBSERVATION, OPPONENT_ID], out_keys=[ACTION]
     )
 
 
@@ -96,18 +97,18 @@ class _CodePartner(nn.Module):
 
 def fleeing_prey() -> TensorDictModule:
     """A predator-prey learner that runs from the predators: the prey pools are judged against."""
-    return TensorDictModule(_FleeingPrey(), in_keys=[("agent", "observation")], out_keys=[("agent", "action")])
+    return TensorDictModule(_FleeingPrey(), in_keys=[OBSERVATION], out_keys=[ACTION])
 
 
 def uncovered_landmark_agent() -> TensorDictModule:
     """A spread learner that takes the landmark its teammates leave open."""
-    return TensorDictModule(_UncoveredLandmark(), in_keys=[("agent", "observation")], out_keys=[("agent", "action")])
+    return TensorDictModule(_UncoveredLandmark(), in_keys=[OBSERVATION], out_keys=[ACTION])
 
 
 def code_partner(codes: torch.Tensor) -> TensorDictModule:
     """A double speaker-listener learner that speaks and reads each member's code ``codes[id]``."""
     return TensorDictModule(
-        _CodePartner(codes), in_keys=[("agent", "observation"), "opponent_id"], out_keys=[("agent", "action")]
+        _CodePartner(codes), in_keys=[OBSERVATION, OPPONENT_ID], out_keys=[ACTION]
     )
 
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import torch
 from tensordict.nn import TensorDictModuleBase
+from tensordict.utils import NestedKey
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from tensordict.utils import NestedKey
-
 from vom_torchrl.envs.make_env import find_opponent_sampling
+from vom_torchrl.keys import OPPONENT_ID, REWARD
 
 
 def reseed(env: EnvBase, seed: int) -> None:
@@ -25,8 +25,8 @@ def evaluate(
     policy: TensorDictModuleBase,
     episode_length: int,
     seed: int,
-    reward_key: NestedKey = ("agent", "reward"),
-    id_key: NestedKey | None = "opponent_id",
+    reward_key: NestedKey = REWARD,
+    id_key: NestedKey | None = OPPONENT_ID,
 ) -> dict[str, float]:
     """Mean greedy return over ``env``'s sub-environments, overall and per opponent id.
 

@@ -29,6 +29,7 @@ from vom_torchrl.config import import_modules
 from vom_torchrl.envs.make_env import BACKENDS, make_env, resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text
+from vom_torchrl.keys import OPPONENT_ID, REWARD
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.checkpoint import load_checkpoint, run_identity, save_checkpoint
 from vom_torchrl.training.config import TrainConfig
@@ -65,8 +66,8 @@ class Setup:
     eval_env: EnvBase
     policy: TensorDictModuleBase  # what acts in ``env``: the actor, plus any scripted parts
     learners: list[Learner]
-    reward_key: NestedKey = ("agent", "reward")
-    id_key: NestedKey | None = "opponent_id"
+    reward_key: NestedKey = REWARD
+    id_key: NestedKey | None = OPPONENT_ID
 
     @property
     def learner(self) -> Learner:

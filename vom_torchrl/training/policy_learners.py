@@ -19,7 +19,12 @@ from collections.abc import Callable
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.nn import ProbabilisticTensorDictSequential, TensorDictModule, TensorDictModuleBase, TensorDictSequential
+from tensordict.nn import (
+    ProbabilisticTensorDictSequential,
+    TensorDictModule,
+    TensorDictModuleBase,
+    TensorDictSequential,
+)
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import OneHotCategorical, ProbabilisticActor
@@ -27,8 +32,8 @@ from torchrl.objectives import DiscreteSACLoss, LossModule, SoftUpdate
 
 from vom_torchrl.data.replay import make_transition_replay
 from vom_torchrl.errors import VomError
+from vom_torchrl.keys import ACTION, LEARNER, LOGITS, OBSERVATION, REWARD
 from vom_torchrl.modules import make_actor, make_critic
-from vom_torchrl.modules.actor import ACTION, LOGITS, OBSERVATION
 from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.objectives import GumbelTD3Loss
 from vom_torchrl.registry import Registry
@@ -39,7 +44,7 @@ from vom_torchrl.training.variants import Context
 
 #: the policy learner's name in checkpoints; its metrics are logged as ``train/...``
 POLICY = "policy"
-ACTION_VALUE: NestedKey = ("agent", "action_value")
+ACTION_VALUE: NestedKey = (LEARNER, "action_value")
 
 LearnerFactory = Callable[[TrainConfig, TaskSpec, Context], tuple[TensorDictModuleBase, Learner]]
 LEARNERS: Registry[LearnerFactory] = Registry("learner")
@@ -119,7 +124,7 @@ class _AgentFlags:
     """Copies the env's ``done``/``terminated`` into the agent group, shaped like its reward:
     TorchRL's losses read every key from one group, while the env keeps these flags per env."""
 
-    def __init__(self, group: str = "agent") -> None:
+    def __init__(self, group: str = LEARNER) -> None:
         self.group = group
 
     def __call__(self, batch: TensorDictBase) -> TensorDictBase:
@@ -156,8 +161,8 @@ def discrete_sac(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple
     if context.module is not None:
         critic = TensorDictSequential(context.module, critic)
     loss = DiscreteSACLoss(actor, critic, action_space="one-hot", num_actions=n, loss_function="l2")
-    loss.set_keys(action=ACTION, action_value=ACTION_VALUE, value=("agent", "state_value"),
-                  reward=("agent", "reward"), done=("agent", "done"), terminated=("agent", "terminated"))
+    loss.set_keys(action=ACTION, action_value=ACTION_VALUE, value=(LEARNER, "state_value"),
+                  reward=REWARD, done=(LEARNER, "done"), terminated=(LEARNER, "terminated"))
     loss.make_value_estimator(gamma=config.gamma)
     alpha = OptimiserGroup("alpha", ("loss_alpha",), [loss.log_alpha], config.lr_actor, config.grad_clip)
     learner = transition_learner(config, loss, [*actor_critic_groups(config, loss), alpha])

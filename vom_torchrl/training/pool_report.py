@@ -17,6 +17,7 @@ import torch
 
 from vom_torchrl.envs.make_env import make_env
 from vom_torchrl.evaluation.metrics import action_agreement
+from vom_torchrl.keys import OPPONENT_REWARD
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import reference_learner, reference_name
 from vom_torchrl.tasks import get_task
@@ -38,7 +39,7 @@ def team_return(task: str, pool: OpponentPool, backend: str = "vmas", episodes: 
     torch.manual_seed(seed)  # the random team draws its actions from torch's generator
     env = make_env(task, backend, len(ids), pool, seed=seed, opponent_id=ids)
     metrics = evaluate(env, reference_learner(task, pool), get_task(task).episode_length, seed,
-                       reward_key=("opponent", "reward"))
+                       reward_key=OPPONENT_REWARD)
     return [metrics[f"eval/return_opponent_{m}"] for m in range(len(pool))]
 
 

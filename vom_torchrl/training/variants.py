@@ -16,11 +16,12 @@ from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
 from vom_torchrl.errors import VomError
+from vom_torchrl.keys import OBSERVATION, PREV_ACTION, PREV_REWARD
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext, OpponentIdOneHot
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.registry import Registry
-from vom_torchrl.training.learner import Learner, OptimiserGroup
 from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.learner import Learner, OptimiserGroup
 
 #: the inference network's warm-start episodes coincide with no training or evaluation episode
 WARM_START_SEED_OFFSET = 2_000_003
@@ -112,9 +113,9 @@ ACTOR_INPUTS = {"embedding": ("embedding", "z"), "inference": ("inference", "z")
 
 #: what the inference network may read: the learner's own data only (thesis 4.4)
 INFERENCE_INPUTS = {
-    "observation": ("agent", "observation"),
-    "action": ("agent", "prev_action"),
-    "reward": ("agent", "prev_reward"),
+    "observation": OBSERVATION,
+    "action": PREV_ACTION,
+    "reward": PREV_REWARD,
 }
 
 
