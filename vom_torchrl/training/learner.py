@@ -15,7 +15,7 @@ it is correct whenever a term puts gradient only on its own group's parameters, 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 
 import torch
@@ -142,7 +142,7 @@ class Learner:
         metrics = {f"{self.name}/warm_start_episodes": float(episodes)}
         if self.warm_start_updates:
             outs = [self.update(i) for i in range(self.warm_start_updates)]
-            tail = mean_outputs(outs[-min(100, len(outs)):], self.name)
+            tail = mean_outputs(torch.stack(outs[-min(100, len(outs)):]), self.name)
             metrics.update({f"{k}_warm_start": v for k, v in tail.items()})
         return metrics
 
@@ -163,19 +163,16 @@ class Learner:
         self.replay.load_state_dict(state["replay"])
 
 
-def mean_outputs(outputs: Sequence[TensorDictBase], prefix: str) -> dict[str, float]:
-    """The mean of each scalar output over a batch of updates, read once (one sync per batch)."""
-    if not outputs:
-        return {}
-    stacked = torch.stack(list(outputs)).apply(lambda v: v.float().mean(0), batch_size=[])
-    return {f"{prefix}/{k}": v.item() for k, v in stacked.items()}
+def mean_outputs(stacked: TensorDictBase, prefix: str) -> dict[str, float]:
+    """The mean of each scalar output over a batch of updates (``torch.stack`` of their outputs),
+    read once: one sync per batch, not one per update."""
+    means = stacked.apply(lambda v: v.float().mean(0), batch_size=[])
+    return {f"{prefix}/{k}": v.item() for k, v in means.items()}
 
 
-def first_non_finite(outputs: Sequence[TensorDictBase], first_update: int) -> tuple[str, int, float] | None:
-    """The earliest ``loss_*`` term that went non-finite in a batch of updates: (term, update, value)."""
-    if not outputs:
-        return None
-    stacked = torch.stack(list(outputs))
+def first_non_finite(stacked: TensorDictBase, first_update: int) -> tuple[str, int, float] | None:
+    """The earliest ``loss_*`` term that went non-finite in a batch of updates (``torch.stack`` of
+    their outputs): (term, update, value)."""
     terms = sorted(k for k in stacked.keys() if isinstance(k, str) and k.startswith("loss_"))
     bad = torch.stack([~torch.isfinite(stacked.get(k)) for k in terms], -1)  # [updates, terms]
     rows = bad.any(-1).nonzero()

@@ -143,11 +143,12 @@ def update_learners(learners: list[Learner], first_update: int, count: int) -> d
             outputs[learner.name].append(learner.update(first_update + i))
     metrics = {}
     for learner in learners:
-        bad = first_non_finite(outputs[learner.name], first_update)
+        stacked = torch.stack(outputs[learner.name])  # one stack serves the check and the means
+        bad = first_non_finite(stacked, first_update)
         if bad is not None:
             raise VomError(f"non-finite {bad[0]} of the {learner.name} learner ({bad[2]}) at update {bad[1]}; "
                            "the last good checkpoint is kept")
-        metrics.update(mean_outputs(outputs[learner.name], "train" if learner.name == POLICY else learner.name))
+        metrics.update(mean_outputs(stacked, "train" if learner.name == POLICY else learner.name))
     return metrics
 
 
