@@ -89,14 +89,20 @@ class _CodeSpeaker(nn.Module):
         return torch.cat([move, speak_code(obs[..., 8 : 8 + N_COLOURS], code)], -1)
 
 
-def _team_actor(config: TrainConfig, team: Team, obs_dim: int, member: int) -> TensorDictModuleBase:
+def member_code(seed: int) -> torch.Tensor:
+    """The overlapping code that the team of ``seed`` speaks (seeds cycle through the five codes)."""
+    codes = overlapping_codes()
+    return codes[seed % len(codes)]
+
+
+def _team_actor(config: TrainConfig, team: Team, obs_dim: int, seed: int) -> TensorDictModuleBase:
     net = AgentwiseMLP(len(team.agents), obs_dim, MOVE_ACTIONS, config.depth, config.width)
     logits = TensorDictModule(net, in_keys=[(TEAM, "observation")], out_keys=[(TEAM, "logits")])
     move_key = (TEAM, "move") if team.speaks_code else (TEAM, "action")
     moves = TensorDictModule(GumbelOneHot([MOVE_ACTIONS]), in_keys=[(TEAM, "logits")], out_keys=[move_key])
     if not team.speaks_code:
         return TensorDictSequential(logits, moves)
-    speaker = TensorDictModule(_CodeSpeaker(overlapping_codes()[member]), in_keys=[(TEAM, "observation"), move_key],
+    speaker = TensorDictModule(_CodeSpeaker(member_code(seed)), in_keys=[(TEAM, "observation"), move_key],
                                out_keys=[(TEAM, "action")])
     return TensorDictSequential(logits, moves, speaker)
 
@@ -108,7 +114,7 @@ def team_setup(config: TrainConfig) -> Setup:
     obs_dim = spec.opponent_obs_dim
     action_dim = MOVE_ACTIONS + (THESIS_SYMBOLS if team.speaks_code else 0)
     torch.manual_seed(config.seed)
-    actor = _team_actor(config, team, obs_dim, config.seed % len(overlapping_codes()))
+    actor = _team_actor(config, team, obs_dim, config.seed)
     critic = TensorDictModule(
         CentralCritic(len(team.agents), obs_dim, action_dim, config.depth, config.width),
         in_keys=[(TEAM, "observation"), (TEAM, "action")], out_keys=[(TEAM, "state_action_value")],
@@ -139,7 +145,7 @@ def member_params(run_dir: Path, task: str, seed: int) -> dict[str, torch.Tensor
         for i, key in enumerate(sorted(layers, key=lambda k: int(k.rsplit(".", 1)[1]))):
             params[f"{short}{i}"] = loss[key][team.kept].clone()
     if team.speaks_code:
-        params["code"] = overlapping_codes()[seed % len(overlapping_codes())]
+        params["code"] = member_code(seed)
     return params
 
 
