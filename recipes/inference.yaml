@@ -3,6 +3,9 @@
 base: tom.yaml
 variant: inference
 inference_inputs: [observation, action, reward]   # the ablation of figure 5.5 changes this line
+inference_depth: 4        # thesis table 5.2: input layer, LSTM, hidden layer, (loc, scale) head
+inference_width: 200
+inference_target_network: true  # critics read z ~ q_psi recomputed on sampled episodes, z' ~ q_psi' (algorithm 2)
 lr_inference: 1.0e-4      # thesis table 5.2
 grad_clip_inference: 0.2
 inference_batch_episodes: null  # whole episodes per inference update; null: batch_size // 25

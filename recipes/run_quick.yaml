@@ -45,6 +45,9 @@ train:                    # TrainConfig keys (recipes/nom.yaml comments them); s
   lr_actor: 1.0e-3
   lr_critic: 1.0e-3
   lr_inference: 1.0e-3
+  inference_depth: 3      # input layer, LSTM, head (the thesis: 4 layers of 200)
+  inference_width: 100
+  inference_target_network: false  # the critics read the context collected with the env (the thesis: psi, psi')
   inference_warm_start_episodes: 10000  # random-learner episodes the inference replay starts with:
   inference_warm_start_updates: 10000   # the run's own ~1,200 episodes alone are memorised
   eval_every: 2500

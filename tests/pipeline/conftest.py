@@ -21,6 +21,7 @@ def tiny_pipeline(out: Path, **changes) -> PipelineConfig:
         seeds=[0, 1], out=str(out), jobs=2, progress=False, dataset_episodes=8, train=train,
         opponent_model=OpponentModelConfig(steps=20, width=16, z_dim=4, log_every=10),
         arms=["random", "nom", "tom", "grover", "inference", "inference_ar"], identification_episodes=20,
+        iicr_episodes=12,
     )
     return replace(config, **changes)
 

@@ -30,7 +30,9 @@ def test_report_has_every_table_and_figure(finished: Path) -> None:
     results = json.loads((finished / "results.json").read_text())
     assert set(results["returns"]) == {"random", "nom", "tom", "grover", "inference", "inference_ar"}
     assert all(len(arm["per_seed"]) == 2 for arm in results["returns"].values())
-    assert set(results["iicr_held_out"]) == {"vae", "grover"}
+    assert set(results["iicr"]) == {"vae", "grover"}
+    assert set(results["iicr"]["vae"]) == {"models", "held_out", "against_agent_sample", "against_agent_mean"}
+    assert "pca_against_agent.png" in figures
     assert set(results["identification"]) == {"inference", "inference_ar"}
     # the numbers themselves are recomputed from the arms' files in test_report_consistency.py
 
@@ -126,7 +128,7 @@ def test_gap_shares_only_where_the_seeds_separate_tom_from_nom() -> None:
         jobs = [Job(arm, seed, TrainConfig(variant=arm)) for arm, values in finals.items() for seed in range(len(values))]
         runs = {f"{arm}-s{seed}": {"final_eval": {"eval/return_mean": v}}
                 for arm, values in finals.items() for seed, v in enumerate(values)}
-        return PipelineResults(PipelineConfig(), Path("."), None, None, {}, jobs, runs, {}, {})
+        return PipelineResults(PipelineConfig(), Path("."), None, None, {}, jobs, runs, {}, {}, {})
 
     _, table = returns_table(results({"nom": [-10.0, -11.0, -12.0], "tom": [-4.0, -5.0, -6.0],
                                       "inference": [-7.0, -8.0, -9.0]}))

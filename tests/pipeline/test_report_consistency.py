@@ -19,7 +19,7 @@ import torch
 from tensordict import TensorDict
 
 from tests.pipeline.conftest import tiny_pipeline
-from vom_torchrl.pipeline.stages import identification_from_rollout, identify
+from vom_torchrl.pipeline.stages import iicr_against_agent, iicr_from_rollout, identification_from_rollout, identify
 
 ARMS = {"random": "random", "nom": "nom", "tom": "tom", "grover": "grover", "inference": "inference",
         "inference_ar": "inference"}
@@ -75,8 +75,45 @@ def test_iicr_equals_the_models_manifest_and_history(finished: Path, report) -> 
         manifest = json.loads((finished / "models" / f"{kind}.json").read_text())
         history = [json.loads(line) for line in (finished / "models" / f"{kind}.history.jsonl").read_text().splitlines()]
         assert history[-1]["step"] == 20  # the last row is the trained model's
-        assert results["iicr_held_out"][kind] == manifest["iicr_held_out"] == history[-1]["opponent_model/iicr_held_out"]
-        assert f"| {kind} | {manifest['iicr_held_out']:.3f} |" in md
+        entry = results["iicr"][kind]["held_out"]
+        assert entry["per_model"] == [manifest["iicr_held_out"]] == [history[-1]["opponent_model/iicr_held_out"]]
+        assert entry["two_se"] == 0.0  # one model, shared by every arm
+        assert f"| {kind} | 1 | {manifest['iicr_held_out']:.3f} ± 0.000 |" in md
+
+
+def test_iicr_against_the_agents_equals_a_replay_of_each_tom_arm(finished: Path, report) -> None:
+    """Table 5.3's protocol: the opponents' episodes against each seed's trained TOM agent, played
+    again from its checkpoint, give the reported per-seed IICR (sample and mean), and the report's
+    mean ± 2 s.e. are recomputed from them."""
+    results, md = report
+    config = tiny_pipeline(finished)
+    replays = [iicr_against_agent(finished / "arms" / f"tom-s{seed}", config.iicr_episodes) for seed in SEEDS]
+    for column, values in (("against_agent_sample", [r.iicr_sample for r in replays]),
+                           ("against_agent_mean", [r.iicr_mean for r in replays])):
+        entry = results["iicr"]["vae"][column]
+        assert entry["per_seed"] == values
+        assert entry["mean"] == pytest.approx(sum(values) / 2) and entry["two_se"] == pytest.approx(_two_se(values))
+    assert all(r.samples.shape[0] == config.iicr_episodes for r in replays)
+    assert all(sorted(r.labels.tolist()) == sorted([i % 3 for i in range(config.iicr_episodes)]) for r in replays)
+    sample = results["iicr"]["vae"]["against_agent_sample"]
+    assert f"| {sample['mean']:.3f} ± {sample['two_se']:.3f} |" in md
+
+
+def test_iicr_from_rollout_reads_a_seeded_sample_of_the_last_step() -> None:
+    """Eq. 5.3 on samples of each episode's *last* embedding: a rollout whose embedding separates
+    the opponents only at the last step gives an IICR near 0; earlier steps are never read."""
+    episodes, steps = 6, 4
+    labels = torch.tensor([0, 1, 2, 0, 1, 2])
+    loc = torch.zeros(episodes, steps, 2)
+    loc[:, -1] = torch.nn.functional.one_hot(labels, 3)[:, :2].float() * 100
+    rollout = TensorDict({"opponent_id": labels.view(-1, 1, 1).expand(episodes, steps, 1),
+                          "next": {"embedding": {"loc": loc, "scale": torch.full_like(loc, 0.1)}}},
+                         batch_size=[episodes, steps])
+    first, again = iicr_from_rollout(rollout, seed=0), iicr_from_rollout(rollout, seed=0)
+    assert first.iicr_sample == again.iicr_sample and torch.equal(first.samples, again.samples)
+    assert not torch.equal(first.samples, loc[:, -1])  # a sample, not the mean
+    assert first.iicr_sample < 0.01 and first.iicr_mean == 0.0
+    assert torch.equal(first.labels, labels)
 
 
 def test_identification_equals_a_replay_of_each_inference_arm(finished: Path, report) -> None:

@@ -16,6 +16,7 @@ from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import LSTMModule
 
+from vom_torchrl.errors import VomError
 from vom_torchrl.keys import OPPONENT_ACTION, OPPONENT_OBSERVATION
 from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.tasks import TaskSpec
@@ -69,11 +70,15 @@ def make_recurrent_encoder(
     width: int = EMBEDDING_WIDTH,
     prefix: str = "embedding",
     point: bool = False,
+    depth: int = 3,
 ) -> TensorDictSequential:
-    """``in_keys`` per step -> Linear+ReLU -> LSTM -> (loc, scale) -> z, all under ``prefix``.
+    """``in_keys`` per step -> Linear+ReLU -> LSTM -> (Linear+ReLU) x (depth - 3) -> (loc, scale) -> z,
+    all under ``prefix``: ``depth`` counts the layers, the LSTM and the head included.
 
     With ``point`` the head writes ``z`` directly: the deterministic embedding of Grover et al. 2018.
     """
+    if depth < 3:
+        raise VomError(f"a recurrent encoder has at least 3 layers (input, LSTM, head), got depth {depth}")
     keys = embedding_keys(prefix)
     flatten = TensorDictModule(_Flatten(), in_keys=in_keys, out_keys=[keys["input"]])
     features = TensorDictModule(
@@ -84,11 +89,13 @@ def make_recurrent_encoder(
         in_keys=[keys["features"], keys["h"], keys["c"]],
         out_keys=[keys["lstm"], ("next", *keys["h"]), ("next", *keys["c"])],
     )
+    hidden = [m for _ in range(depth - 3) for m in (nn.Linear(width, width), nn.ReLU())]
     if point:
-        head = TensorDictModule(nn.Linear(width, z_dim), in_keys=[keys["lstm"]], out_keys=[keys["z"]])
+        head = TensorDictModule(nn.Sequential(*hidden, nn.Linear(width, z_dim)), in_keys=[keys["lstm"]],
+                                out_keys=[keys["z"]])
         return TensorDictSequential(flatten, features, lstm, head)
     head = TensorDictModule(
-        nn.Sequential(nn.Linear(width, 2 * z_dim), NormalParamExtractor()),
+        nn.Sequential(*hidden, nn.Linear(width, 2 * z_dim), NormalParamExtractor()),
         in_keys=[keys["lstm"]], out_keys=[keys["loc"], keys["scale"]],
     )
     sample = TensorDictModule(GaussianSample(), in_keys=[keys["loc"], keys["scale"]], out_keys=[keys["z"]])

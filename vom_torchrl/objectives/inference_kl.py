@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import torch
-from tensordict import TensorDict, TensorDictBase
+from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torchrl.modules import set_recurrent_mode
@@ -30,12 +30,18 @@ class InferenceKLLoss(LossModule):
     ``OpponentEmbedding`` wrote them at collection: the network is frozen, so they are the same
     numbers (a test checks it), at no cost per update and with no opponent data in the replay.
 
+    With ``delay_inference`` the loss keeps a target copy of the inference network (``psi'``,
+    thesis algorithm 2), moved by a ``SoftUpdate`` like TD3's targets; :class:`InferenceContext`
+    reads it for the critics' next-state context.
+
     Examples:
+        >>> from torchrl.objectives import SoftUpdate
         >>> from vom_torchrl.modules.opponent_model import make_recurrent_encoder
         >>> inference = make_recurrent_encoder([("agent", "observation")], 13, z_dim=4, width=16, prefix="inference")
-        >>> loss = InferenceKLLoss(inference)
+        >>> loss = InferenceKLLoss(inference, delay_inference=True)
         >>> sorted(map(str, loss.in_keys))[:2]
         ["('agent', 'observation')", "('embedding', 'loc')"]
+        >>> SoftUpdate(loss, tau=0.01).step()  # psi' <- 0.01 psi + 0.99 psi'
     """
 
     @dataclass
@@ -48,11 +54,17 @@ class InferenceKLLoss(LossModule):
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
     out_keys = ["loss_inference", "kl"]
+    inference_network: TensorDictModuleBase
+    inference_network_params: TensorDictParams
+    target_inference_network_params: TensorDictParams
 
     def __init__(self, inference_network: TensorDictModuleBase,
-                 embedding_network: TensorDictModuleBase | None = None) -> None:
+                 embedding_network: TensorDictModuleBase | None = None, delay_inference: bool = False) -> None:
         super().__init__()
-        self.inference_network = inference_network
+        # the module keeps its own parameters (the env's transform runs it as it trains); the
+        # functional copy only adds psi' beside them
+        self.convert_to_functional(inference_network, "inference_network", create_target_params=delay_inference)
+        self.delay_inference = delay_inference
         self.embedding_network = embedding_network
 
     def _networks(self) -> list[TensorDictModuleBase]:
@@ -88,3 +100,53 @@ class InferenceKLLoss(LossModule):
         kl = gaussian_kl(q.get(keys.inference_loc), q.get(keys.inference_scale),
                          target.get(keys.embedding_loc), target.get(keys.embedding_scale)).mean()
         return TensorDict({"loss_inference": kl, "kl": kl.detach()}, batch_size=[])
+
+
+class InferenceContext:
+    """The critics' context recomputed on sampled whole episodes, as the thesis's algorithm 2 does:
+    ``z ~ q_psi`` at each step and ``z' ~ q_psi'`` (the target inference network) at the next.
+
+    The env wrote a context at collection, with the weights of that time; an update long after
+    reads the current network instead, and the target's next-state context moves slowly, as TD3's
+    target critics do. Takes ``[B, T]`` sequences that start at episode starts and returns their
+    ``B * T`` transitions, ready for a transition loss.
+    """
+
+    def __init__(self, loss: InferenceKLLoss, z_key: NestedKey = ("inference", "z")) -> None:
+        self.loss = loss
+        self.z_key = z_key
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        """What a replay must keep for it: the network's inputs, now and at the next step."""
+        keys = [k for k in data_in_keys(self.loss.inference_network) if k != "is_init"]
+        return [*keys, *[("next", *_tuple(k)) for k in keys], "is_init"]
+
+    def _run(self, sequence: TensorDictBase, target: bool) -> torch.Tensor:
+        network = self.loss.inference_network
+        with torch.no_grad(), set_recurrent_mode(True):
+            if not target:
+                return network(sequence.copy()).get(self.z_key)
+            with self.loss.target_inference_network_params.to_module(network):
+                return network(sequence.copy()).get(self.z_key)
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        network = self.loss.inference_network
+        if not bool(batch.get("is_init")[:, 0].all()):
+            raise VomError("InferenceContext wants [B, T] sequences that start at episode starts (is_init at t=0)")
+        keys = [k for k in data_in_keys(network) if k != "is_init"]
+        # T + 1 steps: the T observations the transitions start from, then the last one's next
+        sequence = TensorDict({k: torch.cat([batch.get(k), batch.get(("next", *_tuple(k)))[:, -1:]], 1) for k in keys},
+                              batch_size=[batch.shape[0], batch.shape[1] + 1])
+        init = batch.get("is_init")
+        sequence.set("is_init", torch.cat([init, torch.zeros_like(init[:, :1])], 1))
+        z = self._run(sequence, target=False)
+        z_next = self._run(sequence, target=True) if self.loss.delay_inference else z
+        out = batch.clone(recurse=False)
+        out.set(self.z_key, z[:, :-1])
+        out.set(("next", *_tuple(self.z_key)), z_next[:, 1:])
+        return out.reshape(-1)
+
+
+def _tuple(key: NestedKey) -> tuple[str, ...]:
+    return (key,) if isinstance(key, str) else tuple(key)

@@ -21,7 +21,8 @@ def _quick_train() -> TrainConfig:
     return TrainConfig(
         backend="vmas", total_frames=30_000, warmup_frames=2_500,
         updates_per_batch=125, batch_size=256, replay_capacity=30_000, depth=3, width=128,
-        gamma=0.9, lr_actor=1e-3, lr_inference=1e-3, inference_warm_start_episodes=10_000,
+        gamma=0.9, lr_actor=1e-3, lr_inference=1e-3, inference_depth=3, inference_width=100,
+        inference_target_network=False, inference_warm_start_episodes=10_000,
         inference_warm_start_updates=10_000, eval_every=2_500, eval_episodes=60, checkpoint_every=5_000,
         progress=False,
     )
@@ -38,6 +39,9 @@ ARMS: dict[str, dict[str, Any]] = {
     "tom": {"variant": "tom"},
     "grover": {"variant": "grover"},
     "inference": {"variant": "inference"},
+    # the inference replay started with random-learner episodes (not the thesis's protocol)
+    "inference_warm": {"variant": "inference", "inference_warm_start_episodes": 10_000,
+                       "inference_warm_start_updates": 10_000},
     # the ablation of figure 5.5: what the inference network reads
     "inference_oa": {"variant": "inference", "inference_inputs": ["observation", "action"]},
     "inference_o": {"variant": "inference", "inference_inputs": ["observation"]},
@@ -62,6 +66,9 @@ class PipelineConfig:
     # stage 2: the embedding networks (the kind is chosen per arm: vae for tom/inference, grover)
     opponent_model: OpponentModelConfig = field(
         default_factory=lambda: OpponentModelConfig(steps=600, rounds_per_batch=4))
+    # true: every learner seed s trains against its own embedding networks, trained with seed s
+    # (table 5.3 over several VAE seeds); false: one model per kind, opponent_model.seed, for all
+    opponent_model_per_seed: bool = False
     # stage 3: every arm is trained with every seed from ``train`` updated by the arm's keys
     # (``train.task``, ``train.pool`` and ``train.seed`` are set by the keys above)
     train: TrainConfig = field(default_factory=_quick_train)
@@ -69,6 +76,10 @@ class PipelineConfig:
     define_arms: dict[str, Any] = field(default_factory=dict)  # new arms, or changes to those of ARMS
     # stage 4: opponent identification (table 5.4) with each inference agent
     identification_episodes: int = 1_000
+    # and table 5.3 as the thesis measured it: the opponents' trajectories against this arm's
+    # trained agents (each seed's, with its embedding network); no such arm: the column is left out
+    iicr_arm: str = "tom"
+    iicr_episodes: int = 500  # spread evenly over the pool
 
     def pool_name(self) -> str:
         return self.pool or QUICK_POOLS.get(self.task, "scripted")

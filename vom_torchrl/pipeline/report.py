@@ -22,7 +22,7 @@ from vom_torchrl.evaluation.metrics import pca_2d
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import PipelineConfig
-from vom_torchrl.pipeline.stages import Identification, Job, ModelSummary
+from vom_torchrl.pipeline.stages import AgainstAgent, Identification, Job, ModelSummary
 from vom_torchrl.training.logger import metric_series
 
 #: thesis table 5.3 (IICR of the embedding network, held-out trajectories)
@@ -48,6 +48,7 @@ class PipelineResults:
     jobs: list[Job]
     runs: dict[str, dict]  # job name -> the run's result.json
     identified: dict[str, Identification]  # job name -> table 5.4 for that inference run
+    against_agent: dict[str, AgainstAgent]  # job name -> table 5.3 against that trained agent
     stages: dict[str, float]  # stage -> wall clock (s)
 
 
@@ -92,13 +93,34 @@ def returns_table(results: PipelineResults) -> tuple[str, dict]:
 
 
 def embedding_table(results: PipelineResults) -> tuple[str, dict]:
+    """Table 5.3 per kind of embedding network, mean ± 2 s.e. over its models (one per learner
+    seed, or the one all share): on the dataset's held-out episodes against the reference learner,
+    and, as the thesis measured it, on episodes against the trained ``iicr_arm`` agents."""
     task = results.pool.task.name
-    lines = ["| embedding network | held-out IICR (eq. 5.3) | thesis, table 5.3 |", "|---|---:|---:|"]
+    by_kind: dict[str, list[ModelSummary]] = {}
+    for model in results.models.values():
+        by_kind.setdefault(model.kind, []).append(model)
+    against = list(results.against_agent.values())
+    arm = results.config.iicr_arm
+    lines = ["| embedding network | models | held-out IICR, against the reference learner (mean) | "
+             f"IICR against the trained {arm} agents, last-step sample (table 5.3's protocol) | "
+             "the same, last-step mean | thesis, table 5.3 |", "|---|---:|---:|---:|---:|---:|"]
     table = {}
-    for kind, model in results.models.items():
-        table[kind] = model.iicr_held_out
+    for kind, models in by_kind.items():
+        held_out = mean_and_2se([m.iicr_held_out for m in models])
+        row = {"models": len(models), "held_out": {"mean": held_out[0], "two_se": held_out[1],
+                                                   "per_model": [m.iicr_held_out for m in models]}}
+        sample = mean = ""
+        if kind == "vae" and against:
+            for name, values in (("against_agent_sample", [a.iicr_sample for a in against]),
+                                 ("against_agent_mean", [a.iicr_mean for a in against])):
+                m, e = mean_and_2se(values)
+                row[name] = {"mean": m, "two_se": e, "per_seed": values}
+            sample = _pm(row["against_agent_sample"]["mean"], row["against_agent_sample"]["two_se"], 3)
+            mean = _pm(row["against_agent_mean"]["mean"], row["against_agent_mean"]["two_se"], 3)
+        table[kind] = row
         thesis = f"{THESIS_IICR[task]:.3f}" if kind == "vae" else ""
-        lines.append(f"| {kind} | {model.iicr_held_out:.3f} | {thesis} |")
+        lines.append(f"| {kind} | {len(models)} | {_pm(*held_out, 3)} | {sample} | {mean} | {thesis} |")
     return "\n".join(lines) + "\n", table
 
 
@@ -151,10 +173,20 @@ def _figures(results: PipelineResults) -> list[tuple[str, Path]]:
         path = plot_return_curves({a: curves[a] for a in chosen}, references, figures_dir / f"{name}.png",
                                   f"{task}: {title}")
         made.append((title, path))
-    for kind, model in results.models.items():
+    shown_kinds = set()
+    for model in results.models.values():
+        if model.kind in shown_kinds:
+            continue
+        shown_kinds.add(model.kind)
+        kind = model.kind
         path = plot_embeddings(pca_2d(model.held_out_embeddings), model.held_out_labels, figures_dir / f"pca_{kind}.png",
                                f"Figure 5.2: {kind} embeddings of held-out episodes (PCA)")
         made.append((f"PCA of the {kind} embeddings (held-out episodes, last step)", path))
+    for name, found in list(results.against_agent.items())[:1]:
+        path = plot_embeddings(pca_2d(found.samples), found.labels, figures_dir / "pca_against_agent.png",
+                               f"Figure 5.2: VAE samples against the trained {name} agent (PCA)")
+        made.append((f"PCA of the VAE's last-step samples against the trained {name} agent (figure 5.2's protocol)",
+                     path))
     shown = set()
     for job in results.jobs:
         if job.name in results.identified and job.arm not in shown:
@@ -195,8 +227,12 @@ def write_report(results: PipelineResults) -> Path:
         "## Embeddings",
         "",
         embedding_md,
-        "Last-step embeddings (the VAE's mean, Grover's point) of the held-out episodes; below 1 means "
-        "the opponents are separated.",
+        "Last-step embeddings (the VAE's mean, Grover's point); below 1 means the opponents are "
+        "separated. The held-out column reads the dataset's held-out episodes, played against the "
+        "reference learner the networks trained against; the thesis's table 5.3 reads episodes "
+        f"against its trained agents: here {results.config.iicr_episodes} greedy episodes against each "
+        f"seed's `{results.config.iicr_arm}` agent, with that seed's VAE, on one sample of each "
+        "episode's last-step embedding (the mean-based number beside it).",
         "",
         "## Opponent identification",
         "",
@@ -217,7 +253,7 @@ def write_report(results: PipelineResults) -> Path:
         f"(each its own `result.json`), {config.jobs} at a time.",
         "",
     ]
-    summary = {"task": task, "pool": results.pool.name, "returns": returns, "iicr_held_out": embeddings,
+    summary = {"task": task, "pool": results.pool.name, "returns": returns, "iicr": embeddings,
                "identification": identification, "wall_clock_s": results.stages}
     atomic_write_text(out / "results.json", json.dumps(summary, indent=2) + "\n")
     return Path(atomic_write_text(out / "report.md", "\n".join(lines)))

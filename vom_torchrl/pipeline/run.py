@@ -30,7 +30,8 @@ from vom_torchrl.io import atomic_write_text
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
 from vom_torchrl.pipeline.report import PipelineResults, write_report
 from vom_torchrl.pipeline.stages import (
-    MODEL_KIND, Job, arms_stage, dataset_stage, identification_stage, model_stage, refuse_changed_run, timed,
+    MODEL_KIND, Job, arms_stage, dataset_stage, identification_stage, iicr_against_agent_stage, model_name,
+    model_stage, refuse_changed_run, timed,
 )
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.config import TrainConfig
@@ -57,8 +58,9 @@ def plan(config: PipelineConfig, out: Path) -> list[Job]:
     for arm in config.arms:
         base = arm_config(config, arm)
         kind = MODEL_KIND.get(base.variant)
-        model = str(out / "models" / f"{kind}.safetensors") if kind else None
         for seed in config.seeds:
+            name = model_name(kind, seed if config.opponent_model_per_seed else None) if kind else None
+            model = str(out / "models" / f"{name}.safetensors") if name else None
             train = replace(base, task=spec.name, pool=config.pool_name(), seed=seed, opponent_model=model,
                             imports=list(config.imports), threads=1, progress=False,
                             run_dir=str(out / "arms" / f"{arm}-s{seed}"))
@@ -82,6 +84,11 @@ def run_pipeline(config: PipelineConfig) -> Path:
         raise VomError("vom run needs at least one seed and one arm")
     if config.jobs < 1:
         raise VomError(f"jobs must be at least 1, got {config.jobs}")
+    if config.iicr_arm in config.arms and MODEL_KIND.get(arm_config(config, config.iicr_arm).variant) != "vae":
+        raise VomError(f"iicr_arm {config.iicr_arm!r} plays without the VAE embedding; name an arm of variant tom "
+                       "or inference")
+    if config.iicr_episodes < 2 * len(resolve_pool(spec.name, config.pool_name())):
+        raise VomError(f"iicr_episodes must give every opponent at least two episodes, got {config.iicr_episodes}")
     jobs = plan(config, out)
     pool = resolve_pool(spec.name, config.pool_name())
     for job in jobs:  # a variant that cannot run on this pool stops here, not in a worker
@@ -95,13 +102,18 @@ def run_pipeline(config: PipelineConfig) -> Path:
 
     dataset = timed(stages, "dataset", lambda: dataset_stage(
         out, pool, backend, config.dataset_episodes, config.held_out_fraction))
-    kinds = sorted({MODEL_KIND[j.config.variant] for j in jobs if j.config.variant in MODEL_KIND})
-    models = {kind: timed(stages, f"opponent model ({kind})", lambda kind=kind: model_stage(
-        out, dataset, replace(config.opponent_model, kind=kind), config.progress)) for kind in kinds}
+    needed = sorted({(MODEL_KIND[j.config.variant], j.seed if config.opponent_model_per_seed else None)
+                     for j in jobs if j.config.variant in MODEL_KIND}, key=str)
+    models = {model_name(kind, seed): timed(stages, f"opponent model ({kind})", lambda kind=kind, seed=seed: model_stage(
+        out, dataset, replace(config.opponent_model, kind=kind, seed=config.opponent_model.seed if seed is None else seed),
+        config.progress, model_name(kind, seed))) for kind, seed in needed}
     longest_first = sorted(jobs, key=lambda j: -RELATIVE_COST.get(j.config.variant, 1.0))
     runs = timed(stages, "variants", lambda: arms_stage(longest_first, config.jobs, config.progress))
     inference_runs = {j.name: Path(j.config.run_dir) for j in jobs if j.config.variant == "inference"}
     identified = timed(stages, "identification", lambda: identification_stage(
         inference_runs, config.identification_episodes, len(pool), config.progress))
-    results = PipelineResults(config, out, pool, dataset, models, jobs, runs, identified, stages)
+    against = {j.name: Path(j.config.run_dir) for j in jobs if j.arm == config.iicr_arm}
+    against_agent = timed(stages, "IICR against the agents", lambda: iicr_against_agent_stage(
+        against, config.iicr_episodes, config.progress))
+    results = PipelineResults(config, out, pool, dataset, models, jobs, runs, identified, against_agent, stages)
     return timed(stages, "report", lambda: write_report(results))

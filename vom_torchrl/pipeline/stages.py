@@ -4,7 +4,8 @@ reuses what is already there, so a killed pipeline resumes where it stopped.
 1. :func:`dataset_stage`: the opponents' trajectories against the task's reference learner;
 2. :func:`model_stage`: an embedding network (VAE or Grover's) trained on them;
 3. :func:`arms_stage`: every arm x seed trained side by side in worker processes;
-4. :func:`identification_stage`: table 5.4 with every inference agent.
+4. :func:`identification_stage`: table 5.4 with every inference agent;
+   :func:`iicr_against_agent_stage`: table 5.3 on opponent trajectories against trained agents.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from vom_torchrl.config import load_config
 from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_dataset
 from vom_torchrl.envs.make_env import make_env
 from vom_torchrl.errors import VomError
-from vom_torchrl.evaluation.metrics import identification_accuracy
+from vom_torchrl.evaluation.metrics import identification_accuracy, iicr
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import reference_learner, reference_name
@@ -61,18 +62,27 @@ def dataset_stage(out: Path, pool: OpponentPool, backend: str, episodes: int, he
 
 
 # ------------------------------------------------------------------------------------- stage 2
+def model_name(kind: str, seed: int | None) -> str:
+    """``vae`` for the one model every arm shares; ``vae-s1`` for the model of learner seed 1."""
+    return kind if seed is None else f"{kind}-s{seed}"
+
+
 @dataclass
 class ModelSummary:
-    """What the report needs of one embedding network (keyed by its kind)."""
+    """What the report needs of one embedding network (keyed by its :func:`model_name`)."""
 
+    kind: str
+    seed: int
     iicr_held_out: float
     held_out_embeddings: torch.Tensor  # [N, z] last-step embeddings of the held-out episodes
     held_out_labels: torch.Tensor  # [N]
 
 
-def model_stage(out: Path, dataset: OpponentDataset, config: OpponentModelConfig, progress: bool) -> ModelSummary:
-    """Train (or reload) the ``config.kind`` embedding network; measure it on the held-out episodes."""
-    path = out / "models" / f"{config.kind}.safetensors"
+def model_stage(out: Path, dataset: OpponentDataset, config: OpponentModelConfig, progress: bool,
+                name: str | None = None) -> ModelSummary:
+    """Train (or reload) the ``config.kind`` embedding network as ``models/NAME`` (default: the
+    kind); measure it on the held-out episodes."""
+    path = out / "models" / f"{name or config.kind}.safetensors"
     if not path.is_file():
         model = train_opponent_model(dataset, config, progress)
         save_opponent_model(path, model, dataset, config)
@@ -80,7 +90,7 @@ def model_stage(out: Path, dataset: OpponentDataset, config: OpponentModelConfig
         atomic_write_text(path.with_suffix(".history.jsonl"), history)
     encoder, manifest = load_opponent_model(path, dataset.task, dataset.pool)
     _, held_out = dataset.split()
-    return ModelSummary(manifest["iicr_held_out"], embed_last_step(encoder, held_out, config.kind),
+    return ModelSummary(config.kind, config.seed, manifest["iicr_held_out"], embed_last_step(encoder, held_out, config.kind),
                         held_out["opponent_id"][:, 0, 0])
 
 
@@ -222,6 +232,54 @@ def identification_stage(runs: dict[str, Path], episodes: int, pool_size: int,
                          progress: bool) -> dict[str, Identification]:
     return {name: identify(run_dir, episodes, pool_size)
             for name, run_dir in tqdm(runs.items(), desc="identification", disable=not progress)}
+
+
+#: the seed of the embedding samples drawn for the IICR, apart from every training stream
+IICR_SAMPLE_SEED = 5_003
+
+
+@dataclass
+class AgainstAgent:
+    """Table 5.3 as the thesis measured it: the opponents' trajectories against a trained agent
+    (not the reference learner the embedding network trained against), never seen in training."""
+
+    iicr_sample: float  # on a sample z ~ N(loc, scale) of each episode's last step (figure 5.2)
+    iicr_mean: float  # on the last step's mean, as the held-out column reads it
+    samples: torch.Tensor  # [N, z]
+    labels: torch.Tensor  # [N]
+
+
+def iicr_against_agent(run_dir: Path, episodes: int) -> AgainstAgent:
+    """The trained agent in ``run_dir`` plays ``episodes`` greedy episodes, opponents spread evenly;
+    its env's embedding network embeds the opponents as they play it."""
+    from vom_torchrl.training.evaluate import reseed
+    from vom_torchrl.training.loop import EVAL_SEED_OFFSET, restore
+
+    config, setup = restore(run_dir, eval_episodes=episodes)
+    setup.env.close(raise_if_closed=False)
+    env = setup.eval_env
+    reseed(env, config.seed + EVAL_SEED_OFFSET + 2)  # neither the curve's nor table 5.4's episodes
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        rollout = env.rollout(get_task(config.task).episode_length, setup.policy, break_when_any_done=False)
+    env.close(raise_if_closed=False)
+    torch.set_num_threads(config.threads)
+    return iicr_from_rollout(rollout, config.seed)
+
+
+def iicr_from_rollout(rollout: TensorDictBase, seed: int) -> AgainstAgent:
+    """Eq. 5.3 on ``[episodes, T]`` rollouts, at each episode's last step (``("next", ...)`` at
+    ``t = T - 1``), on one seeded sample of the embedding distribution and on its mean."""
+    last = rollout[:, -1]["next"]
+    loc, scale = last["embedding", "loc"], last["embedding", "scale"]
+    generator = torch.Generator().manual_seed(IICR_SAMPLE_SEED + seed)
+    samples = loc + scale * torch.randn(loc.shape, generator=generator)
+    labels = rollout[:, 0]["opponent_id"].flatten()
+    return AgainstAgent(iicr(samples, labels), iicr(loc, labels), samples, labels)
+
+
+def iicr_against_agent_stage(runs: dict[str, Path], episodes: int, progress: bool) -> dict[str, AgainstAgent]:
+    return {name: iicr_against_agent(run_dir, episodes)
+            for name, run_dir in tqdm(runs.items(), desc="IICR against the agents", disable=not progress)}
 
 
 def timed(stages: dict[str, float], name: str, work: Callable[[], object]):

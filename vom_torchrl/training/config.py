@@ -19,6 +19,11 @@ class TrainConfig:
     opponent_model: str | None = None  # a trained opponent model (.safetensors) for tom / grover / inference
     inference_inputs: list[str] = field(default_factory=lambda: ["observation", "action", "reward"])
     inference_actor_input: str = "embedding"  # the actor update's context: embedding (thesis 4.5) | inference
+    inference_depth: int = 4  # thesis table 5.2: layers, the LSTM and the (loc, scale) head included
+    inference_width: int = 200  # thesis table 5.2 ("layer size others")
+    # the critics' context: z ~ q_psi recomputed on sampled episodes, z' ~ q_psi' at the next step
+    # (thesis algorithm 2); false: the context the env computed at collection, stored in the replay
+    inference_target_network: bool = True
     lr_inference: float = 1e-4  # thesis table 5.2
     grad_clip_inference: float = 0.2
     inference_batch_episodes: int | None = None  # episodes per inference update; None: batch_size // 25

@@ -67,11 +67,15 @@ class Learner:
         groups: every ``loss_*`` term of ``loss`` belongs to exactly one group.
         replay: what :meth:`update` samples from; :meth:`store` fills it with collected batches.
         target_updater: moved after every update (``SoftUpdate``), or None.
-        keys: the entries the replay keeps (the loss's inputs); None keeps whole batches.
+        keys: the entries the replay keeps (the loss's inputs; one a batch lacks is skipped):
+            a replay of whole batches would also keep the recurrent states and the opponents'
+            data, several times the memory; None keeps whole batches.
         ready: whether the replay holds enough to sample from, given the frames collected so far.
         monitor: metrics of freshly collected data, before the learner trains on it.
         warm_start_data: ``[num_envs, T]`` chunks stored, and trained on ``warm_start_updates``
             times, before the first frame of a fresh run.
+        prepare: turns a sample (or a given batch) into the loss's input, e.g. recomputes the
+            context of sampled episodes with the current networks (``InferenceContext``).
     """
 
     name: str
@@ -84,6 +88,7 @@ class Learner:
     monitor: Callable[[TensorDictBase], dict[str, float]] | None = None
     warm_start_data: Callable[[], Iterable[TensorDictBase]] | None = None
     warm_start_updates: int = 0
+    prepare: Callable[[TensorDictBase], TensorDictBase] | None = None
     _owner: dict[str, OptimiserGroup] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -109,12 +114,13 @@ class Learner:
         return terms
 
     def store(self, batch: TensorDictBase) -> None:
-        self.replay.extend(batch.select(*self.keys) if self.keys is not None else batch)
+        self.replay.extend(batch.select(*self.keys, strict=False) if self.keys is not None else batch)
 
     def update(self, update_index: int, batch: TensorDictBase | None = None) -> TensorDictBase:
         """One gradient step on ``batch`` (default: a sample of the replay); returns the loss's
         detached scalar outputs."""
-        out = self.loss(self.replay.sample() if batch is None else batch)
+        batch = self.replay.sample() if batch is None else batch
+        out = self.loss(self.prepare(batch) if self.prepare is not None else batch)
         terms = self.check_terms(out)
         for group in self.groups:
             group.optimiser.zero_grad()

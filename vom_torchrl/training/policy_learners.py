@@ -30,14 +30,14 @@ from torch import nn
 from torchrl.modules import OneHotCategorical, ProbabilisticActor
 from torchrl.objectives import DiscreteSACLoss, LossModule, SoftUpdate
 
-from vom_torchrl.data.replay import make_transition_replay
+from vom_torchrl.data.replay import make_episode_replay, make_transition_replay
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import ACTION, LEARNER, LOGITS, OBSERVATION, REWARD
 from vom_torchrl.modules import make_actor, make_critic
 from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.objectives import GumbelTD3Loss
 from vom_torchrl.registry import Registry
-from vom_torchrl.tasks import TaskSpec
+from vom_torchrl.tasks import TaskSpec, get_task
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.learner import Learner, OptimiserGroup
 from vom_torchrl.training.variants import Context
@@ -74,18 +74,33 @@ def actor_critic_groups(config: TrainConfig, loss: LossModule) -> list[Optimiser
     ]
 
 
-def transition_learner(config: TrainConfig, loss: LossModule, groups: list[OptimiserGroup]) -> Learner:
-    """A policy learner on uniformly sampled transitions, ready once warm-up is over."""
-    replay = make_transition_replay(config.replay_capacity, config.batch_size)
+def transition_learner(config: TrainConfig, loss: LossModule, groups: list[OptimiserGroup],
+                       context: Context | None = None) -> Learner:
+    """A policy learner on uniformly sampled transitions, ready once warm-up is over.
+
+    With a context that relabels (``context.relabel``) it samples whole episodes instead,
+    ``batch_size // T`` of them, which the relabelling turns into transitions for the loss.
+    """
+    relabel = context.relabel if context is not None else None
+    if relabel is None:
+        replay = make_transition_replay(config.replay_capacity, config.batch_size)
+        needed = config.batch_size
+    else:
+        length = get_task(config.task).episode_length
+        replay = make_episode_replay(config.replay_capacity - config.replay_capacity % config.num_envs,
+                                     config.num_envs, length, max(1, config.batch_size // length))
+        needed = max(replay.num_envs, replay.num_sequences) * length  # a whole episode in every column
 
     def ready(frames: int) -> bool:
-        return frames >= config.warmup_frames and len(replay) >= config.batch_size
+        return frames >= config.warmup_frames and len(replay) >= needed
 
-    return Learner(POLICY, loss, groups, replay, ready, target_updater=SoftUpdate(loss, tau=config.tau))
+    keys = {*loss.in_keys, ("next", "done"), ("next", "terminated"), *(relabel.in_keys if relabel else ())}
+    return Learner(POLICY, loss, groups, replay, ready, target_updater=SoftUpdate(loss, tau=config.tau),
+                   keys=sorted(keys, key=str), prepare=relabel)
 
 
 def td3_learner(config: TrainConfig, actor: TensorDictModuleBase, critic: TensorDictModuleBase,
-                **keys: NestedKey) -> Learner:
+                context: Context | None = None, **keys: NestedKey) -> Learner:
     """``GumbelTD3Loss`` over ``actor`` and ``critic`` (``keys`` go to ``set_keys``), trained by
     :func:`actor_critic_groups`."""
     loss = GumbelTD3Loss(actor, critic, logit_regularization=config.logit_regularization,
@@ -93,7 +108,7 @@ def td3_learner(config: TrainConfig, actor: TensorDictModuleBase, critic: Tensor
     if keys:
         loss.set_keys(**keys)
     loss.make_value_estimator(gamma=config.gamma)
-    return transition_learner(config, loss, actor_critic_groups(config, loss))
+    return transition_learner(config, loss, actor_critic_groups(config, loss), context)
 
 
 def with_context(context: Context, actor: TensorDictModuleBase, critic: TensorDictModuleBase):
@@ -113,7 +128,7 @@ def gumbel_td3(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple[T
     actor = make_actor(obs_dim, heads, context.keys, context.dim, config.depth, config.width)
     critic = make_critic(obs_dim, sum(heads), context.keys, context.dim, config.depth, config.width)
     policy, actor, critic = with_context(context, actor, critic)
-    return policy, td3_learner(config, actor, critic)
+    return policy, td3_learner(config, actor, critic, context)
 
 
 def _as_float(action: torch.Tensor) -> torch.Tensor:
@@ -165,7 +180,7 @@ def discrete_sac(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple
                   reward=REWARD, done=(LEARNER, "done"), terminated=(LEARNER, "terminated"))
     loss.make_value_estimator(gamma=config.gamma)
     alpha = OptimiserGroup("alpha", ("loss_alpha",), [loss.log_alpha], config.lr_actor, config.grad_clip)
-    learner = transition_learner(config, loss, [*actor_critic_groups(config, loss), alpha])
+    learner = transition_learner(config, loss, [*actor_critic_groups(config, loss), alpha], context)
     learner.replay.append_transform(_AgentFlags())
     return policy, learner
 

@@ -11,13 +11,16 @@ from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
+from torchrl.objectives import SoftUpdate
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import OBSERVATION, PREV_ACTION, PREV_REWARD
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext, OpponentIdOneHot
+from vom_torchrl.objectives.inference_kl import InferenceContext
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.registry import Registry
 from vom_torchrl.training.config import TrainConfig
@@ -42,6 +45,9 @@ class Context:
     env_transforms: Callable[[], list[Transform]] = list
     actor_module: TensorDictModule | None = None  # the actor update's context, if not ``module``'s
     auxiliaries: Callable[[], list[Learner]] = list  # trained beside the policy, one replay each
+    # recomputes the critics' context on sampled whole episodes before each policy update; the
+    # policy learner then samples episodes instead of transitions (the thesis's psi and psi')
+    relabel: InferenceContext | None = None
     learns: bool = True  # False: the variant plays uniformly at random and nothing trains
 
 
@@ -144,7 +150,11 @@ def inference(pool: OpponentPool, config: TrainConfig) -> Context:
     encoder, z_dim, width = _load_model(pool, config, "vae")
     widths = {"observation": spec.learner_obs_dim, "action": spec.learner_action_dim, "reward": 1}
     network = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in config.inference_inputs],
-                                     sum(widths[n] for n in config.inference_inputs), z_dim, width, prefix="inference")
+                                     sum(widths[n] for n in config.inference_inputs), z_dim, config.inference_width,
+                                     prefix="inference", depth=config.inference_depth)
+    # the targets: the embedding the env computed, stored in the replay; psi' when the critics
+    # read a recomputed context
+    loss = InferenceKLLoss(network, delay_inference=config.inference_target_network)
 
     def data_transforms() -> list[Transform]:
         return [PreviousActionReward(spec.learner_action_dim), OpponentEmbedding(encoder, z_dim, width)]
@@ -155,7 +165,6 @@ def inference(pool: OpponentPool, config: TrainConfig) -> Context:
                                        config.num_envs, data_transforms, seed=config.seed + WARM_START_SEED_OFFSET)
 
     def auxiliaries() -> list[Learner]:
-        loss = InferenceKLLoss(network)  # the targets: the embedding the env computed, stored in the replay
         warm_frames = config.inference_warm_start_episodes * spec.episode_length
         replay = make_episode_replay(warm_frames + config.replay_capacity - config.replay_capacity % config.num_envs,
                                      config.num_envs, spec.episode_length,
@@ -166,15 +175,18 @@ def inference(pool: OpponentPool, config: TrainConfig) -> Context:
 
         group = OptimiserGroup("inference", ("loss_inference",), list(network.parameters()), config.lr_inference,
                                config.grad_clip_inference)
-        return [Learner("inference", loss, [group], replay, ready, monitor=_collected_kl,
+        target = SoftUpdate(loss, tau=config.tau) if config.inference_target_network else None
+        return [Learner("inference", loss, [group], replay, ready, target_updater=target, monitor=_collected_kl,
                         keys=[*loss.in_keys, "is_init"], warm_start_data=warm_start_data if warm_frames else None,
                         warm_start_updates=config.inference_warm_start_updates)]
 
     return Context(
         EmbeddingContext(in_key=("inference", "z")), (CONTEXT,), z_dim,
-        env_transforms=lambda: [*data_transforms(), OpponentEmbedding(network, z_dim, width, prefix="inference")],
+        env_transforms=lambda: [*data_transforms(), OpponentEmbedding(network, z_dim, config.inference_width,
+                                                                      prefix="inference")],
         actor_module=EmbeddingContext(in_key=ACTOR_INPUTS[config.inference_actor_input]),
         auxiliaries=auxiliaries,
+        relabel=InferenceContext(loss) if config.inference_target_network else None,
     )
 
 
