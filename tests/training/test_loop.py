@@ -125,6 +125,23 @@ def test_resume_refuses_another_run(tiny, tmp_path: Path) -> None:
         train(tiny(run_dir=str(tmp_path / "empty")), resume=True)
 
 
+def test_one_identity_rule_for_resume_and_for_the_pipeline(tiny) -> None:
+    """A learning setting changed on resume is refused, by name (it would be written into
+    config.yaml while the checkpoint trains on); where the run lives, how it reports, and a
+    larger budget are not part of the identity. The pipeline's folder check applies the same rule."""
+    from vom_torchrl.pipeline.stages import changed_settings
+
+    train(tiny(total_frames=200))
+    for key, value in (("lr_actor", 0.5), ("gamma", 0.5), ("eval_episodes", 7)):
+        with pytest.raises(VomError, match=f"belongs to another run: {key}="):
+            train(tiny(total_frames=400, **{key: value}), resume=True)
+        assert set(changed_settings(tiny(**{key: value}))) == {key}
+    assert changed_settings(tiny(total_frames=400, progress=True, checkpoint_every=50, threads=2)) == {}
+    assert set(changed_settings(tiny(total_frames=100))) == {"total_frames"}  # a budget may not shrink
+    resumed = train(tiny(total_frames=400, progress=False, checkpoint_every=100), resume=True)
+    assert resumed.frames == 400
+
+
 def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tiny, monkeypatch: pytest.MonkeyPatch) -> None:
     config = tiny(total_frames=600)
     calls = {"n": 0}

@@ -16,7 +16,7 @@ import multiprocessing
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -33,6 +33,7 @@ from vom_torchrl.io import atomic_write_text
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import reference_learner, reference_name
 from vom_torchrl.tasks import get_task
+from vom_torchrl.training.checkpoint import identity_changes, run_identity
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.opponent_model import (
     OpponentModelConfig, embed_last_step, load_opponent_model, save_opponent_model, train_opponent_model,
@@ -119,11 +120,6 @@ def _train_job(config: TrainConfig) -> dict:
     return read_result(config.run_dir)
 
 
-#: keys a run folder may change and still hold the same run: where it lives, how it reports, and
-#: the opponent model's path (its weights are checked by digest when a run resumes)
-_SAME_RUN = ("run_dir", "progress", "wandb", "wandb_project", "opponent_model")
-
-
 def refuse_changed_run(config: TrainConfig) -> None:
     """Stop before anything runs if ``config.run_dir`` holds a run of other settings."""
     changed = changed_settings(config)
@@ -137,17 +133,17 @@ def changed_settings(config: TrainConfig) -> dict[str, tuple]:
     """The settings in which the run already in ``config.run_dir`` differs from ``config``, as
     ``key: (then, now)``; reusing such a run would report numbers of another experiment.
 
-    A budget may grow (the run resumes) but not shrink; the inference network's keys do not
-    matter to the other variants.
+    The rule is the checkpoint's (:func:`run_identity`), without the opponent model, whose path the
+    pipeline sets and whose weights are compared by digest when the run resumes; a budget may grow
+    (the run resumes) but not shrink.
     """
     saved_path = Path(config.run_dir) / "config.yaml"
     if not saved_path.is_file():
         return {}
-    then, now = asdict(load_config(TrainConfig(), saved_path)), asdict(config)
-    ignored = set(_SAME_RUN) | ({k for k in now if "inference" in k} if config.variant != "inference" else set())
-    changed = {k: (then[k], now[k]) for k in now if k not in ignored and then[k] != now[k]}
-    if now["total_frames"] > then["total_frames"]:
-        changed.pop("total_frames")
+    then = load_config(TrainConfig(), saved_path)
+    changed = identity_changes(run_identity(then, digest=False), run_identity(config, digest=False))
+    if config.total_frames < then.total_frames:
+        changed["total_frames"] = (then.total_frames, config.total_frames)
     return changed
 
 

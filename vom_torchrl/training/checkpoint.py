@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import hashlib
 import io
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -12,22 +13,36 @@ import torch
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write
 
-FORMAT_VERSION = 2  # 2: optimisers and replay per learner, by name
-#: the config keys a resumed run must share with the checkpoint it resumes
-IDENTITY_KEYS = ("task", "backend", "variant", "learner", "pool", "opponent_model", "seed", "num_envs", "depth", "width")
+FORMAT_VERSION = 3  # 3: the whole run identity; the inference loss keeps its target network
+#: keys that say where a run lives and how it reports, not what it learns or measures: a resumed
+#: run (or a pipeline reusing a run folder) may change them
+REPORTING_KEYS = ("run_dir", "progress", "wandb", "wandb_project", "threads", "imports", "checkpoint_every")
+#: the budget: a run may be resumed to train for longer
+BUDGET_KEY = "total_frames"
 
 
-def run_identity(config: Any) -> dict[str, Any]:
-    """What a checkpoint must match to be resumed: the identity keys, with the opponent model named
-    by a digest of its weights rather than its path, so that a moved run folder still resumes and
-    a different model at the same path does not."""
-    identity = {k: getattr(config, k) for k in IDENTITY_KEYS}
-    if identity["opponent_model"] is not None:
+def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
+    """What makes two configs the same run: every key but the reporting ones and the budget (the
+    one rule both a resumed checkpoint and a pipeline reusing a run folder apply).
+
+    The opponent model is named by a digest of its weights rather than its path, so that a moved
+    run folder still resumes and a different model at the same path does not; without ``digest``
+    it is left out, for a caller that places the model itself and has the digest checked on resume.
+    """
+    identity = {k: v for k, v in asdict(config).items() if k not in REPORTING_KEYS and k != BUDGET_KEY}
+    if not digest:
+        identity.pop("opponent_model", None)
+    elif identity.get("opponent_model") is not None:
         weights = Path(identity["opponent_model"]).with_suffix(".safetensors")
         if not weights.is_file():
             raise VomError(f"opponent model file not found: {weights}")
         identity["opponent_model"] = "sha256:" + hashlib.sha256(weights.read_bytes()).hexdigest()[:16]
     return identity
+
+
+def identity_changes(then: dict[str, Any], now: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
+    """The identity keys in which ``now`` differs from ``then``, as ``key: (then, now)``."""
+    return {k: (then.get(k), now[k]) for k in now if then.get(k) != now[k]}
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
@@ -48,8 +63,8 @@ def load_checkpoint(path: str | Path, identity: dict[str, Any]) -> dict[str, Any
         raise VomError(f"cannot load checkpoint {path}: {str(err).splitlines()[0]}") from None
     if not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION or "identity" not in state:
         raise VomError(f"{path} is not a vom-torchrl checkpoint of format {FORMAT_VERSION}")
-    found = state["identity"]
-    diff = [f"{k}={found.get(k)!r} (this run: {identity[k]!r})" for k in identity if found.get(k) != identity[k]]
+    diff = [f"{k}={then!r} (this run: {now!r})" for k, (then, now) in identity_changes(state["identity"], identity).items()]
     if diff:
-        raise VomError(f"checkpoint {path} belongs to another run: {', '.join(diff)}")
+        raise VomError(f"checkpoint {path} belongs to another run: {', '.join(diff)}; resume with its settings "
+                       "or train in another run_dir")
     return state

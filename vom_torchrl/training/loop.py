@@ -210,8 +210,9 @@ def restore(run_dir: str | Path, **changes) -> tuple[TrainConfig, Setup]:
     run_dir = Path(run_dir)
     if not (run_dir / CHECKPOINT).is_file():
         raise VomError(f"no {CHECKPOINT} in {run_dir}: is it a run folder of a learning variant?")
+    trained = load_config(TrainConfig(), run_dir / "config.yaml")
+    state = load_checkpoint(run_dir / CHECKPOINT, run_identity(trained))  # the run as trained, not as replayed
     config = load_config(TrainConfig(), run_dir / "config.yaml", [f"{k}={v}" for k, v in changes.items()])
-    state = load_checkpoint(run_dir / CHECKPOINT, run_identity(config))
     setup = learner_setup(config)
     load_learned(setup, state, run_dir / CHECKPOINT)
     return config, setup
