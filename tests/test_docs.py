@@ -5,6 +5,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
+from vom_torchrl.training.opponent_model_kinds import OPPONENT_MODELS
 from vom_torchrl.training.policy_learners import LEARNERS
 from vom_torchrl.training.variants import VARIANTS
 
@@ -13,7 +14,7 @@ DOC = Path(__file__).parents[1] / "docs" / "extending.md"
 
 def test_extending_examples_run(tmp_path: Path, capsys) -> None:
     blocks = re.findall(r"```python\n(.*?)```", DOC.read_text(), flags=re.S)
-    assert len(blocks) >= 3
+    assert len(blocks) >= 4
     namespace = {"RUN_DIR": str(tmp_path)}
     try:
         for block in blocks:
@@ -21,5 +22,7 @@ def test_extending_examples_run(tmp_path: Path, capsys) -> None:
     finally:  # the examples register names; leave the registries as the other tests expect them
         LEARNERS.pop("td3_one_critic", None)
         VARIANTS.pop("blank_context", None)
-    printed = capsys.readouterr().out.split()
-    assert len(printed) == 2 and all(float(v) < 0 for v in printed)
+        OPPONENT_MODELS.pop("triplet_only", None)
+    *returns, iicr = map(float, capsys.readouterr().out.split())
+    assert len(returns) == 2 and all(v < 0 for v in returns)
+    assert iicr > 0

@@ -17,10 +17,10 @@ from torch.distributions import Normal, kl_divergence
 from vom_torchrl.modules import make_actor, make_critic
 from vom_torchrl.modules.opponent_model import heads_cross_entropy
 from vom_torchrl.objectives import GumbelTD3Loss
-from vom_torchrl.objectives.inference_kl import gaussian_kl
+from vom_torchrl.objectives.kl import gaussian_kl
 from vom_torchrl.objectives.td3_gumbel import REWARD_NORM_EPS
 from vom_torchrl.objectives.triplet import inverse_squared_softmax
-from vom_torchrl.objectives.vae import gaussian_kl_to_standard, previous_step
+from vom_torchrl.objectives.vae import previous_step
 
 
 def _gaussians(seed: int, shape: tuple[int, ...] = (7, 3, 4)) -> tuple[torch.Tensor, ...]:
@@ -48,7 +48,7 @@ def test_gaussian_kl_matches_torch_distributions_in_its_direction(seed: int) -> 
 def test_kl_to_standard_normal_matches_torch_distributions(seed: int) -> None:
     """The VAE's ``KL(N(loc, scale) || N(0, I))`` (eq. 4.2), away from the trivial point N(0, 1)."""
     loc, scale, _, _ = _gaussians(seed)
-    ours = gaussian_kl_to_standard(loc, scale)
+    ours = gaussian_kl(loc, scale, torch.zeros_like(loc), torch.ones_like(scale))
     reference = kl_divergence(Normal(loc, scale), Normal(torch.zeros_like(loc), torch.ones_like(scale))).sum(-1)
     reverse = kl_divergence(Normal(torch.zeros_like(loc), torch.ones_like(scale)), Normal(loc, scale)).sum(-1)
     assert ours.shape == (7, 3)

@@ -10,8 +10,9 @@ from vom_torchrl.envs import make_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.metrics import iicr
 from vom_torchrl.modules.opponent_model import ActionDecoder, ObservationDecoder, make_opponent_encoder
+from vom_torchrl.objectives.kl import gaussian_kl
 from vom_torchrl.objectives.triplet import TripletLoss, inverse_squared_softmax
-from vom_torchrl.objectives.vae import VAELoss, gaussian_kl_to_standard
+from vom_torchrl.objectives.vae import VAELoss
 from vom_torchrl.tasks import TASKS
 
 SPEC = TASKS["speaker_listener"]
@@ -42,7 +43,7 @@ def _triplets(data: TensorDict, n: int, generator: torch.Generator) -> TensorDic
 
 
 def test_kl_and_triplet_formulas() -> None:
-    assert gaussian_kl_to_standard(torch.zeros(3, 4), torch.ones(3, 4)).abs().max() < 1e-6
+    assert gaussian_kl(torch.zeros(3, 4), torch.ones(3, 4), torch.zeros(3, 4), torch.ones(3, 4)).abs().max() < 1e-6
     near, far = torch.zeros(1, 2), torch.tensor([[3.0, 4.0]])
     assert inverse_squared_softmax(near, near, far) < 0.01  # positive at the anchor, negative far
     assert inverse_squared_softmax(near, far, near) > 0.98
@@ -113,9 +114,8 @@ def test_grover_point_encoder_and_loss() -> None:
 
 def test_inference_kl_trains_only_the_inference_network() -> None:
     from vom_torchrl.modules.opponent_model import make_recurrent_encoder
-    from vom_torchrl.objectives.inference_kl import InferenceKLLoss, gaussian_kl
+    from vom_torchrl.objectives.inference_kl import InferenceKLLoss
 
-    assert gaussian_kl(torch.zeros(2, 3), torch.ones(2, 3), torch.zeros(2, 3), torch.ones(2, 3)).abs().max() < 1e-6
     encoder, _, _ = _model(width=16)
     inference = make_recurrent_encoder([("agent", "observation")], SPEC.learner_obs_dim, z_dim=4, width=16,
                                        prefix="inference")
@@ -134,7 +134,8 @@ def test_inference_kl_sees_what_the_env_computed_step_by_step() -> None:
     from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
     from vom_torchrl.envs.previous_step import PreviousActionReward
     from vom_torchrl.modules.opponent_model import make_recurrent_encoder
-    from vom_torchrl.objectives.inference_kl import InferenceKLLoss, gaussian_kl
+    from vom_torchrl.objectives.inference_kl import InferenceKLLoss
+    from vom_torchrl.objectives.kl import gaussian_kl
 
     encoder, _, _ = _model(width=16)
     inference = make_recurrent_encoder([("agent", "observation"), ("agent", "prev_reward")], SPEC.learner_obs_dim + 1,

@@ -49,8 +49,59 @@ def test_grover_separates_five_speakers(dataset) -> None:
 
 
 def test_unknown_kind(dataset) -> None:
-    with pytest.raises(VomError, match="unknown opponent model kind 'lstm'"):
+    with pytest.raises(VomError, match="unknown opponent model kind 'lstm'; known opponent model kinds: vae, grover"):
         train_opponent_model(dataset, OpponentModelConfig(kind="lstm"))
+
+
+@pytest.fixture
+def register():
+    """Registers kinds for one test and removes them after it."""
+    from vom_torchrl.training.opponent_model_kinds import OPPONENT_MODELS, OpponentModelKind, register_opponent_model
+
+    added = []
+
+    def add(name: str, encoder, losses, key) -> None:
+        register_opponent_model(name)(OpponentModelKind(encoder, losses, key))
+        added.append(name)
+
+    yield add
+    for name in added:
+        OPPONENT_MODELS.pop(name)
+
+
+def test_a_registered_kind_trains_saves_and_loads(dataset, register, tmp_path) -> None:
+    """A new kind is one entry: its losses' terms are what trains and what the history logs, its
+    embedding key is what the IICR reads, and its files load back through the registry."""
+    import torch
+
+    from vom_torchrl.objectives import TripletLoss
+    from vom_torchrl.training.opponent_model import embed_last_step, load_opponent_model, save_opponent_model
+    from vom_torchrl.training.opponent_model_kinds import point_encoder
+
+    register("triplet_only", point_encoder, lambda task, config, encoder: [TripletLoss(encoder, config.lam)],
+             ("embedding", "z"))
+    config = OpponentModelConfig(kind="triplet_only", steps=3, width=16, z_dim=4, log_every=3)
+    model = train_opponent_model(dataset, config)
+    assert sorted(model.history[-1]) == ["opponent_model/iicr_held_out", "opponent_model/loss_triplet",
+                                         "opponent_model/triplet", "step"]
+    encoder, manifest = load_opponent_model(save_opponent_model(tmp_path / "m", model, dataset, config),
+                                            dataset.task, dataset.pool)
+    _, held_out = dataset.split()
+    assert manifest["kind"] == "triplet_only"
+    reloaded, trained = (embed_last_step(e, held_out, "triplet_only") for e in (encoder, model.encoder))
+    assert torch.equal(reloaded, trained)
+
+
+def test_kind_registry_refuses_a_taken_name_and_clashing_terms(dataset, register) -> None:
+    from vom_torchrl.objectives import TripletLoss
+    from vom_torchrl.training.opponent_model_kinds import point_encoder
+
+    with pytest.raises(VomError, match="'vae' is registered already"):
+        register("vae", point_encoder, lambda task, config, encoder: [], ("embedding", "z"))
+    register("twice", point_encoder, lambda task, config, encoder: [TripletLoss(encoder), TripletLoss(encoder)],
+             ("embedding", "z"))
+    with pytest.raises(VomError, match="two losses of the opponent model write loss_triplet, triplet"):
+        train_opponent_model(dataset, OpponentModelConfig(kind="twice", steps=1, width=16, z_dim=4))
 
 
 @pytest.fixture(scope="module")

@@ -9,33 +9,49 @@ from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
 from torch import nn
-from torchrl.modules import set_recurrent_mode
 from torchrl.objectives.common import LossModule
 
-from vom_torchrl.errors import VomError
 from vom_torchrl.keys import OPPONENT_ACTION, OPPONENT_OBSERVATION
 from vom_torchrl.modules.opponent_model import heads_cross_entropy
-from vom_torchrl.objectives.triplet import LAMBDA, inverse_squared_softmax
+from vom_torchrl.objectives.triplet import LAMBDA, TripletLoss, check_triplets
 
 
 class GroverLoss(LossModule):
-    """Imitation ``-log pi(a_t | o_t, e_t)`` on every episode plus ``lambda`` times eq. 4.4.
+    """Imitation ``-log pi(a_t | o_t, e_t)`` on every episode plus a :class:`TripletLoss` (``lambda``
+    times eq. 4.4) on their embeddings.
 
-    Input ``[B, 3, T]`` as :class:`TripletLoss` (reference, positive, negative episodes); the
-    imitation term uses all three, the triplet term compares their embeddings step by step.
+    Input ``[B, 3, T]`` as :class:`TripletLoss` (reference, positive, negative episodes). The
+    triplet term is the ``triplet`` submodule's, computed on the same encoder pass as the
+    imitation term, which uses the episodes of all three roles; the embedding both read is the
+    triplet's ``embedding`` key (``loss.triplet.set_keys(embedding=...)``).
 
     Args:
         encoder: a point encoder writing ``("embedding", "z")``
             (``make_opponent_encoder(task, point=True)``).
         policy_decoder: ``(z, o) -> action logits`` (:class:`ActionDecoder`).
         action_heads: the opponents' one-hot heads.
+
+    Examples:
+        >>> import torch
+        >>> from vom_torchrl.modules.opponent_model import ActionDecoder, make_opponent_encoder
+        >>> from vom_torchrl.tasks import get_task
+        >>> task = get_task("speaker_listener")
+        >>> n_obs, n_act = task.opponent_obs_dim, task.opponent_action_dim
+        >>> triplets = TensorDict({
+        ...     ("opponent", "observation"): torch.randn(2, 3, 5, 1, n_obs),
+        ...     ("opponent", "action"): torch.eye(n_act)[torch.randint(n_act, (2, 3, 5, 1))],
+        ...     "is_init": (torch.arange(5) == 0).expand(2, 3, 5).unsqueeze(-1),
+        ... }, [2, 3, 5])
+        >>> encoder = make_opponent_encoder(task, z_dim=4, width=16, point=True)
+        >>> loss = GroverLoss(encoder, ActionDecoder(task, 4, 16), task.opponent_action_heads)
+        >>> sorted(k for k in loss(triplets).keys() if k.startswith("loss_"))
+        ['loss_imitation', 'loss_triplet']
     """
 
     @dataclass
     class _AcceptedKeys:
         observation: NestedKey = OPPONENT_OBSERVATION
         action: NestedKey = OPPONENT_ACTION
-        embedding: NestedKey = ("embedding", "z")
 
     default_keys = _AcceptedKeys
     tensor_keys: _AcceptedKeys
@@ -44,10 +60,9 @@ class GroverLoss(LossModule):
     def __init__(self, encoder: TensorDictModuleBase, policy_decoder: nn.Module, action_heads: Sequence[int],
                  lam: float = LAMBDA) -> None:
         super().__init__()
-        self.encoder = encoder
+        self.triplet = TripletLoss(encoder, lam)
         self.policy_decoder = policy_decoder
         self.action_heads = list(action_heads)
-        self.lam = lam
 
     @property
     def in_keys(self) -> list[NestedKey]:
@@ -55,15 +70,11 @@ class GroverLoss(LossModule):
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
-        if tensordict.ndim != 3 or tensordict.shape[1] != 3:
-            raise VomError(f"GroverLoss wants [B, 3, T] (reference, positive, negative) episodes, got {list(tensordict.shape)}")
-        with set_recurrent_mode(True):
-            flat = self.encoder(tensordict.flatten(0, 1).copy())
-        z = flat.get(self.tensor_keys.embedding)
+        check_triplets(tensordict, "GroverLoss")
+        flat = self.triplet.embed(tensordict)
+        z = flat.get(self.triplet.tensor_keys.embedding)
         obs = flat.get(self.tensor_keys.observation).flatten(-2)
         action = flat.get(self.tensor_keys.action).flatten(-2)
-        logits = self.policy_decoder(z, obs)
-        imitation = heads_cross_entropy(logits, action, self.action_heads)
-        zz = z.unflatten(0, tensordict.shape[:2])
-        d = inverse_squared_softmax(zz[:, 0], zz[:, 1], zz[:, 2]).mean()
-        return TensorDict({"loss_imitation": imitation, "loss_triplet": self.lam * d, "triplet": d.detach()}, [])
+        imitation = heads_cross_entropy(self.policy_decoder(z, obs), action, self.action_heads)
+        terms = self.triplet.terms(z.unflatten(0, tensordict.shape[:2]))
+        return TensorDict({"loss_imitation": imitation}, batch_size=[]).update(terms)

@@ -13,12 +13,7 @@ from torchrl.objectives.common import LossModule
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.modules.opponent_model import data_in_keys
-
-
-def gaussian_kl(loc_q: torch.Tensor, scale_q: torch.Tensor, loc_p: torch.Tensor, scale_p: torch.Tensor) -> torch.Tensor:
-    """``KL(N(loc_q, scale_q) || N(loc_p, scale_p))`` summed over the last dimension."""
-    var_q, var_p = scale_q.pow(2), scale_p.pow(2)
-    return (scale_p.log() - scale_q.log() + (var_q + (loc_q - loc_p).pow(2)) / (2 * var_p) - 0.5).sum(-1)
+from vom_torchrl.objectives.kl import gaussian_kl
 
 
 class InferenceKLLoss(LossModule):

@@ -53,8 +53,7 @@ class GumbelTD3Loss(LossModule):
     Examples:
         >>> from vom_torchrl.modules import make_actor, make_critic
         >>> actor, critic = make_actor(13, [5], depth=2, width=32), make_critic(13, 5, depth=2, width=32)
-        >>> loss = GumbelTD3Loss(actor, critic)
-        >>> loss.make_value_estimator(gamma=0.99)
+        >>> loss = GumbelTD3Loss(actor, critic).make_value_estimator(gamma=0.99)
         >>> data = TensorDict({
         ...     ("agent", "observation"): torch.randn(8, 1, 13),
         ...     ("agent", "action"): torch.eye(5)[torch.randint(5, (8, 1))],

@@ -16,6 +16,7 @@ from torchrl.objectives.common import LossModule
 
 from vom_torchrl.keys import OPPONENT_ACTION, OPPONENT_OBSERVATION
 from vom_torchrl.modules.opponent_model import heads_cross_entropy
+from vom_torchrl.objectives.kl import gaussian_kl
 
 #: thesis table 5.2
 BETA = 0.01
@@ -25,11 +26,6 @@ def previous_step(x: torch.Tensor, is_init: torch.Tensor) -> torch.Tensor:
     """``x_{t-1}`` along the time dim (-2 of ``[B, T, d]``), zero at every episode start."""
     prev = torch.cat([torch.zeros_like(x[:, :1]), x[:, :-1]], dim=1)
     return prev * (~is_init).to(x.dtype)
-
-
-def gaussian_kl_to_standard(loc: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
-    """``KL(N(loc, scale) || N(0, I))`` summed over the last dimension."""
-    return 0.5 * (loc.pow(2) + scale.pow(2) - 1 - 2 * scale.log()).sum(-1)
 
 
 class VAELoss(LossModule):
@@ -46,6 +42,22 @@ class VAELoss(LossModule):
         obs_decoder, action_decoder: :class:`ObservationDecoder`, :class:`ActionDecoder`.
         action_heads: the opponents' one-hot heads, in the concatenated action's order.
         beta: the KL weight (0.01 in the thesis).
+
+    Examples:
+        >>> from vom_torchrl.modules.opponent_model import ActionDecoder, ObservationDecoder, make_opponent_encoder
+        >>> from vom_torchrl.tasks import get_task
+        >>> task = get_task("speaker_listener")
+        >>> n_obs, n_act = task.opponent_obs_dim, task.opponent_action_dim
+        >>> episodes = TensorDict({
+        ...     ("opponent", "observation"): torch.randn(2, 5, 1, n_obs),
+        ...     ("opponent", "action"): torch.eye(n_act)[torch.randint(n_act, (2, 5, 1))],
+        ...     "is_init": (torch.arange(5) == 0).expand(2, 5).unsqueeze(-1),
+        ... }, [2, 5])
+        >>> loss = VAELoss(make_opponent_encoder(task, z_dim=4, width=16), ObservationDecoder(task, 4, 16),
+        ...                ActionDecoder(task, 4, 16), task.opponent_action_heads, beta=0.01)
+        >>> out = loss(episodes)
+        >>> sorted(k for k in out.keys() if k.startswith("loss_")), bool(out["loss_kl"] == 0.01 * out["kl"])
+        (['loss_kl', 'loss_reconstruction'], True)
     """
 
     @dataclass
@@ -100,7 +112,8 @@ class VAELoss(LossModule):
         recon_obs = (predicted_obs - obs).pow(2).sum(-1).mean()
         logits = self.action_decoder(z, obs)
         recon_action = heads_cross_entropy(logits, action, self.action_heads)
-        kl = gaussian_kl_to_standard(embedded.get(keys.loc), embedded.get(keys.scale)).mean()
+        loc, scale = embedded.get(keys.loc), embedded.get(keys.scale)
+        kl = gaussian_kl(loc, scale, torch.zeros_like(loc), torch.ones_like(scale)).mean()
         return TensorDict(
             {
                 "loss_reconstruction": recon_obs + recon_action,

@@ -1,20 +1,25 @@
-"""The opponent-model stage: train the VAE + triplet model (or Grover et al.'s) on a dataset.
+"""The opponent-model stage: train an embedding network on a dataset of opponent episodes.
 
-``kind`` is the one line that swaps the model: ``vae`` (thesis: Gaussian embedding, reconstruction +
-beta * KL + lambda * triplet) or ``grover`` (point embedding, imitation + lambda * triplet).
-Progress is measured by the IICR (eq. 5.3) of last-step embeddings on held-out episodes.
+``kind`` is the one line that swaps the model, a name in the registry of
+:mod:`vom_torchrl.training.opponent_model_kinds`: ``vae`` (thesis: Gaussian embedding,
+reconstruction + beta * KL + lambda * triplet), ``grover`` (point embedding, imitation + lambda *
+triplet) or one added with ``register_opponent_model``. Progress is measured by the IICR (eq. 5.3)
+of last-step embeddings on held-out episodes.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 from safetensors.torch import save_file
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import TensorDictModuleBase
+from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 from tqdm import tqdm
@@ -23,15 +28,11 @@ from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.metrics import iicr
 from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors
-from vom_torchrl.modules.opponent_model import (
-    EMBEDDING_DIM, EMBEDDING_WIDTH, ActionDecoder, ObservationDecoder, make_opponent_encoder,
-)
-from vom_torchrl.objectives.grover import GroverLoss
-from vom_torchrl.objectives.triplet import LAMBDA, TripletLoss
-from vom_torchrl.objectives.vae import BETA, VAELoss
+from vom_torchrl.modules.opponent_model import EMBEDDING_DIM, EMBEDDING_WIDTH
+from vom_torchrl.objectives.triplet import LAMBDA
+from vom_torchrl.objectives.vae import BETA
 from vom_torchrl.tasks import get_task
-
-KINDS = ("vae", "grover")
+from vom_torchrl.training.opponent_model_kinds import get_opponent_model
 
 
 @dataclass
@@ -55,42 +56,45 @@ class OpponentModel:
     history: list[dict[str, float]]
 
 
-def embed_last_step(encoder: TensorDictModuleBase, episodes, kind: str) -> torch.Tensor:
-    """Each episode's embedding at its last step: the mean for the VAE, the point for Grover."""
-    key = ("embedding", "loc") if kind == "vae" else ("embedding", "z")
+def embed_last_step(encoder: TensorDictModuleBase, episodes: TensorDictBase, kind: str) -> torch.Tensor:
+    """Each episode's embedding at its last step, the kind's ``embedding_key`` (the VAE's mean,
+    Grover's point), computed deterministically."""
+    key = get_opponent_model(kind).embedding_key
     with torch.no_grad(), set_recurrent_mode(True), set_exploration_type(ExplorationType.DETERMINISTIC):
         return encoder(episodes.copy()).get(key)[:, -1]
 
 
+def loss_terms(losses: Sequence[nn.Module], triplets: TensorDictBase) -> TensorDictBase:
+    """Every loss's outputs on one batch of triplets, in order; two losses writing one name are
+    refused, as one of the two would silently go untrained."""
+    out = TensorDict({}, batch_size=[])
+    for loss in losses:
+        terms = loss(triplets)
+        if clash := sorted(set(out.keys()) & set(terms.keys())):
+            raise VomError(f"two losses of the opponent model write {', '.join(clash)}")
+        out.update(terms)
+    return out
+
+
 def train_opponent_model(dataset: OpponentDataset, config: OpponentModelConfig, progress: bool = False) -> OpponentModel:
-    if config.kind not in KINDS:
-        raise VomError(f"unknown opponent model kind {config.kind!r}; known kinds: {', '.join(KINDS)}")
+    """Adam on the sum of the kind's ``loss_*`` terms over algorithm 1's triplet batches, the
+    held-out IICR logged every ``log_every`` steps."""
+    kind = get_opponent_model(config.kind)
     spec = get_task(dataset.task)
     torch.manual_seed(config.seed)
-    encoder = make_opponent_encoder(spec, config.z_dim, config.width, point=config.kind == "grover")
-    heads = spec.opponent_action_heads
-    action_decoder = ActionDecoder(spec, config.z_dim, config.width)
-    if config.kind == "vae":
-        vae = VAELoss(encoder, ObservationDecoder(spec, config.z_dim, config.width), action_decoder, heads, config.beta)
-        triplet = TripletLoss(encoder, config.lam)
-        modules = [vae]
-    else:
-        grover = GroverLoss(encoder, action_decoder, heads, config.lam)
-        modules = [grover]
-    params = [p for m in modules for p in m.parameters()]
-    optimiser = torch.optim.Adam(params, lr=config.lr)
+    encoder = kind.encoder(spec, config)
+    losses = nn.ModuleList(kind.losses(spec, config, encoder))
+    optimiser = torch.optim.Adam(losses.parameters(), lr=config.lr)
     generator = torch.Generator().manual_seed(config.seed)
     _, held_out = dataset.split()
     labels = held_out["opponent_id"][:, 0, 0]
     history = [{"step": 0, "opponent_model/iicr_held_out": iicr(embed_last_step(encoder, held_out, config.kind), labels)}]
     for step in tqdm(range(1, config.steps + 1), desc=f"opponent model ({config.kind})", disable=not progress):
-        batch = dataset.triplets(config.rounds_per_batch, generator)
-        if config.kind == "vae":
-            out = vae(batch[:, 0]).update(triplet(batch))
-            loss = out["loss_reconstruction"] + out["loss_kl"] + out["loss_triplet"]
-        else:
-            out = grover(batch)
-            loss = out["loss_imitation"] + out["loss_triplet"]
+        out = loss_terms(losses, dataset.triplets(config.rounds_per_batch, generator))
+        terms = [v for k, v in out.items() if k.startswith("loss_")]
+        if not terms:
+            raise VomError(f"opponent model kind {config.kind!r} has no loss_* terms to train: {', '.join(out.keys())}")
+        loss = sum(terms)
         if not torch.isfinite(loss):
             raise VomError(f"non-finite opponent-model loss at step {step}")
         optimiser.zero_grad()
@@ -131,8 +135,8 @@ def load_opponent_model(path: str | Path, task: str, pool: str) -> tuple[TensorD
     if manifest["task"] != get_task(task).name or manifest["pool"] != pool:
         raise VomError(f"opponent model {path} was trained on {manifest['task']} against pool "
                        f"{manifest['pool']!r}, not {get_task(task).name} against {pool!r}")
-    encoder = make_opponent_encoder(get_task(task), manifest["z_dim"], manifest["width"],
-                                    point=manifest["kind"] == "grover")
+    recorded = OpponentModelConfig(kind=manifest["kind"], z_dim=manifest["z_dim"], width=manifest["width"])
+    encoder = get_opponent_model(recorded.kind).encoder(get_task(task), recorded)
     try:
         encoder.load_state_dict(weights)
     except RuntimeError as err:
