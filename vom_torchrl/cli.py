@@ -48,14 +48,13 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_run(args: argparse.Namespace) -> None:
-    from vom_torchrl.config import load_config
-    from vom_torchrl.pipeline.config import PipelineConfig
+    from vom_torchrl.pipeline.config import pipeline_config
     from vom_torchrl.pipeline.run import run_pipeline
 
     task, overrides = args.task, list(args.overrides)
     if "=" in task:  # `vom run key=value ...`: the task was left at its default
         task, overrides = "speaker_listener", [task, *overrides]
-    config = load_config(PipelineConfig(), args.config, [f"task={task}", *overrides])
+    config = pipeline_config(args.config, [f"task={task}", *overrides])
     report = run_pipeline(config)
     print(f"wrote {report}")
     print()
@@ -65,12 +64,11 @@ def _cmd_run(args: argparse.Namespace) -> None:
 def _cmd_pretrain_pool(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from vom_torchrl.config import load_config
     from vom_torchrl.opponents.pool import SHIPPED_POOLS
     from vom_torchrl.training.pool_report import acceptance_table, agreement_summary
-    from vom_torchrl.training.pretrain_pool import POOL_DEFAULTS, pretrain_pool
+    from vom_torchrl.training.pretrain_pool import pool_config, pretrain_pool
 
-    config = load_config(POOL_DEFAULTS, args.config, [f"task={args.task}", *args.overrides])
+    config = pool_config(args.config, [f"task={args.task}", *args.overrides])
     pool_dir = Path(args.pool_dir) if args.pool_dir else SHIPPED_POOLS
     verdict = pretrain_pool(config, args.seeds, Path(args.runs), pool_dir)
     print(acceptance_table(verdict, [f"seed {s}" for s in args.seeds]), end="")

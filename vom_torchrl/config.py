@@ -1,13 +1,15 @@
-"""Recipe loading: a YAML file merged over a typed default, with one-line errors for bad keys.
+"""Recipe loading: YAML files merged over a typed schema, with one-line errors for bad keys.
 
-Every job has a dataclass of defaults (the small embedded default the README runs); a recipe in
-``recipes/`` or ``key=value`` overrides change only what they name, and a key that the dataclass
-does not have stops the job before it starts.
+Every job has a dataclass (the schema, its types and generic defaults) and may have an embedded
+default recipe shipped in the package (``vom_torchrl/recipes``, linked as ``recipes/`` in the
+repository): the one place its values are written. A user's recipe and ``key=value`` overrides go
+on top and change only what they name; a key that the dataclass does not have stops the job.
 """
 
 from __future__ import annotations
 
 import importlib
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -19,10 +21,17 @@ from vom_torchrl.errors import VomError
 T = TypeVar("T")
 
 
-def load_config(default: T, path: str | Path | None = None, overrides: list[str] | None = None) -> T:
-    """``default`` updated by the recipe at ``path`` and then by ``key=value`` overrides."""
+#: the shipped recipes; the embedded defaults of ``vom run`` and ``vom pretrain-pool`` among them
+RECIPES = Path(__file__).parent / "recipes"
+
+
+def load_config(default: T, path: str | Path | Sequence[str | Path | None] | None = None,
+                overrides: list[str] | None = None) -> T:
+    """``default`` updated by the recipe at ``path`` (or by several, in order; None entries are
+    skipped) and then by ``key=value`` overrides."""
     config = OmegaConf.structured(default)
-    layers = _recipe_layers(Path(path)) if path is not None else []
+    paths = [path] if path is None or isinstance(path, (str, Path)) else list(path)
+    layers = [layer for p in paths if p is not None for layer in _recipe_layers(Path(p))]
     if overrides:
         bad = [o for o in overrides if "=" not in o]
         if bad:
@@ -59,10 +68,6 @@ def import_modules(names: list[str]) -> None:
             importlib.import_module(name)
         except ImportError as err:
             raise VomError(f"imports: cannot import {name!r}: {_first_line(err)}") from None
-
-
-def to_dict(config: Any) -> dict[str, Any]:
-    return OmegaConf.to_container(OmegaConf.structured(config))  # type: ignore[return-value]
 
 
 def _first_line(err: Exception) -> str:

@@ -26,7 +26,8 @@ class Registry(dict[str, T], Generic[T]):
         """A decorator that adds its function under ``name``."""
         def add(factory: T) -> T:
             if name in self:
-                raise VomError(f"a {self.kind} named {name!r} is registered already ({self[name].__module__})")
+                article = "an" if self.kind[0] in "aeiou" else "a"
+                raise VomError(f"{article} {self.kind} named {name!r} is registered already ({self[name].__module__})")
             self[name] = factory
             return factory
 

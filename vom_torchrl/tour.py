@@ -9,14 +9,14 @@ from __future__ import annotations
 
 import csv
 import io
-import math
 from dataclasses import dataclass, field
 
 import torch
 from tqdm import tqdm
 
-from vom_torchrl.envs.make_env import BACKENDS, make_env, resolve_pool
+from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
 from vom_torchrl.errors import VomError
+from vom_torchrl.evaluation.curves import mean_and_2se
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.tasks import TASKS, get_task
 
@@ -59,17 +59,15 @@ def random_learner_returns(task: str, backend: str, pool: str, episodes: int, se
     returns = rollout["next", "agent", "reward"].sum(dim=1).view(members, episodes)
     rows = []
     for m in range(members):
-        r = returns[m]
-        se = r.std().item() / math.sqrt(episodes) if episodes > 1 else float("nan")
-        rows.append(ReturnRow(spec.name, backend, m, episodes, r.mean().item(), se))
+        mean, two_se = mean_and_2se(returns[m].tolist())
+        rows.append(ReturnRow(spec.name, backend, m, episodes, mean, two_se / 2))
     return rows
 
 
 def run_tour(config: TourConfig) -> list[ReturnRow]:
     tasks = [get_task(t).name for t in config.tasks]
-    unknown = [b for b in config.backends if b not in BACKENDS]
-    if unknown:
-        raise VomError(f"unknown backend {unknown[0]!r}; known backends: {', '.join(BACKENDS)}")
+    for backend in config.backends:
+        check_backend(backend)
     if config.episodes_per_opponent < 1:
         raise VomError(f"episodes_per_opponent must be at least 1, got {config.episodes_per_opponent}")
     for task in tasks:  # a pool that does not fit stops the tour before it starts

@@ -33,7 +33,7 @@ def stepped() -> tuple[TensorDict, TensorDict, object]:
     encoder = make_opponent_encoder(SPEC, Z, WIDTH)
     env = make_env("speaker_listener", "vmas", 3, seed=0)
     env.append_transform(PreviousActionReward(SPEC.learner_action_dim))
-    env.append_transform(OpponentEmbedding(encoder, Z, WIDTH))
+    env.append_transform(OpponentEmbedding(encoder))
     steps, around = [], {}
     with set_exploration_type(ExplorationType.DETERMINISTIC):
         td = env.reset()

@@ -60,3 +60,30 @@ def test_uniform_sampling_covers_the_pool() -> None:
     env = make_env("spread", backend="vmas", num_envs=500, seed=0)
     counts = torch.bincount(env.reset()["opponent_id"].flatten(), minlength=5)
     assert counts.min() > 70, counts  # 100 expected per member
+
+
+def test_keys_are_constructor_arguments() -> None:
+    """As TorchRL's transforms: the entries written are the ones named, and specs say so (the
+    opponents' action keeps the base env's name: the env reads it back as an input)."""
+    from vom_torchrl.envs.make_env import group_map, multi_agent_env
+    from vom_torchrl.envs.opponent_sampling import OpponentSampling
+    from vom_torchrl.opponents.pool import OpponentPool
+
+    pool = OpponentPool.shipped("speaker_listener", "cyclic3")
+    sampling = OpponentSampling(pool, opponent_id=1, opponent_id_key="who")
+    env = multi_agent_env("speaker_listener", "vmas", 2, 0, "serial", group_map(pool.task), [sampling])
+    td = env.rollout(3)
+    assert (td["who"] == 1).all() and "opponent_id" not in td.keys()
+    assert "who" in env.observation_spec.keys()
+
+
+def test_embedding_sizes_come_from_the_encoder() -> None:
+    from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
+    from vom_torchrl.modules.opponent_model import encoder_sizes, make_recurrent_encoder
+    from vom_torchrl.keys import OBSERVATION
+
+    gaussian = make_recurrent_encoder([OBSERVATION], 3, z_dim=6, width=12, depth=4)
+    point = make_recurrent_encoder([OBSERVATION], 3, z_dim=5, width=8, point=True)
+    assert encoder_sizes(gaussian) == (6, 12) and encoder_sizes(point) == (5, 8)
+    transform = OpponentEmbedding(gaussian)
+    assert (transform.z_dim, transform.width) == (6, 12)

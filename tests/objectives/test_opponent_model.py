@@ -141,8 +141,8 @@ def test_inference_kl_sees_what_the_env_computed_step_by_step() -> None:
     inference = make_recurrent_encoder([("agent", "observation"), ("agent", "prev_reward")], SPEC.learner_obs_dim + 1,
                                        z_dim=4, width=16, prefix="inference")
     env = make_env("speaker_listener", "vmas", num_envs=3, seed=0)
-    for transform in (PreviousActionReward(SPEC.learner_action_dim), OpponentEmbedding(encoder, 4, 16),
-                      OpponentEmbedding(inference, 4, 16, prefix="inference")):
+    for transform in (PreviousActionReward(SPEC.learner_action_dim), OpponentEmbedding(encoder),
+                      OpponentEmbedding(inference, prefix="inference")):
         env.append_transform(transform)
     torch.manual_seed(0)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):

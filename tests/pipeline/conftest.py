@@ -16,7 +16,8 @@ from vom_torchrl.training.opponent_model import OpponentModelConfig
 
 def tiny_pipeline(out: Path, **changes) -> PipelineConfig:
     train = TrainConfig(**{**TINY, "total_frames": 300, "checkpoint_every": 150, "frames_per_batch": 50,
-                           "inference_warm_start_episodes": 4, "inference_warm_start_updates": 2})
+                           "variant_settings": {"inference": {"warm_start_episodes": 4, "warm_start_updates": 2,
+                                                                      "depth": 3, "width": 16}}})
     config = PipelineConfig(
         seeds=[0, 1], out=str(out), jobs=2, progress=False, dataset_episodes=8, train=train,
         opponent_model=OpponentModelConfig(steps=20, width=16, z_dim=4, log_every=10),

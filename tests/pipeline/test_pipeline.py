@@ -13,6 +13,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.config import PipelineConfig
 from vom_torchrl.pipeline.run import arm_config, plan, run_pipeline
 from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.variants import get_variant
 
 
 def test_report_has_every_table_and_figure(finished: Path) -> None:
@@ -21,7 +22,8 @@ def test_report_has_every_table_and_figure(finished: Path) -> None:
         assert heading in report
     for arm in ("random", "nom", "tom", "grover", "inference", "inference_ar"):
         assert f"| {arm} |" in report
-    assert "Inference networks start from 4 random-learner episodes" in report
+    assert ("Arms inference, inference_ar: the inference network starts from 4 random-learner episodes against the "
+            "pool, trained on 2 times before the first frame") in report
     figures = {p.name for p in (finished / "figures").iterdir()}
     assert {"returns_tom_vs_grover.png", "returns_inference.png", "returns_ablation.png", "returns_all.png",
             "pca_vae.png", "pca_grover.png", "pca_inference-s0.png", "pca_inference_ar-s0.png"} <= figures
@@ -80,9 +82,15 @@ def test_bad_input(tmp_path: Path, finished: Path) -> None:
         arm_config(tiny_pipeline(tmp_path / "b", define_arms={"bad": {"variant": "nom", "lr_actr": 1.0}}), "bad")
     with pytest.raises(VomError, match="jobs must be at least 1"):
         run_pipeline(tiny_pipeline(tmp_path / "c", jobs=0))
-    with pytest.raises(VomError, match="inference_inputs may hold only observation, action, reward"):
+    with pytest.raises(VomError, match="inference.inputs may hold only observation, action, reward"):
         run_pipeline(tiny_pipeline(tmp_path / "d", arms=["peek"], define_arms={
-            "peek": {"variant": "inference", "inference_inputs": ["opponent_action"]}}))
+            "peek": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["opponent_action"]}}}}))
+    with pytest.raises(VomError, match="variant_settings.inference: .*warm_strat"):
+        run_pipeline(tiny_pipeline(tmp_path / "e", arms=["typo"], define_arms={
+            "typo": {"variant": "inference", "variant_settings": {"inference": {"warm_strat": 4}}}}))
+    with pytest.raises(VomError, match="variant_settings for unknown variants 'infrence'"):
+        run_pipeline(tiny_pipeline(tmp_path / "f", arms=["typo"], define_arms={
+            "typo": {"variant": "nom", "variant_settings": {"infrence": {}}}}))
     with pytest.raises(VomError, match="collected against pool 'cyclic3', not 'scripted'"):
         run_pipeline(tiny_pipeline(finished, pool="scripted", arms=["nom"], seeds=[5]))
     with pytest.raises(VomError, match=r"arms/nom-s0 holds a run trained with other settings \(pool: 'cyclic3' -> 'scripted'\)"):
@@ -96,14 +104,22 @@ def test_bad_input(tmp_path: Path, finished: Path) -> None:
 def test_a_user_defined_arm(tmp_path: Path) -> None:
     config = tiny_pipeline(tmp_path, define_arms={"tom_slow": {"variant": "tom", "lr_actor": 1e-5}})
     assert arm_config(config, "tom_slow").lr_actor == 1e-5
-    assert arm_config(config, "inference_o").inference_inputs == ["observation"]
+    assert arm_config(config, "inference_o").variant_settings["inference"]["inputs"] == ["observation"]
+    # the arm's settings merge over the shared ones: the warm start of `train` stays
+    assert arm_config(config, "inference_o").variant_settings["inference"]["warm_start_episodes"] == 4
 
 
-def test_the_quick_recipe_spells_out_the_embedded_default() -> None:
-    from vom_torchrl.config import load_config
+def test_the_embedded_default_is_the_shipped_quick_recipe() -> None:
+    """One source of truth: ``vom run``'s default is read from the packaged run_quick.yaml, and a
+    recipe goes on top of it, changing only what it names."""
+    from vom_torchrl.pipeline.config import QUICK_DEFAULT, pipeline_config
 
-    recipe = Path(__file__).parents[2] / "recipes" / "run_quick.yaml"
-    assert load_config(PipelineConfig(), recipe) == PipelineConfig()
+    default = pipeline_config()
+    assert pipeline_config(QUICK_DEFAULT) == default
+    assert (default.train.total_frames, default.train.depth, default.opponent_model.steps) == (30_000, 3, 600)
+    assert default.train.variant_settings["inference"]["warm_start_episodes"] == 10_000
+    results = pipeline_config(Path(__file__).parents[2] / "recipes" / "run_results.yaml")
+    assert results.pool == "scripted" and results.train == default.train
 
 
 def test_run_command_bad_input_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:
@@ -125,7 +141,8 @@ def test_gap_shares_only_where_the_seeds_separate_tom_from_nom() -> None:
     from vom_torchrl.pipeline.stages import Job
 
     def results(finals: dict[str, list[float]]) -> PipelineResults:
-        jobs = [Job(arm, seed, TrainConfig(variant=arm)) for arm, values in finals.items() for seed in range(len(values))]
+        jobs = [Job(arm, seed, TrainConfig(variant=arm), get_variant(TrainConfig(variant=arm)))
+                for arm, values in finals.items() for seed in range(len(values))]
         runs = {f"{arm}-s{seed}": {"final_eval": {"eval/return_mean": v}}
                 for arm, values in finals.items() for seed, v in enumerate(values)}
         return PipelineResults(PipelineConfig(), Path("."), None, None, {}, jobs, runs, {}, {}, {})

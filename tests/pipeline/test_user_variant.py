@@ -16,12 +16,16 @@ from vom_torchrl.training.variants import VARIANTS
 MODULE = textwrap.dedent('''
     """A lab's own variant: the opponent id, scaled, as the context (a stand-in for a new model)."""
     from vom_torchrl.modules.context import CONTEXT, OpponentIdOneHot
-    from vom_torchrl.training.variants import Context, register_variant
+    from vom_torchrl.training.variants import Context, Variant, register_variant
 
 
-    @register_variant("lab_oracle")
-    def lab_oracle(pool, config):
-        return Context(OpponentIdOneHot(len(pool)), (CONTEXT,), len(pool))
+    @register_variant
+    class LabOracle(Variant):
+        name = "lab_oracle"
+        relative_cost = 0.5
+
+        def context(self, pool, config):
+            return Context(OpponentIdOneHot(len(pool)), (CONTEXT,), len(pool))
 ''')
 
 
@@ -44,7 +48,10 @@ def test_an_import_that_fails_is_one_line(tmp_path: Path) -> None:
 
 
 def test_a_duplicate_variant_name_is_refused() -> None:
-    from vom_torchrl.training.variants import register_variant
+    from vom_torchrl.training.variants import Variant, register_variant
+
+    class Tom(Variant):
+        name = "tom"
 
     with pytest.raises(VomError, match="a variant named 'tom' is registered already"):
-        register_variant("tom")(lambda pool, config: None)
+        register_variant(Tom)

@@ -39,17 +39,20 @@ def test_recipes_run_on_every_task(variant: str, backend: str, task: str, tmp_pa
 
 def test_recipes_build_on_nom_by_changing_the_wiring() -> None:
     base = load_config(TrainConfig(), RECIPES / "nom.yaml")
-    warm = {"inference_warm_start_episodes": 10_000, "inference_warm_start_updates": 10_000}
+    warm = {"warm_start_episodes": 10_000, "warm_start_updates": 10_000}
+
+    def inference() -> dict:
+        return {"variant": "inference", "variant_settings": {"inference": {
+            "inputs": ["observation", "action", "reward"], "actor_input": "embedding", "depth": 4, "width": 200,
+            "target_network": True, "lr": 1e-4, "grad_clip": 0.2, "batch_episodes": None, **warm}}}
+
     expected = {
         "oracle_id.yaml": {"variant": "oracle_id"},
         "random.yaml": {"variant": "random"},
         "discrete_sac.yaml": {"learner": "discrete_sac"},
         "tom.yaml": {"variant": "tom"},
         "grover.yaml": {"variant": "grover"},
-        "inference.yaml": {"variant": "inference", **warm},
-        "inference_oa.yaml": {"variant": "inference", "inference_inputs": ["observation", "action"], **warm},
-        "inference_o.yaml": {"variant": "inference", "inference_inputs": ["observation"], **warm},
-        "inference_ar.yaml": {"variant": "inference", "inference_inputs": ["action", "reward"], **warm},
+        "inference.yaml": inference(),
     }
     for name, changes in expected.items():
         recipe = load_config(TrainConfig(), RECIPES / name)

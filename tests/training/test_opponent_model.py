@@ -139,12 +139,17 @@ def test_embedding_variant_bad_input(saved_models, tiny) -> None:
         load_opponent_model("/nowhere/model", "spread", "scripted")
 
 
+def inference(**settings) -> dict:
+    """The inference variant's settings for a tiny run: a small network, thesis defaults otherwise."""
+    return {"variant": "inference", "variant_settings": {"inference": {"depth": 3, "width": 16, **settings}}}
+
+
 @pytest.mark.parametrize("inputs", [["observation", "action", "reward"], ["observation"], ["action", "reward"]])
 def test_inference_variant_trains_its_network(inputs: list[str], saved_models, tiny) -> None:
     from vom_torchrl.training.logger import read_metrics
     from vom_torchrl.training.loop import train
 
-    result = train(tiny(variant="inference", opponent_model=str(saved_models["vae"]), inference_inputs=inputs,
+    result = train(tiny(**inference(inputs=inputs), opponent_model=str(saved_models["vae"]),
                         total_frames=200, warmup_frames=100))
     rows = read_metrics(result.run_dir / "metrics.csv")
     for name in ("inference/kl", "inference/kl_collected"):  # trained on, and not yet seen
@@ -156,9 +161,9 @@ def test_inference_variant_trains_its_network(inputs: list[str], saved_models, t
 def test_inference_variant_refuses_opponent_data(saved_models, tiny) -> None:
     from vom_torchrl.training.loop import train
 
-    with pytest.raises(VomError, match="acts without opponent data: inference_inputs may hold only observation"):
-        train(tiny(variant="inference", opponent_model=str(saved_models["vae"]),
-                   inference_inputs=["observation", "opponent_action"]))
+    with pytest.raises(VomError, match="acts without opponent data: variant_settings.inference.inputs may hold only "
+                                       "observation"):
+        train(tiny(**inference(inputs=["observation", "opponent_action"]), opponent_model=str(saved_models["vae"])))
 
 
 def test_inference_variant_resumes_exactly(saved_models, tiny, tmp_path) -> None:
@@ -167,7 +172,7 @@ def test_inference_variant_resumes_exactly(saved_models, tiny, tmp_path) -> None
     from vom_torchrl.training.loop import CHECKPOINT, train
 
     def config(run: str, frames: int):
-        return tiny(variant="inference", opponent_model=str(saved_models["vae"]), total_frames=frames,
+        return tiny(**inference(), opponent_model=str(saved_models["vae"]), total_frames=frames,
                     run_dir=str(tmp_path / run))
 
     train(config("straight", 400))
@@ -178,6 +183,15 @@ def test_inference_variant_resumes_exactly(saved_models, tiny, tmp_path) -> None
     for name in ("policy", "inference"):
         part, other = a["learners"][name]["loss"], b["learners"][name]["loss"]
         assert all(torch.equal(part[k], other[k]) for k in part)
+    # psi' is checkpointed and has moved away from psi (tau < 1), and the critics' replay holds
+    # whole episodes of the inference network's inputs, not the recurrent states
+    inference_loss = a["learners"]["inference"]["loss"]
+    targets = [k for k in inference_loss if k.startswith("target_inference_network_params")]
+    assert targets and any(not torch.equal(inference_loss[k], inference_loss[k.removeprefix("target_")])
+                           for k in targets)
+    stored = a["learners"]["policy"]["replay"]["_storage"]["_storage"]
+    assert {"agent.prev_action", "next.agent.prev_reward", "is_init", "embedding.z", "next.embedding.z"} <= set(stored)
+    assert not any(k.startswith(("embedding.h", "embedding.c", "inference.h", "opponent")) for k in stored)
 
 
 def test_model_of_another_pool_size_or_embedding_size(dataset, saved_models, tiny, tmp_path) -> None:
@@ -210,13 +224,13 @@ def test_inference_actor_input(saved_models, tiny) -> None:
     from vom_torchrl.training.loop import train
 
     model = str(saved_models["vae"])
-    result = train(tiny(variant="inference", opponent_model=model, inference_actor_input="inference",
-                        inference_batch_episodes=2, total_frames=200))
+    result = train(tiny(**inference(actor_input="inference", batch_episodes=2, target_network=False),
+                        opponent_model=model, total_frames=200))
     assert result.frames == 200
-    with pytest.raises(VomError, match="inference_actor_input must be one of embedding, inference"):
-        train(tiny(variant="inference", opponent_model=model, inference_actor_input="oracle"))
-    with pytest.raises(VomError, match="inference_batch_episodes must be at least 1"):
-        train(tiny(variant="inference", opponent_model=model, inference_batch_episodes=0))
+    with pytest.raises(VomError, match="inference.actor_input must be one of embedding, inference"):
+        train(tiny(**inference(actor_input="oracle"), opponent_model=model))
+    with pytest.raises(VomError, match="inference.batch_episodes must be positive"):
+        train(tiny(**inference(batch_episodes=0), opponent_model=model))
 
 
 def test_inference_warm_start(saved_models, tiny, tmp_path) -> None:
@@ -226,9 +240,9 @@ def test_inference_warm_start(saved_models, tiny, tmp_path) -> None:
     from vom_torchrl.training.loop import CHECKPOINT, train
 
     def config(run: str, frames: int, **changes):
-        warm = dict(inference_warm_start_episodes=20, inference_warm_start_updates=6)
-        return tiny(variant="inference", opponent_model=str(saved_models["vae"]), total_frames=frames,
-                    run_dir=str(tmp_path / run), **{**warm, **changes})
+        warm = dict(warm_start_episodes=20, warm_start_updates=6)
+        return tiny(**inference(**{**warm, **changes}), opponent_model=str(saved_models["vae"]), total_frames=frames,
+                    run_dir=str(tmp_path / run))
 
     result = train(config("straight", 400))
     first = {r["metric"]: float(r["value"]) for r in read_metrics(result.run_dir / "metrics.csv") if r["frames"] == "0"}
@@ -250,18 +264,18 @@ def test_inference_warm_start(saved_models, tiny, tmp_path) -> None:
     aux_a, aux_b = state["learners"]["inference"]["loss"], b["learners"]["inference"]["loss"]
     assert all(torch.equal(aux_a[k], aux_b[k]) for k in aux_a)
     # without the warm start the inference network ends elsewhere
-    cold = torch.load(train(config("cold", 400, inference_warm_start_episodes=0,
-                                   inference_warm_start_updates=0)).run_dir / CHECKPOINT, weights_only=True)
+    cold = torch.load(train(config("cold", 400, warm_start_episodes=0, warm_start_updates=0)).run_dir / CHECKPOINT,
+                      weights_only=True)
     assert not all(torch.equal(aux_a[k], cold["learners"]["inference"]["loss"][k]) for k in aux_a)
 
 
 @pytest.mark.parametrize(("changes", "message"), [
-    (dict(inference_warm_start_episodes=5), r"inference_warm_start_episodes \(5\) must be a multiple of num_envs \(2\)"),
-    (dict(inference_warm_start_episodes=-2), "inference_warm_start_episodes must be at least 0"),
-    (dict(inference_warm_start_updates=3), "inference_warm_start_updates needs inference_warm_start_episodes"),
+    (dict(warm_start_episodes=5), r"inference.warm_start_episodes \(5\) must be a multiple of num_envs \(2\)"),
+    (dict(warm_start_episodes=-2), "inference.warm_start_episodes must not be negative"),
+    (dict(warm_start_updates=3), "inference.warm_start_updates needs warm_start_episodes"),
 ])
 def test_inference_warm_start_bad_values(changes: dict, message: str, saved_models, tiny) -> None:
     from vom_torchrl.training.loop import train
 
     with pytest.raises(VomError, match=message):
-        train(tiny(variant="inference", opponent_model=str(saved_models["vae"]), **changes))
+        train(tiny(**inference(**changes), opponent_model=str(saved_models["vae"])))

@@ -98,9 +98,13 @@ def test_speaker_listener_has_no_learned_pool(capsys: pytest.CaptureFixture[str]
     assert "no learned pool for speaker_listener" in capsys.readouterr().err
 
 
-def test_recipe_spells_out_the_embedded_default() -> None:
-    from vom_torchrl.config import load_config
-    from vom_torchrl.training.pretrain_pool import POOL_DEFAULTS
+def test_the_embedded_default_is_the_shipped_recipe() -> None:
+    """One source of truth: the schedule is written in the packaged YAML only, the repository's
+    ``recipes/`` is that folder, and the recipe given again changes nothing."""
+    from vom_torchrl.config import RECIPES
+    from vom_torchrl.training.pretrain_pool import POOL_RECIPE, pool_config
 
-    recipe = Path(__file__).parents[2] / "recipes" / "maddpg_pool.yaml"
-    assert load_config(POOL_DEFAULTS, recipe) == POOL_DEFAULTS
+    assert (Path(__file__).parents[2] / "recipes").resolve() == RECIPES.resolve()
+    default = pool_config()
+    assert (default.variant, default.lr_actor, default.batch_size, default.updates_per_batch) == ("maddpg", 1e-2, 1024, 25)
+    assert pool_config(POOL_RECIPE) == default

@@ -17,6 +17,13 @@ from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.tasks import TaskSpec, get_task
 
 BACKENDS = ("mpe2", "vmas")
+
+
+def check_backend(backend: str) -> str:
+    """``backend``, or a one-line refusal naming the known ones (the one place this is checked)."""
+    if backend not in BACKENDS:
+        raise VomError(f"unknown backend {backend!r}; known backends: {', '.join(BACKENDS)}")
+    return backend
 BATCHING = ("serial", "parallel", "none")
 
 
@@ -109,8 +116,7 @@ def make_env(
         torch.Size([2, 3, 1, 1])
     """
     spec = get_task(task)
-    if backend not in BACKENDS:
-        raise VomError(f"unknown backend {backend!r}; known backends: {', '.join(BACKENDS)}")
+    check_backend(backend)
     if not isinstance(num_envs, int) or num_envs < 1:
         raise VomError(f"num_envs must be a positive integer, got {num_envs!r}")
     if batching not in BATCHING:

@@ -15,7 +15,7 @@ from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
 from torchrl.modules import set_recurrent_mode
 
-from vom_torchrl.modules.opponent_model import data_in_keys
+from vom_torchrl.modules.opponent_model import data_in_keys, encoder_sizes
 
 
 class OpponentEmbedding(Transform):
@@ -27,20 +27,20 @@ class OpponentEmbedding(Transform):
     weights.
     """
 
-    def __init__(self, encoder: TensorDictModuleBase, z_dim: int, width: int, prefix: str = "embedding") -> None:
+    def __init__(self, encoder: TensorDictModuleBase, prefix: str = "embedding") -> None:
         self.prefix = prefix
         self.inputs = [k for k in data_in_keys(encoder) if k != "is_init"]
         self.outputs = [k for k in encoder.out_keys if k[0] == prefix and k[-1] in ("z", "loc", "scale")]
         super().__init__(in_keys=self.inputs, out_keys=[*self.outputs, (prefix, "h"), (prefix, "c")])
         self.encoder = encoder
-        self.z_dim, self.width = z_dim, width
+        self.z_dim, self.width = encoder_sizes(encoder)  # the encoder says, not the caller
 
     def _embed(self, target: TensorDictBase, state: TensorDictBase | None) -> TensorDictBase:
         x = target.select(*self.inputs, "is_init")
         for name in ("h", "c"):
             key = (self.prefix, name)
             value = state.get(key, None) if state is not None else None
-            x.set(key, value if value is not None else torch.zeros(*target.batch_size, 1, self.width))
+            x.set(key, value if value is not None else torch.zeros(*target.batch_size, 1, self.width, device=self._device()))
         with torch.no_grad(), set_recurrent_mode(False):
             out = self.encoder(x)
         for key in self.outputs:
@@ -48,6 +48,9 @@ class OpponentEmbedding(Transform):
         for name in ("h", "c"):
             target.set((self.prefix, name), out.get(("next", self.prefix, name)))
         return target
+
+    def _device(self) -> torch.device:
+        return next(self.encoder.parameters()).device
 
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         # is_init is True where envs reset, which zeroes their state; TorchRL then keeps the

@@ -14,16 +14,13 @@ from collections.abc import Sequence
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.data import Categorical, Composite, MultiOneHot, OneHot, TensorSpec
 from torchrl.envs.transforms import Transform
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.keys import ACTION, OPPONENT, OPPONENT_ACTION, OPPONENT_ID, OPPONENT_OBSERVATION
+from vom_torchrl.keys import ACTION, OPPONENT_ACTION, OPPONENT_ID, OPPONENT_OBSERVATION
 from vom_torchrl.opponents.pool import OpponentPool
-
-LEARNER_ACTION = ACTION
-OPPONENT_OBS = OPPONENT_OBSERVATION
-
 
 def one_hot_spec(heads: Sequence[int], shape: Sequence[int]) -> TensorSpec:
     """A float one-hot spec for ``heads`` (one head: ``OneHot``; several: ``MultiOneHot``)."""
@@ -43,6 +40,9 @@ class OpponentSampling(Transform):
         probs: draw members with these probabilities instead of uniformly.
         seed: seed of the transform's own generator, so that the opponent schedule is
             reproducible and independent of the policy's randomness.
+        observation_key, opponent_action_key, opponent_id_key, action_key: the entries read (the
+            opponents' observations, the learner's action) and written (the opponents' action, the
+            id), as in TorchRL's transforms; the defaults are those of ``vom_torchrl.keys``.
 
     Examples:
         >>> from vom_torchrl.envs import make_env
@@ -58,8 +58,16 @@ class OpponentSampling(Transform):
         opponent_id: int | Sequence[int] | None = None,
         probs: Sequence[float] | None = None,
         seed: int = 0,
+        *,
+        observation_key: NestedKey = OPPONENT_OBSERVATION,
+        opponent_action_key: NestedKey = OPPONENT_ACTION,
+        opponent_id_key: NestedKey = OPPONENT_ID,
+        action_key: NestedKey = ACTION,
     ) -> None:
-        super().__init__(in_keys=[OPPONENT_OBS], out_keys=[OPPONENT_ACTION, OPPONENT_ID])
+        super().__init__(in_keys=[observation_key], out_keys=[opponent_action_key, opponent_id_key],
+                         in_keys_inv=[action_key])
+        self.observation_key, self.opponent_action_key = observation_key, opponent_action_key
+        self.opponent_id_key, self.action_key = opponent_id_key, action_key
         if opponent_id is not None and probs is not None:
             raise VomError("give either a fixed opponent_id or sampling probs, not both")
         self.pool = pool
@@ -91,9 +99,9 @@ class OpponentSampling(Transform):
         return ids.view(shape)
 
     def _play(self, tensordict: TensorDictBase, ids: torch.Tensor) -> None:
-        obs = tensordict.get(OPPONENT_OBS)
-        tensordict.set(OPPONENT_ID, ids)
-        tensordict.set(OPPONENT_ACTION, self.pool.act(obs, ids.squeeze(-1)).to(obs.dtype))
+        obs = tensordict.get(self.observation_key)
+        tensordict.set(self.opponent_id_key, ids)
+        tensordict.set(self.opponent_action_key, self.pool.act(obs, ids.squeeze(-1)).to(obs.dtype))
 
     # ------------------------------------------------------------------------------------- hooks
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
@@ -103,40 +111,42 @@ class OpponentSampling(Transform):
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        self._play(next_tensordict, tensordict.get(OPPONENT_ID))
+        self._play(next_tensordict, tensordict.get(self.opponent_id_key))
         return next_tensordict
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
-        action = tensordict.get(LEARNER_ACTION, None)
+        action = tensordict.get(self.action_key, None)
         task = self.pool.task
         if action is None:
-            raise VomError(f"the learner's action {LEARNER_ACTION} is missing from the tensordict")
+            raise VomError(f"the learner's action {self.action_key} is missing from the tensordict")
         if action.shape[-1] != task.learner_action_dim:
             raise VomError(
                 f"learner action for {task.name} must end in {task.learner_action_dim} "
                 f"(one-hot heads {list(task.learner_action_heads)}), got shape {list(action.shape)}"
             )
-        return tensordict.set(LEARNER_ACTION, action.to(torch.float32))
+        return tensordict.set(self.action_key, action.to(torch.float32))
 
     # -------------------------------------------------------------------------------------- specs
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         task = self.pool.task
         batch = observation_spec.shape
-        observation_spec[OPPONENT_ACTION] = one_hot_spec(
+        observation_spec[self.opponent_action_key] = one_hot_spec(
             task.opponent_action_heads, (*batch, task.n_opponents)
         )
-        observation_spec[OPPONENT_ID] = Categorical(len(self.pool), shape=(*batch, 1), dtype=torch.long)
+        observation_spec[self.opponent_id_key] = Categorical(len(self.pool), shape=(*batch, 1), dtype=torch.long)
         return observation_spec
 
     def transform_input_spec(self, input_spec: Composite) -> Composite:
         task = self.pool.task
         actions = input_spec["full_action_spec"]
-        opponent = actions[OPPONENT]
-        del opponent["action"]
+        # the base env's opponents' action is played by this transform: it leaves the action spec
+        group, *name = self.opponent_action_key
+        opponent = actions[group]
+        del opponent[tuple(name)]
         if not opponent.keys():
-            del actions[OPPONENT]
+            del actions[group]
         batch = actions.shape
-        actions[LEARNER_ACTION] = one_hot_spec(task.learner_action_heads, (*batch, 1))
+        actions[self.action_key] = one_hot_spec(task.learner_action_heads, (*batch, 1))
         return input_spec
 
 

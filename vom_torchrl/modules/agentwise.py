@@ -13,18 +13,7 @@ import torch
 from torch import nn
 
 from vom_torchrl.modules.networks import THESIS_DEPTH, THESIS_WIDTH
-
-
-def agentwise_forward(x: torch.Tensor, weights: list[torch.Tensor], biases: list[torch.Tensor]) -> torch.Tensor:
-    """``x [*B, n, in]`` through layers ``w [*W, n, in, out]``, ``b [*W, n, out]`` (ReLU between).
-
-    ``*W`` is empty for one team, or the batch shape when every sub-environment has its own team.
-    """
-    for i, (w, b) in enumerate(zip(weights, biases)):
-        x = torch.einsum("...ni,...nio->...no", x, w) + b
-        if i < len(weights) - 1:
-            x = torch.relu(x)
-    return x
+from vom_torchrl.opponents.learned import agentwise_forward
 
 
 class AgentwiseMLP(nn.Module):

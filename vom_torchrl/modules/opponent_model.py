@@ -38,6 +38,18 @@ def data_in_keys(module: TensorDictModuleBase) -> list[NestedKey]:
     return [k for k in module.in_keys if not (isinstance(k, tuple) and k[-1] in ("h", "c"))]
 
 
+def encoder_sizes(encoder: TensorDictModuleBase) -> tuple[int, int]:
+    """``(z_dim, width)`` of a recurrent encoder: its embedding size and its LSTM's hidden size, read
+    from the modules, so that what runs an encoder need not be told what the encoder knows."""
+    lstms = [m for m in encoder.modules() if isinstance(m, LSTMModule)]
+    linears = [m for m in encoder.modules() if isinstance(m, nn.Linear)]
+    if len(lstms) != 1 or not linears:
+        raise VomError("a recurrent encoder has one LSTMModule and a linear head (make_recurrent_encoder)")
+    gaussian = any(isinstance(m, NormalParamExtractor) for m in encoder.modules())
+    out = linears[-1].out_features
+    return (out // 2 if gaussian else out), lstms[0].lstm.hidden_size
+
+
 def heads_cross_entropy(logits: torch.Tensor, target: torch.Tensor, heads: list[int]) -> torch.Tensor:
     """Summed cross-entropy of one-hot ``target`` heads, repeated per agent along the last dim."""
     per_agent = heads * (target.shape[-1] // sum(heads))

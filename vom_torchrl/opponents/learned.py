@@ -10,9 +10,20 @@ from __future__ import annotations
 import torch
 import torch.nn.functional as F
 
-from vom_torchrl.modules.agentwise import agentwise_forward
 from vom_torchrl.opponents.scripted import N_COLOURS, Params, speak_code
 from vom_torchrl.tasks import MOVE_ACTIONS
+
+
+def agentwise_forward(x: torch.Tensor, weights: list[torch.Tensor], biases: list[torch.Tensor]) -> torch.Tensor:
+    """``x [*B, n, in]`` through layers ``w [*W, n, in, out]``, ``b [*W, n, out]`` (ReLU between).
+
+    ``*W`` is empty for one team, or the batch shape when every sub-environment has its own team.
+    """
+    for i, (w, b) in enumerate(zip(weights, biases)):
+        x = torch.einsum("...ni,...nio->...no", x, w) + b
+        if i < len(weights) - 1:
+            x = torch.relu(x)
+    return x
 
 
 def _layers(params: Params) -> tuple[list[torch.Tensor], list[torch.Tensor]]:

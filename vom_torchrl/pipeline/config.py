@@ -10,22 +10,12 @@ the five-member pools with Grover's baseline added.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
+from vom_torchrl.config import RECIPES, load_config
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.opponent_model import OpponentModelConfig
-
-
-def _quick_train() -> TrainConfig:
-    """Shared by every arm: the quick start's learner (the thesis sizes are in recipes/nom.yaml)."""
-    return TrainConfig(
-        backend="vmas", total_frames=30_000, warmup_frames=2_500,
-        updates_per_batch=125, batch_size=256, replay_capacity=30_000, depth=3, width=128,
-        gamma=0.9, lr_actor=1e-3, lr_inference=1e-3, inference_depth=3, inference_width=100,
-        inference_target_network=False, inference_warm_start_episodes=10_000,
-        inference_warm_start_updates=10_000, eval_every=2_500, eval_episodes=60, checkpoint_every=5_000,
-        progress=False,
-    )
 
 
 #: the quick start's pool per task; a smaller problem than the five-member pool, see ``vom pools``
@@ -40,12 +30,12 @@ ARMS: dict[str, dict[str, Any]] = {
     "grover": {"variant": "grover"},
     "inference": {"variant": "inference"},
     # the inference replay started with random-learner episodes (not the thesis's protocol)
-    "inference_warm": {"variant": "inference", "inference_warm_start_episodes": 10_000,
-                       "inference_warm_start_updates": 10_000},
+    "inference_warm": {"variant": "inference", "variant_settings": {"inference": {
+        "warm_start_episodes": 10_000, "warm_start_updates": 10_000}}},
     # the ablation of figure 5.5: what the inference network reads
-    "inference_oa": {"variant": "inference", "inference_inputs": ["observation", "action"]},
-    "inference_o": {"variant": "inference", "inference_inputs": ["observation"]},
-    "inference_ar": {"variant": "inference", "inference_inputs": ["action", "reward"]},
+    "inference_oa": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["observation", "action"]}}},
+    "inference_o": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["observation"]}}},
+    "inference_ar": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["action", "reward"]}}},
 }
 
 
@@ -64,14 +54,13 @@ class PipelineConfig:
     dataset_episodes: int = 100  # per pool member
     held_out_fraction: float = 0.2
     # stage 2: the embedding networks (the kind is chosen per arm: vae for tom/inference, grover)
-    opponent_model: OpponentModelConfig = field(
-        default_factory=lambda: OpponentModelConfig(steps=600, rounds_per_batch=4))
+    opponent_model: OpponentModelConfig = field(default_factory=OpponentModelConfig)
     # true: every learner seed s trains against its own embedding networks, trained with seed s
     # (table 5.3 over several VAE seeds); false: one model per kind, opponent_model.seed, for all
     opponent_model_per_seed: bool = False
     # stage 3: every arm is trained with every seed from ``train`` updated by the arm's keys
     # (``train.task``, ``train.pool`` and ``train.seed`` are set by the keys above)
-    train: TrainConfig = field(default_factory=_quick_train)
+    train: TrainConfig = field(default_factory=TrainConfig)
     arms: list[str] = field(default_factory=lambda: ["random", "nom", "tom", "inference"])  # + grover, ablations
     define_arms: dict[str, Any] = field(default_factory=dict)  # new arms, or changes to those of ARMS
     # stage 4: opponent identification (table 5.4) with each inference agent
@@ -83,3 +72,12 @@ class PipelineConfig:
 
     def pool_name(self) -> str:
         return self.pool or QUICK_POOLS.get(self.task, "scripted")
+
+
+#: the main job's embedded default, the README's quick start: the one place its values are written
+QUICK_DEFAULT = RECIPES / "run_quick.yaml"
+
+
+def pipeline_config(recipe: str | Path | None = None, overrides: list[str] | None = None) -> PipelineConfig:
+    """What ``vom run`` runs: the embedded default, then the user's recipe, then the overrides."""
+    return load_config(PipelineConfig(), [QUICK_DEFAULT, recipe], overrides)

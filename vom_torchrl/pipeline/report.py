@@ -63,15 +63,15 @@ def _arm_seeds(results: PipelineResults) -> dict[str, list[Job]]:
     return arms
 
 
-def _warm_start_note(results: PipelineResults) -> str:
-    """Says what extra data the inference arms trained on, since their frame count does not."""
-    warm = {j.config.inference_warm_start_episodes for j in results.jobs if j.config.variant == "inference"}
-    if not warm or warm == {0}:
-        return ""
-    updates = {j.config.inference_warm_start_updates for j in results.jobs if j.config.variant == "inference"}
-    return (f" Inference networks start from {', '.join(map(str, sorted(warm)))} random-learner episodes against "
-            f"the pool, trained on {', '.join(map(str, sorted(updates)))} times before the first frame "
-            "(opponent data in training only).")
+def _data_notes(results: PipelineResults) -> str:
+    """What extra data an arm trained on that its frame count does not say (each variant's note)."""
+    notes = {}
+    for job in results.jobs:
+        note = job.variant.report_note()
+        if note:
+            notes.setdefault(note, []).append(job.arm)
+    return "".join(f" Arm{'s' if len(set(arms)) > 1 else ''} {', '.join(dict.fromkeys(arms))}: {note}."
+                   for note, arms in notes.items())
 
 
 def returns_table(results: PipelineResults) -> tuple[str, dict]:
@@ -164,7 +164,7 @@ def _figures(results: PipelineResults) -> list[tuple[str, Path]]:
     task = results.pool.task.name
     made = []
     groups = {name: (title, [a for a in wanted if a in curves]) for name, (title, wanted) in FIGURES.items()}
-    ablation = [arm for arm, jobs in arms.items() if jobs[0].config.variant == "inference"]
+    ablation = [arm for arm, jobs in arms.items() if jobs[0].variant.identifies]
     groups["returns_ablation"] = ("Figure 5.5: what the inference network reads", ablation)
     groups["returns_all"] = ("Every arm", list(curves))
     for name, (title, chosen) in groups.items():
@@ -214,7 +214,7 @@ def write_report(results: PipelineResults) -> Path:
         f"`{train.backend}`, seeds {list(config.seeds)}, {train.total_frames} frames per run, networks "
         f"{train.depth}×{train.width}, {train.updates_per_batch} updates per {train.frames_per_batch} frames, "
         f"batch {train.batch_size}. Dataset: {results.dataset.episodes.shape[0]} episodes against the "
-        f"{results.dataset.learner} ({int(results.dataset.held_out.sum())} held out).{_warm_start_note(results)} "
+        f"{results.dataset.learner} ({int(results.dataset.held_out.sum())} held out).{_data_notes(results)} "
         "The resolved config is `pipeline.yaml`; running the same `vom run` again reuses everything here.",
         "",
         "## Returns",

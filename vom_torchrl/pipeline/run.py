@@ -30,7 +30,7 @@ from vom_torchrl.io import atomic_write_text
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
 from vom_torchrl.pipeline.report import PipelineResults, write_report
 from vom_torchrl.pipeline.stages import (
-    MODEL_KIND, Job, arms_stage, dataset_stage, identification_stage, iicr_against_agent_stage, model_name,
+    Job, arms_stage, dataset_stage, identification_stage, iicr_against_agent_stage, model_name,
     model_stage, refuse_changed_run, timed,
 )
 from vom_torchrl.tasks import get_task
@@ -57,7 +57,8 @@ def plan(config: PipelineConfig, out: Path) -> list[Job]:
     jobs = []
     for arm in config.arms:
         base = arm_config(config, arm)
-        kind = MODEL_KIND.get(base.variant)
+        variant = get_variant(base)  # a bad variant or bad settings stop here
+        kind = variant.model_kind
         for seed in config.seeds:
             name = model_name(kind, seed if config.opponent_model_per_seed else None) if kind else None
             model = str(out / "models" / f"{name}.safetensors") if name else None
@@ -66,13 +67,8 @@ def plan(config: PipelineConfig, out: Path) -> list[Job]:
                             run_dir=str(out / "arms" / f"{arm}-s{seed}"))
             check_config(train)
             refuse_changed_run(train)
-            jobs.append(Job(arm, seed, train))
+            jobs.append(Job(arm, seed, train, variant))
     return jobs
-
-
-#: a run's cost beside NOM's, measured on the quick default; the stage starts the longest first so
-#: that no worker idles at the end while one long run finishes alone
-RELATIVE_COST = {"random": 0.0, "nom": 1.0, "oracle_id": 1.0, "tom": 1.6, "grover": 1.6, "inference": 4.0}
 
 
 def run_pipeline(config: PipelineConfig) -> Path:
@@ -84,16 +80,17 @@ def run_pipeline(config: PipelineConfig) -> Path:
         raise VomError("vom run needs at least one seed and one arm")
     if config.jobs < 1:
         raise VomError(f"jobs must be at least 1, got {config.jobs}")
-    if config.iicr_arm in config.arms and MODEL_KIND.get(arm_config(config, config.iicr_arm).variant) != "vae":
+    jobs = plan(config, out)
+    if any(j.arm == config.iicr_arm and j.variant.model_kind != "vae" for j in jobs):
         raise VomError(f"iicr_arm {config.iicr_arm!r} plays without the VAE embedding; name an arm of variant tom "
                        "or inference")
     if config.iicr_episodes < 2 * len(resolve_pool(spec.name, config.pool_name())):
         raise VomError(f"iicr_episodes must give every opponent at least two episodes, got {config.iicr_episodes}")
-    jobs = plan(config, out)
     pool = resolve_pool(spec.name, config.pool_name())
     for job in jobs:  # a variant that cannot run on this pool stops here, not in a worker
-        if job.config.opponent_model is None:
-            get_variant(job.config.variant, pool, job.config)
+        job.variant.check(job.config)
+        if job.config.opponent_model is None and job.variant.learns:
+            job.variant.context(pool, job.config)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "pipeline.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
     torch.set_num_threads(max(1, config.jobs))
@@ -102,14 +99,14 @@ def run_pipeline(config: PipelineConfig) -> Path:
 
     dataset = timed(stages, "dataset", lambda: dataset_stage(
         out, pool, backend, config.dataset_episodes, config.held_out_fraction))
-    needed = sorted({(MODEL_KIND[j.config.variant], j.seed if config.opponent_model_per_seed else None)
-                     for j in jobs if j.config.variant in MODEL_KIND}, key=str)
+    needed = sorted({(j.variant.model_kind, j.seed if config.opponent_model_per_seed else None)
+                     for j in jobs if j.variant.model_kind}, key=str)
     models = {model_name(kind, seed): timed(stages, f"opponent model ({kind})", lambda kind=kind, seed=seed: model_stage(
         out, dataset, replace(config.opponent_model, kind=kind, seed=config.opponent_model.seed if seed is None else seed),
         config.progress, model_name(kind, seed))) for kind, seed in needed}
-    longest_first = sorted(jobs, key=lambda j: -RELATIVE_COST.get(j.config.variant, 1.0))
+    longest_first = sorted(jobs, key=lambda j: -j.variant.relative_cost)  # no worker idles at the end
     runs = timed(stages, "variants", lambda: arms_stage(longest_first, config.jobs, config.progress))
-    inference_runs = {j.name: Path(j.config.run_dir) for j in jobs if j.config.variant == "inference"}
+    inference_runs = {j.name: Path(j.config.run_dir) for j in jobs if j.variant.identifies}
     identified = timed(stages, "identification", lambda: identification_stage(
         inference_runs, config.identification_episodes, len(pool), config.progress))
     against = {j.name: Path(j.config.run_dir) for j in jobs if j.arm == config.iicr_arm}

@@ -35,13 +35,12 @@ from vom_torchrl.opponents.reference import reference_learner, reference_name
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.checkpoint import identity_changes, run_identity
 from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.variants import Variant
 from vom_torchrl.training.opponent_model import (
     OpponentModelConfig, embed_last_step, load_opponent_model, save_opponent_model, train_opponent_model,
 )
 
 DATASET = "dataset"
-#: the embedding network each variant needs, if any
-MODEL_KIND = {"tom": "vae", "inference": "vae", "grover": "grover"}
 
 
 # ------------------------------------------------------------------------------------- stage 1
@@ -101,6 +100,7 @@ class Job:
     arm: str
     seed: int
     config: TrainConfig
+    variant: Variant  # config.variant with its settings, resolved once
 
     @property
     def name(self) -> str:

@@ -30,6 +30,8 @@ def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
     it is left out, for a caller that places the model itself and has the digest checked on resume.
     """
     identity = {k: v for k, v in asdict(config).items() if k not in REPORTING_KEYS and k != BUDGET_KEY}
+    if "variant_settings" in identity:  # the other variants' settings do not touch this run
+        identity["variant_settings"] = identity["variant_settings"].get(identity["variant"], {})
     if not digest:
         identity.pop("opponent_model", None)
     elif identity.get("opponent_model") is not None:

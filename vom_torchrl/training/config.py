@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 
 @dataclass
@@ -17,18 +18,9 @@ class TrainConfig:
     learner: str = "gumbel_td3"  # the policy's loss: gumbel_td3 (thesis 4.3) | discrete_sac (TorchRL's)
     pool: str = "scripted"
     opponent_model: str | None = None  # a trained opponent model (.safetensors) for tom / grover / inference
-    inference_inputs: list[str] = field(default_factory=lambda: ["observation", "action", "reward"])
-    inference_actor_input: str = "embedding"  # the actor update's context: embedding (thesis 4.5) | inference
-    inference_depth: int = 4  # thesis table 5.2: layers, the LSTM and the (loc, scale) head included
-    inference_width: int = 200  # thesis table 5.2 ("layer size others")
-    # the critics' context: z ~ q_psi recomputed on sampled episodes, z' ~ q_psi' at the next step
-    # (thesis algorithm 2); false: the context the env computed at collection, stored in the replay
-    inference_target_network: bool = True
-    lr_inference: float = 1e-4  # thesis table 5.2
-    grad_clip_inference: float = 0.2
-    inference_batch_episodes: int | None = None  # episodes per inference update; None: batch_size // 25
-    inference_warm_start_episodes: int = 0  # random-learner episodes the inference replay starts with
-    inference_warm_start_updates: int = 0  # inference updates on them before the first frame
+    # each variant's own settings, by variant name: e.g. {inference: {inputs: [observation]}} (the
+    # settings class of each variant in training/variants.py says which keys and their defaults)
+    variant_settings: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
     # collection: one batch is frames_per_batch frames over num_envs sub-environments
     num_envs: int = 10

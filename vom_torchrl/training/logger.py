@@ -1,4 +1,10 @@
-"""Metrics: a CSV file always, offline wandb when asked; names follow BenchMARL (``train/...``)."""
+"""Metrics: a CSV file always, offline wandb (TorchRL's ``WandbLogger``) when asked; names follow
+BenchMARL (``train/...``).
+
+The CSV is this package's own long format (``frames, metric, value``), not TorchRL's
+``CSVLogger`` (one file per scalar): a resumed run truncates it to its checkpoint in one atomic
+write, and the report and ``vom plot`` read it as one table.
+"""
 
 from __future__ import annotations
 
@@ -22,13 +28,13 @@ class MetricsLogger:
         self._wandb = None
         if use_wandb:
             try:
-                import wandb
+                import wandb  # noqa: F401  (TorchRL's logger needs it; say which extra is missing)
             except ImportError:
                 raise VomError("wandb logging needs the extra: pip install 'vom-torchrl[wandb]'") from None
-            self._wandb = wandb.init(
-                project=project, dir=str(run_dir), config=config, mode="offline",
-                name=run_dir.name, id=run_dir.name.replace("/", "-"), resume="allow",
-            )
+            from torchrl.record.loggers.wandb import WandbLogger
+
+            self._wandb = WandbLogger(run_dir.name, offline=True, save_dir=str(run_dir), id=run_dir.name.replace("/", "-"),
+                                      project=project, config=config, log_env_packages=False)
 
     def log(self, frames: int, metrics: dict[str, float]) -> None:
         with self.path.open("a", newline="") as f:
@@ -36,7 +42,7 @@ class MetricsLogger:
             for name, value in metrics.items():
                 writer.writerow([frames, name, f"{value:.6g}"])
         if self._wandb is not None:
-            self._wandb.log(metrics, step=frames)
+            self._wandb.log_metrics(metrics, step=frames)
 
     def truncate(self, frames: int) -> None:
         """Drop rows past ``frames``: what a killed run logged after its last checkpoint."""
@@ -46,7 +52,7 @@ class MetricsLogger:
 
     def close(self) -> None:
         if self._wandb is not None:
-            self._wandb.finish()
+            self._wandb.experiment.finish()
 
 
 def read_metrics(path: str | Path) -> list[dict[str, str]]:

@@ -26,10 +26,11 @@ from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
 from vom_torchrl.config import import_modules
-from vom_torchrl.envs.make_env import BACKENDS, make_env, resolve_pool
+from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.keys import OPPONENT_ID, REWARD
+from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.checkpoint import load_checkpoint, run_identity, save_checkpoint
 from vom_torchrl.training.config import TrainConfig
@@ -37,7 +38,7 @@ from vom_torchrl.training.evaluate import evaluate, reseed
 from vom_torchrl.training.learner import Learner, first_non_finite, mean_outputs
 from vom_torchrl.training.logger import FIELDS, MetricsLogger
 from vom_torchrl.training.policy_learners import POLICY, get_learner
-from vom_torchrl.training.variants import Context, check_variant_keys, get_variant
+from vom_torchrl.training.variants import Context, get_variant
 
 CHECKPOINT = "checkpoint.pt"
 RESULT = "result.json"
@@ -78,23 +79,12 @@ class Setup:
 def check_config(config: TrainConfig) -> None:
     """Refuse a config that cannot run, before anything is built."""
     get_task(config.task)
-    if config.backend not in BACKENDS:
-        raise VomError(f"unknown backend {config.backend!r}; known backends: {', '.join(BACKENDS)}")
+    check_backend(config.backend)
     positive = ("num_envs", "total_frames", "frames_per_batch", "batch_size", "replay_capacity",
                 "actor_update_every", "eval_every", "eval_episodes", "checkpoint_every", "depth", "width", "threads")
     for key in positive:
         if getattr(config, key) < 1:
             raise VomError(f"{key} must be at least 1, got {getattr(config, key)}")
-    for key in ("inference_warm_start_episodes", "inference_warm_start_updates"):
-        if getattr(config, key) < 0:
-            raise VomError(f"{key} must be at least 0, got {getattr(config, key)}")
-    if config.inference_warm_start_episodes % config.num_envs:
-        raise VomError(f"inference_warm_start_episodes ({config.inference_warm_start_episodes}) must be a multiple "
-                       f"of num_envs ({config.num_envs})")
-    if config.inference_warm_start_updates and not config.inference_warm_start_episodes:
-        raise VomError("inference_warm_start_updates needs inference_warm_start_episodes to train on")
-    if config.inference_batch_episodes is not None and config.inference_batch_episodes < 1:
-        raise VomError(f"inference_batch_episodes must be at least 1 (or null), got {config.inference_batch_episodes}")
     if config.updates_per_batch < 1:
         raise VomError(f"updates_per_batch must be at least 1 (an update ratio of zero never learns), got {config.updates_per_batch}")
     if config.frames_per_batch % config.num_envs:
@@ -104,7 +94,7 @@ def check_config(config: TrainConfig) -> None:
     get_learner(config.learner)
     if config.batch_size > config.replay_capacity:
         raise VomError(f"batch_size {config.batch_size} is larger than the replay holds ({config.replay_capacity} frames)")
-    check_variant_keys(config)
+    get_variant(config).check(config)
 
 
 def make_eval_env(config: TrainConfig, pool) -> EnvBase:
@@ -117,14 +107,14 @@ def default_run_dir(config: TrainConfig) -> Path:
     return Path("runs") / f"{config.task}-{config.variant}-{config.backend}-s{config.seed}"
 
 
-def learner_setup(config: TrainConfig, context: Context | None = None) -> Setup:
+def learner_setup(config: TrainConfig, context: Context | None = None, pool: OpponentPool | None = None) -> Setup:
     """A learner against the pool, conditioned on its variant's context (built here unless given,
     right after seeding torch with ``config.seed``), trained by ``config.learner``."""
     spec = get_task(config.task)
-    pool = resolve_pool(spec.name, config.pool)
+    pool = pool if pool is not None else resolve_pool(spec.name, config.pool)
     if context is None:
         torch.manual_seed(config.seed)  # before the variant: it may build networks of its own
-        context = get_variant(config.variant, pool, config)
+        context = get_variant(config).context(pool, config)
     policy, learner = get_learner(config.learner)(config, spec, context)
     env = make_env(spec.name, config.backend, config.num_envs, pool, seed=config.seed)
     eval_env = make_eval_env(config, pool)
@@ -160,19 +150,19 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     import_modules(config.imports)
     check_config(config)
     pool = resolve_pool(config.task, config.pool)
-    torch.manual_seed(config.seed)  # the context may build networks of its own
-    context = get_variant(config.variant, pool, config)  # a bad variant stops here
+    variant = get_variant(config)
     torch.set_num_threads(config.threads)
-    if not context.learns:
-        return play_only(config)
-    return run(config, lambda built: learner_setup(built, context), resume)
+    if not variant.learns:
+        return play_only(config, pool)
+    torch.manual_seed(config.seed)  # the context may build networks of its own
+    context = variant.context(pool, config)
+    return run(config, lambda built: learner_setup(built, context, pool), resume)
 
 
-def play_only(config: TrainConfig) -> TrainResult:
+def play_only(config: TrainConfig, pool: OpponentPool) -> TrainResult:
     """A variant that does not learn (random): its return on the evaluation episodes, logged at the
     first and the last frame so that it draws as a flat line beside the learning curves."""
     spec = get_task(config.task)
-    pool = resolve_pool(spec.name, config.pool)
     run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
     started = time.perf_counter()
     eval_env = make_eval_env(config, pool)

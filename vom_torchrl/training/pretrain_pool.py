@@ -24,6 +24,7 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
+from vom_torchrl.config import RECIPES, load_config
 from vom_torchrl.envs.make_env import multi_agent_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.modules.actor import GumbelOneHot
@@ -41,16 +42,13 @@ TEAM, PARTNER = "team", "partner"
 POOL_NAME = "maddpg"
 
 
-#: The embedded pretraining default, the schedule of the original MADDPG (Lowe et al. 2017, and the
-#: maddpg-pytorch code the thesis built on): lr 1e-2, batch 1024, 2 layers of 64, gamma 0.95, tau 0.01,
-#: one update per 100 frames, a 1e6 replay. One update per 4 frames starved MADDPG of data for hours;
-#: this trains a predator team in minutes. ``recipes/maddpg_pool.yaml`` spells out the same values.
-POOL_DEFAULTS = replace(
-    TrainConfig(), variant="maddpg", backend="vmas", num_envs=100, total_frames=1_500_000, frames_per_batch=2_500,
-    warmup_frames=25_000, updates_per_batch=25, batch_size=1_024, replay_capacity=1_000_000, gamma=0.95, tau=0.01,
-    lr_actor=1e-2, lr_critic=1e-2, depth=2, width=64, eval_every=50_000, eval_episodes=100,
-    checkpoint_every=250_000, progress=False,
-)
+#: the embedded pretraining default (the original MADDPG schedule): the one place its values are written
+POOL_RECIPE = RECIPES / "maddpg_pool.yaml"
+
+
+def pool_config(recipe: str | Path | None = None, overrides: list[str] | None = None) -> TrainConfig:
+    """What ``vom pretrain-pool`` trains: the embedded default, the user's recipe, the overrides."""
+    return load_config(TrainConfig(), [POOL_RECIPE, recipe], overrides)
 
 
 @dataclass(frozen=True)
@@ -187,7 +185,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
 
 def pretrain_command(task: str, seeds: list[int], config: TrainConfig) -> str:
     """The command that regenerates the pool: every key that differs from the embedded default."""
-    keep = {"task", "seed", "variant", "run_dir"}
+    keep, default = {"task", "seed", "variant", "run_dir"}, pool_config()
     changed = [f"{k}={getattr(config, k)}" for k in asdict(config)
-               if k not in keep and getattr(config, k) != getattr(POOL_DEFAULTS, k)]
+               if k not in keep and getattr(config, k) != getattr(default, k)]
     return " ".join([f"vom pretrain-pool {task} --seeds {' '.join(map(str, seeds))}", *changed])

@@ -1,17 +1,23 @@
-"""The variant registry: what each variant conditions the actor and critics on.
+"""The variant registry: what each variant conditions the actor and critics on, and what the
+pipeline needs to know of it.
 
-A variant is a wiring, not a new algorithm: every variant trains with :class:`GumbelTD3Loss`; it
-only decides the context ``z`` that joins the observation. Register a new one with
-:func:`register_variant` and select it in a recipe with ``variant: NAME``.
+A variant is a wiring, not a new algorithm: every variant trains with the same policy learner; it
+only decides the context ``z`` that joins the observation. A variant is one class: subclass
+:class:`Variant`, say which embedding network it needs, what a run costs, whether its agent
+identifies opponents and which settings it reads, write :meth:`Variant.context`, and register it
+with :func:`register_variant`; ``variant: NAME`` then selects it in a recipe, and its settings
+live under ``variant_settings: {NAME: {...}}``.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Literal, get_args
 
 import torch
-from tensordict import TensorDictBase
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
@@ -20,6 +26,7 @@ from torchrl.objectives import SoftUpdate
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import OBSERVATION, PREV_ACTION, PREV_REWARD
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext, OpponentIdOneHot
+from vom_torchrl.modules.opponent_model import encoder_sizes
 from vom_torchrl.objectives.inference_kl import InferenceContext
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.registry import Registry
@@ -48,34 +55,93 @@ class Context:
     # recomputes the critics' context on sampled whole episodes before each policy update; the
     # policy learner then samples episodes instead of transitions (the thesis's psi and psi')
     relabel: InferenceContext | None = None
-    learns: bool = True  # False: the variant plays uniformly at random and nothing trains
 
 
-ContextFactory = Callable[[OpponentPool, TrainConfig], Context]
-VARIANTS: Registry[ContextFactory] = Registry("variant")
+class Variant:
+    """One variant: its context, and what the pipeline asks of it instead of testing its name.
+
+    Class attributes (override them in a subclass):
+
+    * ``name``: what ``variant:`` selects;
+    * ``model_kind``: the embedding network its runs need (``vae``, ``grover``), trained by the
+      pipeline and passed as ``opponent_model``; None for none;
+    * ``relative_cost``: a run's wall clock beside NOM's, so the pipeline starts the longest first;
+    * ``identifies``: its agent infers the opponent at execution (table 5.4 is measured for it);
+    * ``learns``: False for a variant that plays uniformly at random and trains nothing;
+    * ``settings_class``: the dataclass of its own settings, read from ``variant_settings[name]``.
+
+    An instance holds its settings, resolved once from the config (:meth:`from_config`).
+    """
+
+    name: ClassVar[str]
+    model_kind: ClassVar[str | None] = None
+    relative_cost: ClassVar[float] = 1.0
+    identifies: ClassVar[bool] = False
+    learns: ClassVar[bool] = True
+    settings_class: ClassVar[type | None] = None
+
+    def __init__(self, settings: Any = None) -> None:
+        self.settings = settings
+
+    @classmethod
+    def from_config(cls, config: TrainConfig) -> Variant:
+        """The variant with its settings: ``config.variant_settings[name]`` over the settings
+        class's defaults; a key the class does not have is refused in one line."""
+        given = config.variant_settings.get(cls.name, {})
+        if cls.settings_class is None:
+            if given:
+                raise VomError(f"variant {cls.name!r} takes no settings; got variant_settings.{cls.name}: {dict(given)}")
+            return cls()
+        try:
+            merged = OmegaConf.merge(OmegaConf.structured(cls.settings_class), given)
+            return cls(OmegaConf.to_object(merged))
+        except OmegaConfBaseException as err:
+            raise VomError(f"variant_settings.{cls.name}: {str(err).strip().splitlines()[0]}") from None
+
+    def context(self, pool: OpponentPool, config: TrainConfig) -> Context:
+        """What the policy reads besides the observation, built once per run."""
+        return Context()
+
+    def check(self, config: TrainConfig) -> None:
+        """Refuse, in one line, settings that cannot run with ``config`` (before anything is built)."""
+
+    def report_note(self) -> str:
+        """A sentence for the pipeline's report on data the run used that its frames do not count."""
+        return ""
 
 
-def register_variant(name: str) -> Callable[[ContextFactory], ContextFactory]:
-    """Add a variant under ``name``; a second registration of a name is refused, not overwritten."""
-    return VARIANTS.register(name)
+VARIANTS: Registry[type[Variant]] = Registry("variant")
 
 
-@register_variant("nom")
-def no_model(pool: OpponentPool, config: TrainConfig) -> Context:
+def register_variant(cls: type[Variant]) -> type[Variant]:
+    """Add a :class:`Variant` subclass under its ``name``; a taken name is refused, not overwritten."""
+    return VARIANTS.register(cls.name)(cls)
+
+
+@register_variant
+class NoModel(Variant):
     """NOM: the learner's observation only."""
-    return Context()
+
+    name = "nom"
 
 
-@register_variant("random")
-def random_policy(pool: OpponentPool, config: TrainConfig) -> Context:
+@register_variant
+class RandomPolicy(Variant):
     """Random: uniform actions, nothing trained; the floor of every return figure (figure 5.4)."""
-    return Context(learns=False)
+
+    name = "random"
+    relative_cost = 0.0
+    learns = False
 
 
-@register_variant("oracle_id")
-def oracle_id(pool: OpponentPool, config: TrainConfig) -> Context:
+@register_variant
+class OracleId(Variant):
     """The one-hot id of the playing opponent: an upper bound that no opponent model can pass."""
-    return Context(OpponentIdOneHot(len(pool)), (CONTEXT,), len(pool))
+
+    name = "oracle_id"
+
+    def context(self, pool: OpponentPool, config: TrainConfig) -> Context:
+        return Context(OpponentIdOneHot(len(pool)), (CONTEXT,), len(pool))
 
 
 def _load_model(pool: OpponentPool, config: TrainConfig, kind: str):
@@ -89,29 +155,37 @@ def _load_model(pool: OpponentPool, config: TrainConfig, kind: str):
                        f"pool {pool.name!r} has {len(pool)}")
     if manifest["kind"] != kind:
         raise VomError(f"variant {config.variant!r} needs a {kind!r} opponent model, {config.opponent_model} is {manifest['kind']!r}")
-    return encoder, manifest["z_dim"], manifest["width"]
+    return encoder
 
 
-def _embedding(pool: OpponentPool, config: TrainConfig, kind: str) -> Context:
-    from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
+class _Embedding(Variant):
+    """Actor and critics read the embedding network's ``z`` of the playing opponent's trajectory so
+    far, computed in the env at every step."""
 
-    encoder, z_dim, width = _load_model(pool, config, kind)
-    return Context(
-        EmbeddingContext(), (CONTEXT,), z_dim,
-        env_transforms=lambda: [OpponentEmbedding(encoder, z_dim, width)],
-    )
+    relative_cost = 1.6
+
+    def context(self, pool: OpponentPool, config: TrainConfig) -> Context:
+        from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
+
+        encoder = _load_model(pool, config, self.model_kind)
+        return Context(EmbeddingContext(), (CONTEXT,), encoder_sizes(encoder)[0],
+                       env_transforms=lambda: [OpponentEmbedding(encoder)])
 
 
-@register_variant("tom")
-def true_opponent_model(pool: OpponentPool, config: TrainConfig) -> Context:
+@register_variant
+class TrueOpponentModel(_Embedding):
     """TOM: the VAE embedding of the playing opponent's trajectory so far (thesis 5.3.2)."""
-    return _embedding(pool, config, "vae")
+
+    name = "tom"
+    model_kind = "vae"
 
 
-@register_variant("grover")
-def grover(pool: OpponentPool, config: TrainConfig) -> Context:
+@register_variant
+class Grover(_Embedding):
     """Grover et al. 2018: the point embedding trained by imitation and the triplet loss."""
-    return _embedding(pool, config, "grover")
+
+    name = "grover"
+    model_kind = "grover"
 
 
 #: what the inference variant's actor update reads: the embedding (thesis 4.5) or the inference sample
@@ -125,69 +199,132 @@ INFERENCE_INPUTS = {
 }
 
 
-@register_variant("inference")
-def inference(pool: OpponentPool, config: TrainConfig) -> Context:
+ActorInput = Literal["embedding", "inference"]
+
+
+@dataclass
+class InferenceSettings:
+    """The inference variant's own settings (``variant_settings.inference``); thesis table 5.2's
+    values are the defaults."""
+
+    inputs: list[str] = field(default_factory=lambda: ["observation", "action", "reward"])  # figure 5.5's ablation
+    actor_input: str = "embedding"  # ActorInput: what the actor update reads (thesis 4.5: the embedding)
+    depth: int = 4  # layers, the LSTM and the (loc, scale) head included
+    width: int = 200
+    # the critics' context: z ~ q_psi recomputed on sampled episodes, z' ~ q_psi' at the next step
+    # (thesis algorithm 2); false: the context the env computed at collection, stored in the replay
+    target_network: bool = True
+    lr: float = 1e-4
+    grad_clip: float = 0.2
+    batch_episodes: int | None = None  # whole episodes per inference update; None: batch_size // T
+    warm_start_episodes: int = 0  # random-learner episodes the inference replay starts with
+    warm_start_updates: int = 0  # inference updates on them before the first frame
+
+    def __post_init__(self) -> None:
+        bad = [name for name in self.inputs if name not in INFERENCE_INPUTS]
+        if bad or not self.inputs:
+            raise VomError(f"the inference network acts without opponent data: variant_settings.inference.inputs may "
+                           f"hold only {', '.join(INFERENCE_INPUTS)}; got {list(self.inputs)}")
+        if self.actor_input not in get_args(ActorInput):
+            raise VomError(f"variant_settings.inference.actor_input must be one of {', '.join(get_args(ActorInput))}, "
+                           f"got {self.actor_input!r}")
+        if self.depth < 3:
+            raise VomError(f"variant_settings.inference.depth must be at least 3 (input, LSTM, head), got {self.depth}")
+        for name in ("width", "batch_episodes"):
+            value = getattr(self, name)
+            if value is not None and value < 1:
+                raise VomError(f"variant_settings.inference.{name} must be positive, got {value}")
+        for name in ("warm_start_episodes", "warm_start_updates"):
+            if getattr(self, name) < 0:
+                raise VomError(f"variant_settings.inference.{name} must not be negative, got {getattr(self, name)}")
+
+
+@register_variant
+class Inference(Variant):
     """Acts on samples of ``q(z | o, a_{t-1}, r_{t-1})``; the actor update reads the embedding.
 
-    The inference network trains beside TD3 on whole episodes with ``KL(q || p)`` (eq. 4.11) to the
-    frozen VAE embedding ``p``; at execution it replaces the embedding, so the policy needs no
-    opponent data. ``inference_inputs`` chooses its inputs (the ablation of figure 5.5).
+    The inference network trains beside the policy on whole episodes with ``KL(q || p)`` (eq. 4.11)
+    to the frozen VAE embedding ``p``; at execution it replaces the embedding, so the policy needs
+    no opponent data. ``inputs`` chooses its inputs (the ablation of figure 5.5).
 
-    With ``inference_warm_start_episodes`` the inference replay starts with that many episodes of a
-    uniformly random learner (opponent data used in training only, as the VAE's dataset is), and
-    the network trains ``inference_warm_start_updates`` times on them before the first frame.
+    With ``warm_start_episodes`` the inference replay starts with that many episodes of a uniformly
+    random learner (opponent data used in training only, as the VAE's dataset is), and the network
+    trains ``warm_start_updates`` times on them before the first frame.
     """
-    from vom_torchrl.data.random_episodes import random_learner_episodes
-    from vom_torchrl.data.replay import make_episode_replay
-    from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
-    from vom_torchrl.envs.previous_step import PreviousActionReward
-    from vom_torchrl.modules.opponent_model import make_recurrent_encoder
-    from vom_torchrl.objectives.inference_kl import InferenceKLLoss
-    from vom_torchrl.tasks import get_task
 
-    check_variant_keys(config)
-    spec = get_task(config.task)
-    encoder, z_dim, width = _load_model(pool, config, "vae")
-    widths = {"observation": spec.learner_obs_dim, "action": spec.learner_action_dim, "reward": 1}
-    network = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in config.inference_inputs],
-                                     sum(widths[n] for n in config.inference_inputs), z_dim, config.inference_width,
-                                     prefix="inference", depth=config.inference_depth)
-    # the targets: the embedding the env computed, stored in the replay; psi' when the critics
-    # read a recomputed context
-    loss = InferenceKLLoss(network, delay_inference=config.inference_target_network)
+    name = "inference"
+    model_kind = "vae"
+    relative_cost = 4.0
+    identifies = True
+    settings_class = InferenceSettings
+    settings: InferenceSettings
 
-    def data_transforms() -> list[Transform]:
-        return [PreviousActionReward(spec.learner_action_dim), OpponentEmbedding(encoder, z_dim, width)]
+    def check(self, config: TrainConfig) -> None:
+        if self.settings.warm_start_episodes % config.num_envs:
+            raise VomError(f"variant_settings.inference.warm_start_episodes ({self.settings.warm_start_episodes}) must "
+                           f"be a multiple of num_envs ({config.num_envs})")
+        if self.settings.warm_start_updates and not self.settings.warm_start_episodes:
+            raise VomError("variant_settings.inference.warm_start_updates needs warm_start_episodes to train on")
 
-    def warm_start_data():
-        torch.manual_seed(config.seed + WARM_START_SEED_OFFSET)  # the random learner and the warm-start updates
-        return random_learner_episodes(config.task, config.backend, pool, config.inference_warm_start_episodes,
-                                       config.num_envs, data_transforms, seed=config.seed + WARM_START_SEED_OFFSET)
+    def report_note(self) -> str:
+        if not self.settings.warm_start_episodes:
+            return ""
+        return (f"the inference network starts from {self.settings.warm_start_episodes} random-learner episodes "
+                f"against the pool, trained on {self.settings.warm_start_updates} times before the first frame "
+                "(opponent data in training only)")
 
-    def auxiliaries() -> list[Learner]:
-        warm_frames = config.inference_warm_start_episodes * spec.episode_length
-        replay = make_episode_replay(warm_frames + config.replay_capacity - config.replay_capacity % config.num_envs,
-                                     config.num_envs, spec.episode_length,
-                                     config.inference_batch_episodes or max(1, config.batch_size // spec.episode_length))
+    def context(self, pool: OpponentPool, config: TrainConfig) -> Context:
+        from vom_torchrl.data.random_episodes import random_learner_episodes
+        from vom_torchrl.data.replay import make_episode_replay
+        from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
+        from vom_torchrl.envs.previous_step import PreviousActionReward
+        from vom_torchrl.modules.opponent_model import make_recurrent_encoder
+        from vom_torchrl.objectives.inference_kl import InferenceKLLoss
+        from vom_torchrl.tasks import get_task
 
-        def ready(frames: int) -> bool:  # every sub-environment has stored at least one whole sequence
-            return len(replay) >= max(replay.num_envs * replay.seq_len, replay.num_sequences * replay.seq_len)
+        settings = self.settings
+        spec = get_task(config.task)
+        encoder = _load_model(pool, config, "vae")
+        z_dim = encoder_sizes(encoder)[0]
+        widths = {"observation": spec.learner_obs_dim, "action": spec.learner_action_dim, "reward": 1}
+        network = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in settings.inputs],
+                                         sum(widths[n] for n in settings.inputs), z_dim, settings.width,
+                                         prefix="inference", depth=settings.depth)
+        # the targets: the embedding the env computed, stored in the replay; psi' when the critics
+        # read a recomputed context
+        loss = InferenceKLLoss(network, delay_inference=settings.target_network)
 
-        group = OptimiserGroup("inference", ("loss_inference",), list(network.parameters()), config.lr_inference,
-                               config.grad_clip_inference)
-        target = SoftUpdate(loss, tau=config.tau) if config.inference_target_network else None
-        return [Learner("inference", loss, [group], replay, ready, target_updater=target, monitor=_collected_kl,
-                        keys=[*loss.in_keys, "is_init"], warm_start_data=warm_start_data if warm_frames else None,
-                        warm_start_updates=config.inference_warm_start_updates)]
+        def data_transforms() -> list[Transform]:
+            return [PreviousActionReward(spec.learner_action_dim), OpponentEmbedding(encoder)]
 
-    return Context(
-        EmbeddingContext(in_key=("inference", "z")), (CONTEXT,), z_dim,
-        env_transforms=lambda: [*data_transforms(), OpponentEmbedding(network, z_dim, config.inference_width,
-                                                                      prefix="inference")],
-        actor_module=EmbeddingContext(in_key=ACTOR_INPUTS[config.inference_actor_input]),
-        auxiliaries=auxiliaries,
-        relabel=InferenceContext(loss) if config.inference_target_network else None,
-    )
+        def warm_start_data():
+            torch.manual_seed(config.seed + WARM_START_SEED_OFFSET)  # the random learner and the warm-start updates
+            return random_learner_episodes(config.task, config.backend, pool, settings.warm_start_episodes,
+                                           config.num_envs, data_transforms, seed=config.seed + WARM_START_SEED_OFFSET)
+
+        def auxiliaries() -> list[Learner]:
+            warm_frames = settings.warm_start_episodes * spec.episode_length
+            replay = make_episode_replay(warm_frames + config.replay_capacity - config.replay_capacity % config.num_envs,
+                                         config.num_envs, spec.episode_length,
+                                         settings.batch_episodes or max(1, config.batch_size // spec.episode_length))
+
+            def ready(frames: int) -> bool:  # every sub-environment has stored at least one whole sequence
+                return len(replay) >= max(replay.num_envs * replay.seq_len, replay.num_sequences * replay.seq_len)
+
+            group = OptimiserGroup("inference", ("loss_inference",), list(network.parameters()), settings.lr,
+                                   settings.grad_clip)
+            target = SoftUpdate(loss, tau=config.tau) if settings.target_network else None
+            return [Learner("inference", loss, [group], replay, ready, target_updater=target, monitor=_collected_kl,
+                            keys=[*loss.in_keys, "is_init"], warm_start_data=warm_start_data if warm_frames else None,
+                            warm_start_updates=settings.warm_start_updates)]
+
+        return Context(
+            EmbeddingContext(in_key=("inference", "z")), (CONTEXT,), z_dim,
+            env_transforms=lambda: [*data_transforms(), OpponentEmbedding(network, prefix="inference")],
+            actor_module=EmbeddingContext(in_key=ACTOR_INPUTS[settings.actor_input]),
+            auxiliaries=auxiliaries,
+            relabel=InferenceContext(loss) if settings.target_network else None,
+        )
 
 
 def _collected_kl(batch) -> dict[str, float]:
@@ -201,18 +338,11 @@ def _collected_kl(batch) -> dict[str, float]:
     return {"kl_collected": kl.mean().item()}
 
 
-def check_variant_keys(config: TrainConfig) -> None:
-    """Refuse an unknown variant, or an inference network asked to read opponent data, before
-    anything is built or loaded."""
-    VARIANTS.lookup(config.variant)
-    bad = [name for name in config.inference_inputs if name not in INFERENCE_INPUTS]
-    if config.variant == "inference" and (bad or not config.inference_inputs):
-        raise VomError(f"the inference network acts without opponent data: inference_inputs may hold only "
-                       f"{', '.join(INFERENCE_INPUTS)}; got {list(config.inference_inputs)}")
-    if config.inference_actor_input not in ACTOR_INPUTS:
-        raise VomError(f"inference_actor_input must be one of {', '.join(ACTOR_INPUTS)}, got {config.inference_actor_input!r}")
-
-
-def get_variant(name: str, pool: OpponentPool, config: TrainConfig) -> Context:
-    check_variant_keys(replace(config, variant=name))
-    return VARIANTS[name](pool, config)
+def get_variant(config: TrainConfig) -> Variant:
+    """``config.variant`` with its settings, resolved once per run; settings of an unknown variant
+    are refused (a typo would otherwise be silently ignored)."""
+    unknown = [name for name in config.variant_settings if name not in VARIANTS]
+    if unknown:
+        raise VomError(f"variant_settings for unknown variants {', '.join(map(repr, unknown))}; "
+                       f"known variants: {', '.join(VARIANTS)}")
+    return VARIANTS.lookup(config.variant).from_config(config)

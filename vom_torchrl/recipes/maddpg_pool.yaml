@@ -1,9 +1,12 @@
 # MADDPG pool pretraining (`vom pretrain-pool TASK --config recipes/maddpg_pool.yaml`): one team per
 # seed, per-agent actors and a centralised twin critic, trained with the shared loop and GumbelTD3Loss.
-# Keys are those of vom_torchrl/training/config.py:TrainConfig; task, seed, variant and run_dir are
-# set by the command. These are the embedded defaults (POOL_DEFAULTS), spelled out: the schedule of
-# the original MADDPG (Lowe et al. 2017; the maddpg-pytorch code the thesis built on).
+# Keys are those of vom_torchrl/training/config.py:TrainConfig; task, seed and run_dir are set by
+# the command. This file is the embedded default (`vom pretrain-pool` loads it first, then --config,
+# then overrides): the schedule of the original MADDPG (Lowe et al. 2017; the maddpg-pytorch code
+# the thesis built on). One update per 4 frames starved MADDPG of data for hours; this trains a
+# predator team in minutes.
 
+variant: maddpg           # the team's own wiring (training/pretrain_pool.py), not a learner variant
 backend: vmas             # vectorised: 100 sub-environments step as one
 num_envs: 100
 total_frames: 1500000     # 60,000 episodes of 25 steps

@@ -1,5 +1,5 @@
-# The main job's embedded default, spelled out: `vom run` and `vom run --config recipes/run_quick.yaml`
-# do the same. Every key of vom_torchrl/pipeline/config.py:PipelineConfig may be set here or on the
+# The main job's embedded default: `vom run` loads this file first (the one place these values are
+# written), then a recipe given with --config, then key=value overrides. Every key of vom_torchrl/pipeline/config.py:PipelineConfig may be set here or on the
 # command line, nested keys with dots:
 #   vom run speaker_listener seeds=[0,1,2,3] train.total_frames=60000 arms=[nom,tom,grover,inference]
 
@@ -44,15 +44,18 @@ train:                    # TrainConfig keys (recipes/nom.yaml comments them); s
   gamma: 0.9              # a short horizon learns the dense distance reward fastest
   lr_actor: 1.0e-3
   lr_critic: 1.0e-3
-  lr_inference: 1.0e-3
-  inference_depth: 3      # input layer, LSTM, head (the thesis: 4 layers of 200)
-  inference_width: 100
-  inference_target_network: false  # the critics read the context collected with the env (the thesis: psi, psi')
-  inference_warm_start_episodes: 10000  # random-learner episodes the inference replay starts with:
-  inference_warm_start_updates: 10000   # the run's own ~1,200 episodes alone are memorised
   eval_every: 2500
   eval_episodes: 60
   checkpoint_every: 5000
+  progress: false         # the pipeline's bar counts the frames of every run together
+  variant_settings:       # each variant's own keys (training/variants.py: InferenceSettings)
+    inference:
+      lr: 1.0e-3
+      depth: 3            # input layer, LSTM, head (the thesis: 4 layers of 200)
+      width: 100
+      target_network: false  # the critics read the context collected with the env (the thesis: psi, psi')
+      warm_start_episodes: 10000  # random-learner episodes the inference replay starts with:
+      warm_start_updates: 10000   # the run's own ~1,200 episodes alone are memorised
 
 # stage 4: table 5.4, with every inference arm's final agent
 identification_episodes: 1000

@@ -57,14 +57,16 @@ train:
   grad_clip: 0.5          # table 5.2: clipping actor 0.5, critic 0.5
   logit_regularization: 1.0e-3  # table 5.2: actor regulariser
   normalize_rewards: true # eq. 5.1
-  inference_depth: 4      # table 5.2: 4 layers of 200 (input layer, LSTM, hidden layer, (loc, scale) head)
-  inference_width: 200
-  inference_target_network: true  # critics read z ~ q_psi on sampled episodes and z' ~ q_psi' (algorithm 2)
-  lr_inference: 1.0e-4    # table 5.2
-  grad_clip_inference: 0.2
-  inference_batch_episodes: null  # batch 100 = 4 whole episodes of 25 steps
-  inference_warm_start_episodes: 0  # the thesis's protocol: no warm start (inference_warm adds one)
-  inference_warm_start_updates: 0
+  variant_settings:
+    inference:
+      depth: 4            # table 5.2: 4 layers of 200 (input layer, LSTM, hidden layer, (loc, scale) head)
+      width: 200
+      target_network: true  # critics read z ~ q_psi on sampled episodes and z' ~ q_psi' (algorithm 2)
+      lr: 1.0e-4          # table 5.2
+      grad_clip: 0.2
+      batch_episodes: null  # batch 100 = 4 whole episodes of 25 steps
+      warm_start_episodes: 0  # the thesis's protocol: no warm start (inference_warm adds one)
+      warm_start_updates: 0
   # thesis 5.3.2: "every 2500 training steps for 100 episodes"; here every 25,000 frames (500
   # updates): every 2,500 frames would spend as many frames on evaluation as on training
   eval_every: 25000
