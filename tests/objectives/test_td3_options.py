@@ -22,6 +22,23 @@ def test_defaults_are_the_thesis_and_td3s() -> None:
             ("next", "terminated"), ("next", "agent", "observation")} == set(loss.in_keys)
 
 
+def test_in_keys_name_the_next_context_that_only_the_critics_read() -> None:
+    """The inference variant's critics read ``("inference", "z")``, its actor another context: a
+    replay that keeps the loss's in_keys must keep the critics' next-state context, or the target
+    would be computed from whatever else sits under the context key."""
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+
+    from vom_torchrl.modules.context import CONTEXT, EmbeddingContext
+
+    actor = make_actor(OBS, [HEAD], (CONTEXT,), 2, depth=2, width=8)
+    critic = make_critic(OBS, HEAD, (CONTEXT,), 2, depth=2, width=8)
+    loss = GumbelTD3Loss(TensorDictSequential(EmbeddingContext(in_key=("embedding", "z")), *actor.module),
+                         TensorDictSequential(EmbeddingContext(in_key=("inference", "z")), critic))
+    assert {("next", "inference", "z"), ("next", "embedding", "z"), ("inference", "z")} <= set(loss.in_keys)
+    assert ("next", "agent", "action") not in loss.in_keys  # the target actor writes it
+    assert isinstance(critic, TensorDictModule)
+
+
 def test_target_networks_are_their_own_weights() -> None:
     """A step of the online networks leaves the targets where they were (until a soft update)."""
     loss = _peaked_loss()

@@ -153,6 +153,9 @@ class GumbelTD3Loss(LossModule):
                 *self.actor_network.in_keys,
                 *[("next", k) for k in self.actor_network.in_keys],
                 *self.qvalue_network.in_keys,
+                # the target critics read the next state's entries too (all but the action, which
+                # the target actor writes): a context only the critics read lives there
+                *[("next", k) for k in self.qvalue_network.in_keys if unravel_key(k) != unravel_key(self.tensor_keys.action)],
             ]
             self._in_keys = sorted({unravel_key(k) for k in keys}, key=str)
         return self._in_keys
