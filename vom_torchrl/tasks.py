@@ -108,8 +108,11 @@ TASKS: dict[str, TaskSpec] = {
 }
 
 
-def get_task(name: str) -> TaskSpec:
-    """Look a task up by name, with an error that lists the known ones."""
+def get_task(name: str | TaskSpec) -> TaskSpec:
+    """Look a task up by name, with an error that lists the known ones; a ``TaskSpec`` is its own
+    answer, so a caller that resolved the task once passes the object down."""
+    if isinstance(name, TaskSpec):
+        return name
     try:
         return TASKS[name]
     except KeyError:

@@ -62,14 +62,14 @@ def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]])
     )
 
 
-def resolve_pool(task: str, pool: str | Path | OpponentPool) -> OpponentPool:
+def resolve_pool(task: str | TaskSpec, pool: str | Path | OpponentPool) -> OpponentPool:
     """A pool object from a pool, the name of a shipped pool, or a manifest path.
 
     ``NAME:0,2,3`` (or ``PATH:0,2,3``) takes those members only, see :meth:`OpponentPool.subset`.
     """
     if isinstance(pool, OpponentPool):
         if pool.task.name != get_task(task).name:
-            raise VomError(f"opponent pool {pool.name!r} was made for task {pool.task.name}, not {task}")
+            raise VomError(f"opponent pool {pool.name!r} was made for task {pool.task.name}, not {get_task(task).name}")
         return pool
     text = str(pool)
     if ":" in text:
@@ -85,7 +85,7 @@ def resolve_pool(task: str, pool: str | Path | OpponentPool) -> OpponentPool:
 
 
 def make_env(
-    task: str,
+    task: str | TaskSpec,
     backend: str = "mpe2",
     num_envs: int = 1,
     pool: str | Path | OpponentPool = "scripted",

@@ -97,9 +97,9 @@ def check_config(config: TrainConfig) -> None:
     get_variant(config).check(config)
 
 
-def make_eval_env(config: TrainConfig, pool) -> EnvBase:
+def make_eval_env(config: TrainConfig, pool: OpponentPool) -> EnvBase:
     """``eval_episodes`` sub-environments with the pool's members spread evenly over them."""
-    return make_env(config.task, config.backend, config.eval_episodes, pool, seed=config.seed,
+    return make_env(pool.task, config.backend, config.eval_episodes, pool, seed=config.seed,
                     opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
 
 
@@ -107,16 +107,17 @@ def default_run_dir(config: TrainConfig) -> Path:
     return Path("runs") / f"{config.task}-{config.variant}-{config.backend}-s{config.seed}"
 
 
-def learner_setup(config: TrainConfig, context: Context | None = None, pool: OpponentPool | None = None) -> Setup:
-    """A learner against the pool, conditioned on its variant's context (built here unless given,
-    right after seeding torch with ``config.seed``), trained by ``config.learner``."""
-    spec = get_task(config.task)
-    pool = pool if pool is not None else resolve_pool(spec.name, config.pool)
+def learner_setup(config: TrainConfig, pool: OpponentPool | None = None, context: Context | None = None) -> Setup:
+    """A learner against the pool (resolved here unless given; it carries its task), conditioned on
+    its variant's context (built here unless given, right after seeding torch with
+    ``config.seed``), trained by ``config.learner``."""
+    pool = pool if pool is not None else resolve_pool(config.task, config.pool)
+    spec = pool.task
     if context is None:
         torch.manual_seed(config.seed)  # before the variant: it may build networks of its own
         context = get_variant(config).context(pool, config)
     policy, learner = get_learner(config.learner)(config, spec, context)
-    env = make_env(spec.name, config.backend, config.num_envs, pool, seed=config.seed)
+    env = make_env(spec, config.backend, config.num_envs, pool, seed=config.seed)
     eval_env = make_eval_env(config, pool)
     for built in (env, eval_env):
         for transform in context.env_transforms():
@@ -156,13 +157,13 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
         return play_only(config, pool)
     torch.manual_seed(config.seed)  # the context may build networks of its own
     context = variant.context(pool, config)
-    return run(config, lambda built: learner_setup(built, context, pool), resume)
+    return run(config, lambda built: learner_setup(built, pool, context), resume)
 
 
 def play_only(config: TrainConfig, pool: OpponentPool) -> TrainResult:
     """A variant that does not learn (random): its return on the evaluation episodes, logged at the
     first and the last frame so that it draws as a flat line beside the learning curves."""
-    spec = get_task(config.task)
+    spec = pool.task
     run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
     started = time.perf_counter()
     eval_env = make_eval_env(config, pool)
