@@ -44,6 +44,11 @@ def test_tour_on_both_backends(tmp_path: Path, capsys: pytest.CaptureFixture[str
         (["tour", "episodes_per_opponent=0"], "episodes_per_opponent must be at least 1"),
         (["tour", "--config", "/no/such.yaml"], "recipe not found: /no/such.yaml"),
         (["tour", "pool=/no/pool.json"], "opponent pool file not found"),
+        # choices are checked by the config dataclasses (Literal) as the recipe is read
+        (["train", "backend=gym"], "Invalid value 'gym', expected one of ['mpe2', 'vmas']"),
+        (["train", "variant=inference", "variant_settings.inference.actor_input=oracle"],
+         "variant_settings.inference: Invalid value 'oracle'"),
+        (["train", "variant_settings.infrence.lr=1"], "variant_settings for unknown variants 'infrence'"),
     ],
 )
 def test_bad_input_is_one_line(argv: list[str], message: str, capsys: pytest.CaptureFixture[str]) -> None:

@@ -227,7 +227,7 @@ def test_inference_actor_input(saved_models, tiny) -> None:
     result = train(tiny(**inference(actor_input="inference", batch_episodes=2, target_network=False),
                         opponent_model=model, total_frames=200))
     assert result.frames == 200
-    with pytest.raises(VomError, match="inference.actor_input must be one of embedding, inference"):
+    with pytest.raises(VomError, match="variant_settings.inference: Invalid value .oracle., expected one of"):
         train(tiny(**inference(actor_input="oracle"), opponent_model=model))
     with pytest.raises(VomError, match="inference.batch_episodes must be positive"):
         train(tiny(**inference(batch_episodes=0), opponent_model=model))

@@ -6,6 +6,7 @@ import warnings
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
+from typing import Literal, get_args
 
 from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, StepCounter, Transform, TransformedEnv
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
@@ -16,7 +17,8 @@ from vom_torchrl.keys import LEARNER, OPPONENT
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.tasks import TaskSpec, get_task
 
-BACKENDS = ("mpe2", "vmas")
+Backend = Literal["mpe2", "vmas"]
+BACKENDS: tuple[str, ...] = get_args(Backend)
 
 
 def check_backend(backend: str) -> str:

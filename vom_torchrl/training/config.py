@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from vom_torchrl.envs.make_env import Backend
+
 
 @dataclass
 class TrainConfig:
@@ -13,7 +15,7 @@ class TrainConfig:
     # what to train
     imports: list[str] = field(default_factory=list)  # user modules that register variants or learners
     task: str = "speaker_listener"
-    backend: str = "vmas"
+    backend: Backend = "vmas"  # mpe2 | vmas; another value is refused when the recipe is read
     variant: str = "nom"
     learner: str = "gumbel_td3"  # the policy's loss: gumbel_td3 (thesis 4.3) | discrete_sac (TorchRL's)
     pool: str = "scripted"

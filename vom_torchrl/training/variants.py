@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar, Literal, get_args
+from typing import Any, ClassVar, Literal
 
 import torch
 from omegaconf import OmegaConf
@@ -208,7 +208,7 @@ class InferenceSettings:
     values are the defaults."""
 
     inputs: list[str] = field(default_factory=lambda: ["observation", "action", "reward"])  # figure 5.5's ablation
-    actor_input: str = "embedding"  # ActorInput: what the actor update reads (thesis 4.5: the embedding)
+    actor_input: ActorInput = "embedding"  # what the actor update reads (thesis 4.5: the embedding)
     depth: int = 4  # layers, the LSTM and the (loc, scale) head included
     width: int = 200
     # the critics' context: z ~ q_psi recomputed on sampled episodes, z' ~ q_psi' at the next step
@@ -225,9 +225,6 @@ class InferenceSettings:
         if bad or not self.inputs:
             raise VomError(f"the inference network acts without opponent data: variant_settings.inference.inputs may "
                            f"hold only {', '.join(INFERENCE_INPUTS)}; got {list(self.inputs)}")
-        if self.actor_input not in get_args(ActorInput):
-            raise VomError(f"variant_settings.inference.actor_input must be one of {', '.join(get_args(ActorInput))}, "
-                           f"got {self.actor_input!r}")
         if self.depth < 3:
             raise VomError(f"variant_settings.inference.depth must be at least 3 (input, LSTM, head), got {self.depth}")
         for name in ("width", "batch_episodes"):
