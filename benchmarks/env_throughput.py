@@ -228,6 +228,20 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(markdown_table(rows))
     print()
     print(machine_line(args))
+    print(summary_line(rows))
+
+
+def summary_line(rows: list[Row]) -> str:
+    """``summary: vmas256=F mpe2_16_ratio=R``: the learner view's frames/s on VMAS at 256
+    sub-environments and its ratio to raw mpe2 at 16 (means over the tasks measured; nan if a cell
+    was not asked for), for a script to read."""
+    def mean(values: list[float]) -> float:
+        return sum(values) / len(values) if values else math.nan
+
+    vmas = mean([r.learner.fps for r in rows if r.backend == "vmas" and r.num_envs == 256 and not r.learner.error])
+    ratio = mean([r.learner.fps / r.raw.fps for r in rows if r.backend == "mpe2" and r.num_envs == 16
+                  and not r.learner.error and not r.raw.error])
+    return f"summary: vmas256={vmas:.0f} mpe2_16_ratio={ratio:.2f}"
 
 
 if __name__ == "__main__":

@@ -357,6 +357,17 @@ def main(argv: Sequence[str] | None = None) -> None:
     print(markdown_table(rows))
     print()
     print(machine_line(args))
+    print(summary_line(rows))
+
+
+def summary_line(rows: list[Row]) -> str:
+    """``summary: update/bare=R loop/bare=L`` for the thesis-size speaker-listener VMAS cell (the
+    first measured cell if that one was not asked for), for a script to read."""
+    cells = [r for r in rows if r.error is None and r.loop is not None]
+    cell = next((r for r in cells if (r.task, r.backend) == ("speaker_listener", "vmas")), cells[0] if cells else None)
+    if cell is None:
+        return "summary: update/bare=nan loop/bare=nan"
+    return f"summary: update/bare={cell.update_only_ups / cell.bare_ups:.2f} loop/bare={cell.loop.ups / cell.bare_ups:.2f}"
 
 
 if __name__ == "__main__":
