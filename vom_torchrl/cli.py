@@ -194,6 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     except VomError as err:
         print(f"vom: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("vom: interrupted; the last checkpoints are kept: run the same command again to resume", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -82,6 +82,14 @@ def test_bad_input(tmp_path: Path, finished: Path) -> None:
         arm_config(tiny_pipeline(tmp_path / "b", define_arms={"bad": {"variant": "nom", "lr_actr": 1.0}}), "bad")
     with pytest.raises(VomError, match="jobs must be at least 1"):
         run_pipeline(tiny_pipeline(tmp_path / "c", jobs=0))
+    with pytest.raises(VomError, match="seeds lists 0 more than once"):
+        run_pipeline(tiny_pipeline(tmp_path / "c", seeds=[0, 0]))
+    with pytest.raises(VomError, match="arms lists nom more than once"):
+        run_pipeline(tiny_pipeline(tmp_path / "c", arms=["nom", "tom", "nom"]))
+    from vom_torchrl.io import folder_lock
+
+    with folder_lock(finished, "pipeline folder"), pytest.raises(VomError, match="pipeline folder .* is in use"):
+        run_pipeline(tiny_pipeline(finished))
     with pytest.raises(VomError, match="inference.inputs may hold only observation, action, reward"):
         run_pipeline(tiny_pipeline(tmp_path / "d", arms=["peek"], define_arms={
             "peek": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["opponent_action"]}}}}))

@@ -71,12 +71,15 @@ def test_recipe_base_errors(tmp_path: Path) -> None:
 
 
 def test_metrics_and_checkpoint(tiny) -> None:
-    result = train(tiny(variant="oracle_id"))
+    from vom_torchrl.training.checkpoint import run_identity
+
+    config = tiny(variant="oracle_id")
+    result = train(config)
     frames, returns = metric_series(result.run_dir / "metrics.csv", "eval/return_mean")
     assert frames == [0, 200, 400]
     names = {r["metric"] for r in read_metrics(result.run_dir / "metrics.csv")}
     assert {"train/loss_actor", "train/loss_qvalue", "train/reward", "timers/frames_per_second"} <= names
-    state = load_checkpoint(result.run_dir / CHECKPOINT, {"task": "speaker_listener"})
+    state = load_checkpoint(result.run_dir / CHECKPOINT, run_identity(config))
     assert state["frames"] == 400 and state["updates"] == result.updates
     assert (result.run_dir / "config.yaml").read_text().count("variant: oracle_id") == 1
 
@@ -128,22 +131,47 @@ def test_resume_refuses_another_run(tiny, tmp_path: Path) -> None:
         train(tiny(run_dir=str(tmp_path / "empty")), resume=True)
 
 
-def test_one_identity_rule_for_resume_and_for_the_pipeline(tiny) -> None:
-    """A learning setting changed on resume is refused, by name (it would be written into
-    config.yaml while the checkpoint trains on); where the run lives, how it reports, and a
-    larger budget are not part of the identity. The pipeline's folder check applies the same rule."""
+def test_one_identity_rule_for_resume_and_for_the_pipeline(tiny, capsys: pytest.CaptureFixture[str]) -> None:
+    """A learning setting changed on resume is refused by name; the learning rates, clipping and
+    evaluation cadence may change and are applied (the restored optimisers take the new rate) and
+    printed. The pipeline's folder check applies the same identity, strictly: a reused finished
+    run of another learning rate would report another experiment."""
+    import torch
+
     from vom_torchrl.pipeline.stages import changed_settings
+    from vom_torchrl.training.loop import CHECKPOINT
 
     train(tiny(total_frames=200))
-    for key, value in (("lr_actor", 0.5), ("gamma", 0.5), ("eval_episodes", 7)):
+    for key, value in (("gamma", 0.5), ("batch_size", 16), ("depth", 3)):
         with pytest.raises(VomError, match=f"belongs to another run: {key}="):
             train(tiny(total_frames=400, **{key: value}), resume=True)
         assert set(changed_settings(tiny(**{key: value}))) == {key}
     assert changed_settings(tiny(total_frames=400, progress=True, checkpoint_every=50, threads=2)) == {}
     assert set(changed_settings(tiny(total_frames=100))) == {"total_frames"}  # a budget may not shrink
-    resumed = train(tiny(total_frames=400, progress=False, checkpoint_every=100), resume=True)
+    assert set(changed_settings(tiny(lr_actor=5e-5))) == {"lr_actor"}
+    resumed = train(tiny(total_frames=400, lr_actor=5e-5, grad_clip=0.1, checkpoint_every=100), resume=True)
     assert resumed.frames == 400
+    assert "with lr_actor 0.0001 -> 5e-05" in capsys.readouterr().err
+    state = torch.load(resumed.run_dir / CHECKPOINT, weights_only=True)
+    assert state["learners"]["policy"]["optimisers"]["actor"]["param_groups"][0]["lr"] == 5e-5
+    assert state["learners"]["policy"]["optimisers"]["critic"]["param_groups"][0]["lr"] == 1e-3
 
+
+def test_one_writer_per_run_folder(tiny, tmp_path: Path) -> None:
+    """The run folder's lock: a second writer is refused naming the holder, the lock dies with its
+    holder, and a temp file a killed write left behind is removed at the next start."""
+    import os
+
+    from vom_torchrl.io import folder_lock
+
+    config = tiny(total_frames=100)
+    with folder_lock(config.run_dir, "run folder"):
+        with pytest.raises(VomError, match=f"run folder .* is in use by another process \\(pid {os.getpid()}\\)"):
+            train(config)
+    stale = Path(config.run_dir) / ".checkpoint.pt.abc.tmp"
+    stale.write_bytes(b"x" * 100)
+    train(config)  # the lock was released with its holder's block
+    assert not stale.exists()
 
 def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tiny, monkeypatch: pytest.MonkeyPatch) -> None:
     config = tiny(total_frames=600)
@@ -160,7 +188,9 @@ def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tiny, monkeypatch: 
     monkeypatch.setattr(GumbelTD3Loss, "forward", poisoned)
     with pytest.raises(VomError, match="non-finite loss_qvalue .* the last good checkpoint is kept"):
         train(config)
-    state = load_checkpoint(Path(config.run_dir) / CHECKPOINT, {"task": "speaker_listener"})
+    from vom_torchrl.training.checkpoint import run_identity
+
+    state = load_checkpoint(Path(config.run_dir) / CHECKPOINT, run_identity(config))
     assert state["frames"] == 400
     assert all(torch.isfinite(v).all() for v in state["learners"]["policy"]["loss"].values() if v.is_floating_point())
 

@@ -16,6 +16,10 @@ resumes where it stopped (training runs from their last checkpoint).
 
 from __future__ import annotations
 
+import signal
+import threading
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import replace
 from pathlib import Path
 
@@ -26,7 +30,8 @@ from omegaconf.errors import OmegaConfBaseException
 from vom_torchrl.config import import_modules
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import atomic_write_text
+from vom_torchrl.io import atomic_write_text, folder_lock
+from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
 from vom_torchrl.pipeline.report import PipelineResults, write_report
 from vom_torchrl.pipeline.stages import (
@@ -78,20 +83,46 @@ def run_pipeline(config: PipelineConfig) -> Path:
     out = Path(config.out) if config.out else Path("runs") / spec.name
     if not config.seeds or not config.arms:
         raise VomError("vom run needs at least one seed and one arm")
+    for name, values in (("seeds", config.seeds), ("arms", config.arms)):
+        repeated = sorted({str(v) for v in values if list(values).count(v) > 1})
+        if repeated:
+            raise VomError(f"{name} lists {', '.join(repeated)} more than once: two runs would write one folder")
     if config.jobs < 1:
         raise VomError(f"jobs must be at least 1, got {config.jobs}")
     jobs = plan(config, out)
     if any(j.arm == config.iicr_arm and j.variant.model_kind != "vae" for j in jobs):
         raise VomError(f"iicr_arm {config.iicr_arm!r} plays without the VAE embedding; name an arm of variant tom "
                        "or inference")
-    if config.iicr_episodes < 2 * len(resolve_pool(spec.name, config.pool_name())):
+    pool = resolve_pool(spec, config.pool_name())
+    if config.iicr_episodes < 2 * len(pool):
         raise VomError(f"iicr_episodes must give every opponent at least two episodes, got {config.iicr_episodes}")
-    pool = resolve_pool(spec.name, config.pool_name())
     for job in jobs:  # a variant that cannot run on this pool stops here, not in a worker
         job.variant.check(job.config)
         if job.config.opponent_model is None and job.variant.learns:
             job.variant.context(pool, job.config)
-    out.mkdir(parents=True, exist_ok=True)
+    with folder_lock(out, "pipeline folder"), _sigterm_as_interrupt():
+        return _run_stages(config, out, jobs, pool)
+
+
+@contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """SIGTERM stops the pipeline as Ctrl-C does: the workers are stopped, their checkpoints kept."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def interrupt(signum, frame) -> None:
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, interrupt)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run_stages(config: PipelineConfig, out: Path, jobs: list[Job], pool: OpponentPool) -> Path:
+    """Every stage, in order, with the pipeline folder's lock held by the caller."""
     atomic_write_text(out / "pipeline.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
     torch.set_num_threads(max(1, config.jobs))
     stages: dict[str, float] = {}

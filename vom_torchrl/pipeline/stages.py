@@ -13,6 +13,9 @@ from __future__ import annotations
 import json
 import logging
 import multiprocessing
+import os
+import signal
+import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -41,6 +44,14 @@ from vom_torchrl.training.opponent_model import (
 )
 
 DATASET = "dataset"
+
+# Stopped workers leave the pool's queue semaphores to multiprocessing's resource tracker, which
+# frees them and would print a warning under the one-line interruption message. The tracker takes
+# its warning filters from these options when it starts (with the first lock of the process, which
+# may be a progress bar's), so they are set on import, before any.
+_QUIET_TRACKER = "ignore::UserWarning:multiprocessing.resource_tracker"
+if _QUIET_TRACKER not in sys.warnoptions:
+    sys.warnoptions.append(_QUIET_TRACKER)
 
 
 # ------------------------------------------------------------------------------------- stage 1
@@ -168,7 +179,9 @@ def arms_stage(jobs: list[Job], workers: int, progress: bool) -> dict[str, dict]
     total = sum(j.config.total_frames for j in jobs)
     bar = tqdm(total=total, unit="frame", desc="variants", disable=not progress)
     context = multiprocessing.get_context("spawn")  # fresh interpreters: no forked torch state
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool:
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_die_with_parent,
+                               initargs=(os.getpid(),))
+    try:
         running: dict[Future, Job] = {pool.submit(_train_job, j.config): j for j in jobs}
         finished_frames = 0
         while running:
@@ -184,8 +197,29 @@ def arms_stage(jobs: list[Job], workers: int, progress: bool) -> dict[str, dict]
             live = sum(min(_frames_logged(j.config.run_dir), j.config.total_frames) for j in running.values())
             bar.n = finished_frames + live
             bar.refresh()
+    except BaseException:
+        # an error, Ctrl-C or SIGTERM: stop every worker now (each keeps its last checkpoint)
+        # instead of waiting for the jobs in flight, and let none start
+        for process in list(getattr(pool, "_processes", {}).values()):
+            process.terminate()
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
     bar.close()
     return results
+
+
+def _die_with_parent(parent: int) -> None:
+    """A worker's initializer: it ends with the pipeline. Ctrl-C is the parent's to handle (it
+    stops the workers), and on Linux the kernel sends SIGTERM to the worker if the parent dies
+    however it dies, SIGKILL included, so that no orphan trains on and writes into the folder."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    if os.getppid() != parent:  # the parent died before the watch was set
+        os._exit(1)
 
 
 # ------------------------------------------------------------------------------------- stage 4

@@ -19,6 +19,11 @@ FORMAT_VERSION = 3  # 3: the whole run identity; the inference loss keeps its ta
 REPORTING_KEYS = ("run_dir", "progress", "wandb", "wandb_project", "threads", "imports", "checkpoint_every")
 #: the budget: a run may be resumed to train for longer
 BUDGET_KEY = "total_frames"
+#: keys a resumed run may change, applied to the restored run (the learning rates and clipping to
+#: its restored optimisers: a run stopped by a NaN resumes at a lower rate); a pipeline reusing a
+#: finished run still counts them as another experiment
+RESUMABLE_KEYS = ("eval_every", "eval_episodes", "lr_actor", "lr_critic", "grad_clip",
+                  "variant_settings.lr", "variant_settings.grad_clip")
 
 
 def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
@@ -30,8 +35,9 @@ def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
     it is left out, for a caller that places the model itself and has the digest checked on resume.
     """
     identity = {k: v for k, v in asdict(config).items() if k not in REPORTING_KEYS and k != BUDGET_KEY}
-    if "variant_settings" in identity:  # the other variants' settings do not touch this run
-        identity["variant_settings"] = identity["variant_settings"].get(identity["variant"], {})
+    if "variant_settings" in identity:  # only this run's variant's settings touch it, key by key
+        settings = identity.pop("variant_settings").get(identity["variant"], {})
+        identity.update({f"variant_settings.{k}": v for k, v in settings.items()})
     if not digest:
         identity.pop("opponent_model", None)
     elif identity.get("opponent_model") is not None:
@@ -44,7 +50,7 @@ def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
 
 def identity_changes(then: dict[str, Any], now: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
     """The identity keys in which ``now`` differs from ``then``, as ``key: (then, now)``."""
-    return {k: (then.get(k), now[k]) for k in now if then.get(k) != now[k]}
+    return {k: (then.get(k), now.get(k)) for k in {*then, *now} if then.get(k) != now.get(k)}
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
@@ -54,8 +60,9 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
     return atomic_write(path, lambda p: p.write_bytes(buffer.getvalue()))
 
 
-def load_checkpoint(path: str | Path, identity: dict[str, Any]) -> dict[str, Any]:
-    """Load a checkpoint and refuse one whose run identity differs from ``identity``."""
+def load_checkpoint(path: str | Path, identity: dict[str, Any], resumable: tuple[str, ...] = ()) -> dict[str, Any]:
+    """Load a checkpoint and refuse one whose run identity differs from ``identity`` in any key but
+    ``resumable`` ones; those changes are returned under ``"changes"`` for the caller to apply."""
     path = Path(path)
     if not path.is_file():
         raise VomError(f"checkpoint not found: {path}")
@@ -65,8 +72,10 @@ def load_checkpoint(path: str | Path, identity: dict[str, Any]) -> dict[str, Any
         raise VomError(f"cannot load checkpoint {path}: {str(err).splitlines()[0]}") from None
     if not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION or "identity" not in state:
         raise VomError(f"{path} is not a vom-torchrl checkpoint of format {FORMAT_VERSION}")
-    diff = [f"{k}={then!r} (this run: {now!r})" for k, (then, now) in identity_changes(state["identity"], identity).items()]
+    changes = identity_changes(state["identity"], identity)
+    diff = [f"{k}={then!r} (this run: {now!r})" for k, (then, now) in sorted(changes.items()) if k not in resumable]
     if diff:
         raise VomError(f"checkpoint {path} belongs to another run: {', '.join(diff)}; resume with its settings "
-                       "or train in another run_dir")
+                       f"(only {', '.join(resumable) or 'the budget'} may change) or train in another run_dir")
+    state["changes"] = {k: v for k, v in changes.items() if k in resumable}
     return state

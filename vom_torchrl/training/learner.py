@@ -160,12 +160,15 @@ class Learner:
                 "replay": self.replay.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
-        """Optimisers and replay of a checkpoint (the loss is loaded with the learned weights)."""
+        """Optimisers and replay of a checkpoint (the loss is loaded with the learned weights); each
+        optimiser keeps its group's learning rate, which a resumed run may have changed."""
         if set(state["optimisers"]) != set(self.optimisers):
             raise VomError(f"learner {self.name!r}: the checkpoint has optimisers {sorted(state['optimisers'])}, "
                            f"this run builds {sorted(self.optimisers)}")
-        for name, optimiser in self.optimisers.items():
-            optimiser.load_state_dict(state["optimisers"][name])
+        for group in self.groups:
+            group.optimiser.load_state_dict(state["optimisers"][group.name])
+            for param_group in group.optimiser.param_groups:  # a resumed run may change its rate
+                param_group["lr"] = group.lr
         self.replay.load_state_dict(state["replay"])
 
 

@@ -44,6 +44,10 @@ class MetricsLogger:
         if self._wandb is not None:
             self._wandb.log_metrics(metrics, step=frames)
 
+    def reset(self) -> None:
+        """Only the header: a run that starts from frame 0 replaces whatever an earlier attempt logged."""
+        atomic_write_text(self.path, ",".join(FIELDS) + "\n")
+
     def truncate(self, frames: int) -> None:
         """Drop rows past ``frames``: what a killed run logged after its last checkpoint."""
         rows = [r for r in read_metrics(self.path) if int(r["frames"]) <= frames]

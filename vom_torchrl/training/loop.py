@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
@@ -28,11 +29,11 @@ from tqdm import tqdm
 from vom_torchrl.config import import_modules
 from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import atomic_write_text
+from vom_torchrl.io import atomic_write_text, folder_lock, remove_stale_temp_files
 from vom_torchrl.keys import OPPONENT_ID, REWARD
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.tasks import get_task
-from vom_torchrl.training.checkpoint import load_checkpoint, run_identity, save_checkpoint
+from vom_torchrl.training.checkpoint import RESUMABLE_KEYS, load_checkpoint, run_identity, save_checkpoint
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate, reseed
 from vom_torchrl.training.learner import Learner, first_non_finite, mean_outputs
@@ -172,14 +173,14 @@ def play_only(config: TrainConfig, pool: OpponentPool) -> TrainResult:
                        config.seed + EVAL_SEED_OFFSET)
     eval_env.close(raise_if_closed=False)
     torch.set_num_threads(config.threads)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
-    atomic_write_text(run_dir / "metrics.csv", ",".join(FIELDS) + "\n")  # a random run is replayed whole
-    logger = MetricsLogger(run_dir, asdict(config), config.wandb, config.wandb_project)
-    for frames in (0, config.total_frames):
-        logger.log(frames, metrics)
-    logger.close()
-    return _finish(TrainResult(run_dir, config.total_frames, 0, metrics, time.perf_counter() - started))
+    with folder_lock(run_dir, "run folder"):
+        atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
+        atomic_write_text(run_dir / "metrics.csv", ",".join(FIELDS) + "\n")  # a random run is replayed whole
+        logger = MetricsLogger(run_dir, asdict(config), config.wandb, config.wandb_project)
+        for frames in (0, config.total_frames):
+            logger.log(frames, metrics)
+        logger.close()
+        return _finish(TrainResult(run_dir, config.total_frames, 0, metrics, time.perf_counter() - started))
 
 
 def _finish(result: TrainResult) -> TrainResult:
@@ -228,14 +229,22 @@ def read_result(run_dir: str | Path) -> dict | None:
 
 def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool = False) -> TrainResult:
     """The loop: ``build(config)`` says what to train; this collects, updates, evaluates, logs and
-    checkpoints it, segment by segment."""
-    spec = get_task(config.task)
+    checkpoints it, segment by segment, holding the run folder's lock throughout (one writer)."""
     run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
+    with folder_lock(run_dir, "run folder"):
+        remove_stale_temp_files(run_dir)  # what a write cut by a kill left behind
+        return _run(config, run_dir, build, resume)
+
+
+def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setup], resume: bool) -> TrainResult:
+    spec = get_task(config.task)
     checkpoint_path = run_dir / CHECKPOINT
     identity = run_identity(config)
     if checkpoint_path.exists() and not resume:
         raise VomError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another run_dir")
-    state = load_checkpoint(checkpoint_path, identity) if resume else None
+    state = load_checkpoint(checkpoint_path, identity, RESUMABLE_KEYS) if resume else None
+    for key, (then, now) in (state or {}).get("changes", {}).items():
+        print(f"resuming {run_dir} with {key} {then!r} -> {now!r}", file=sys.stderr)
     (run_dir / RESULT).unlink(missing_ok=True)  # a resumed run is unfinished until it ends again
 
     setup = build(config)
@@ -253,6 +262,8 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
     logger = MetricsLogger(run_dir, asdict(config), config.wandb, config.wandb_project)
     if resume:
         logger.truncate(frames)
+    else:  # rows of an attempt killed before its first checkpoint: this run starts over
+        logger.reset()
 
     eval_seed = config.seed + EVAL_SEED_OFFSET
 

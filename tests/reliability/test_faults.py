@@ -1,0 +1,101 @@
+"""Faults injected into a real ``vom run``: a killed pipeline leaves no worker behind, and running
+the same command again finishes it with no duplicated metric rows."""
+
+from __future__ import annotations
+
+import csv
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+RECIPE = textwrap.dedent("""
+    seeds: [0, 1]
+    jobs: 2
+    progress: false
+    dataset_episodes: 4
+    arms: [nom, oracle_id]
+    identification_episodes: 10
+    iicr_episodes: 6
+    opponent_model: {steps: 2, width: 16, z_dim: 4, log_every: 1}
+    train:
+      num_envs: 2
+      total_frames: 4000
+      frames_per_batch: 50
+      warmup_frames: 100
+      updates_per_batch: 4
+      batch_size: 32
+      replay_capacity: 4000
+      depth: 2
+      width: 32
+      eval_every: 200
+      eval_episodes: 6
+      checkpoint_every: 200
+""")
+
+
+def _children(pid: int) -> list[int]:
+    """Children of every thread of ``pid`` (the pool may start its workers from another thread)."""
+    return [int(c) for task in Path(f"/proc/{pid}/task").glob("*") for c in (task / "children").read_text().split()]
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0]
+    except FileNotFoundError:
+        return False
+    return state != "Z"
+
+
+def _command(tmp_path: Path) -> list[str]:
+    recipe = tmp_path / "tiny.yaml"
+    recipe.write_text(RECIPE)
+    return [sys.executable, "-m", "vom_torchrl.cli", "run", "speaker_listener", "--config", str(recipe),
+            f"out={tmp_path / 'run'}"]
+
+
+def _start_and_kill(tmp_path: Path, sig: int) -> tuple[int, list[int]]:
+    """Start the pipeline, wait until both workers have logged training rows, send ``sig``."""
+    proc = subprocess.Popen(_command(tmp_path), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    arms = [tmp_path / "run" / "arms" / name / "metrics.csv" for name in ("nom-s0", "nom-s1", "oracle_id-s0")]
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline and proc.poll() is None:
+        started = [a for a in arms if a.exists() and len(a.read_text().splitlines()) > 20]
+        if len(started) >= 2:
+            break
+        time.sleep(0.2)
+    assert proc.poll() is None, f"the pipeline ended before it could be killed: {proc.stderr.read()}"
+    workers = [c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]
+    assert len(workers) >= 2, _children(proc.pid)
+    os.kill(proc.pid, sig)
+    proc.wait(timeout=60)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and any(_alive(w) for w in workers):
+        time.sleep(0.2)
+    return proc.returncode, workers, proc.stderr.read()
+
+
+def _rows_unique(path: Path) -> bool:
+    with path.open(newline="") as f:
+        keys = [(r["frames"], r["metric"]) for r in csv.DictReader(f)]
+    return len(keys) == len(set(keys))
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc; the parent-death watch is Linux's")
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
+def test_a_killed_pipeline_leaves_no_worker_and_resumes(sig: int, tmp_path: Path) -> None:
+    code, workers, err = _start_and_kill(tmp_path, sig)
+    assert not [w for w in workers if _alive(w)], "workers outlived the pipeline"
+    if sig == signal.SIGTERM:
+        assert code == 130 and err.strip().count("\n") == 0 and "interrupted" in err and "Traceback" not in err
+    again = subprocess.run(_command(tmp_path), capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stderr
+    for metrics in (tmp_path / "run" / "arms").glob("*/metrics.csv"):
+        assert _rows_unique(metrics), metrics
+    assert (tmp_path / "run" / "report.md").is_file()
