@@ -54,6 +54,14 @@ def remove_stale_temp_files(folder: str | Path) -> list[Path]:
     return stale
 
 
+def check_plain_name(name: str, what: str) -> str:
+    """``name``, if it can be a file name inside a folder: not empty, no path separator, not ``.``
+    or ``..``; else a one-line refusal, so that a name never writes or reads outside its folder."""
+    if not isinstance(name, str) or not name or name in (".", "..") or any(c in name for c in "/\\\0"):
+        raise VomError(f"{what} {name!r} is not a plain name (no path separators, not '.' or '..')")
+    return name
+
+
 LOCK = ".lock"
 
 

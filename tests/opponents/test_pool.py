@@ -196,3 +196,21 @@ def test_act_checks_shapes_and_ids() -> None:
         pool.act(torch.zeros(4, 3, 18), torch.zeros(4, dtype=torch.long))
     with pytest.raises(VomError, match="do not match the batch"):
         pool.act(obs, torch.zeros(3, dtype=torch.long))
+
+
+def test_pool_names_stay_inside_their_folder(tmp_path) -> None:
+    """A manifest's name is a file name: ``../x`` would save outside the folder, and a shipped
+    pool name with ``../`` would load a file from outside the package; both are one-line refusals."""
+    import pytest
+
+    from vom_torchrl.errors import VomError
+    from vom_torchrl.opponents.pool import OpponentPool
+
+    pool = OpponentPool.shipped("speaker_listener", "cyclic3")
+    escaped = OpponentPool("speaker_listener", pool.kind, pool.params, pool.members, pool.command, name="../../x")
+    with pytest.raises(VomError, match="pool name '../../x' is not a plain name"):
+        escaped.save(tmp_path / "pools")
+    assert not list(tmp_path.rglob("x.json"))
+    with pytest.raises(VomError, match="shipped pool name '../spread/scripted' is not a plain name"):
+        OpponentPool.shipped("speaker_listener", "../spread/scripted")
+    assert OpponentPool.shipped("speaker_listener", "cyclic3").subset([0, 2]).save(tmp_path).name == "cyclic3:0,2.json"

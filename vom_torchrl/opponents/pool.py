@@ -17,7 +17,7 @@ import torch
 from safetensors.torch import save_file
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors
+from vom_torchrl.io import atomic_write, atomic_write_text, check_plain_name, read_manifest_and_tensors
 from vom_torchrl.opponents.learned import LEARNED_KINDS
 from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_families
 from vom_torchrl.tasks import TASKS, TaskSpec, get_task
@@ -143,6 +143,7 @@ class OpponentPool:
 
     def save(self, directory: str | Path) -> Path:
         """Write ``NAME.safetensors`` and ``NAME.json`` atomically; returns the manifest path."""
+        check_plain_name(self.name, "pool name")  # a name of ../../x would write outside directory
         directory = Path(directory)
         directory.mkdir(parents=True, exist_ok=True)
         tensors = directory / f"{self.name}.safetensors"
@@ -180,6 +181,7 @@ class OpponentPool:
         """
         spec = get_task(task)
         name = POOL_ALIASES.get(name, {}).get(spec.name, name)
+        check_plain_name(name, "shipped pool name")  # ../ would load a file from outside the package
         path = SHIPPED_POOLS / spec.name / f"{name}.json"
         if not path.is_file():
             available = sorted(p.stem for p in (SHIPPED_POOLS / spec.name).glob("*.json"))
