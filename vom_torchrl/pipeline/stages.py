@@ -231,22 +231,29 @@ class Identification:
     labels: torch.Tensor  # [N] the opponent ids
 
 
-def identify(run_dir: Path, episodes: int, pool_size: int) -> Identification:
-    """Table 5.4: the inference agent plays ``episodes`` greedy episodes, opponents spread evenly;
-    k-means (k = pool size) on the embeddings says how often the inference embedding lands in the
-    cluster of the true one."""
+def greedy_rollout(run_dir: Path, episodes: int, seed_offset: int) -> tuple[TensorDictBase, int]:
+    """``[episodes, T]`` greedy episodes of the trained agent in ``run_dir``, opponents spread evenly,
+    its envs seeded apart from the evaluation curve's by ``seed_offset``; with the run's seed."""
     from vom_torchrl.training.evaluate import reseed
     from vom_torchrl.training.loop import EVAL_SEED_OFFSET, restore
 
     config, setup = restore(run_dir, eval_episodes=episodes)
     setup.env.close(raise_if_closed=False)
     env = setup.eval_env
-    reseed(env, config.seed + EVAL_SEED_OFFSET + 1)  # not the curve's evaluation episodes
+    reseed(env, config.seed + EVAL_SEED_OFFSET + seed_offset)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
         rollout = env.rollout(get_task(config.task).episode_length, setup.policy, break_when_any_done=False)
     env.close(raise_if_closed=False)
     torch.set_num_threads(config.threads)
-    return identification_from_rollout(rollout, pool_size, config.seed)
+    return rollout, config.seed
+
+
+def identify(run_dir: Path, episodes: int, pool_size: int) -> Identification:
+    """Table 5.4: the inference agent plays ``episodes`` greedy episodes, opponents spread evenly;
+    k-means (k = pool size) on the embeddings says how often the inference embedding lands in the
+    cluster of the true one."""
+    rollout, seed = greedy_rollout(run_dir, episodes, seed_offset=1)  # not the curve's evaluation episodes
+    return identification_from_rollout(rollout, pool_size, seed)
 
 
 def identification_from_rollout(rollout: TensorDictBase, pool_size: int, seed: int) -> Identification:
@@ -282,18 +289,8 @@ class AgainstAgent:
 def iicr_against_agent(run_dir: Path, episodes: int) -> AgainstAgent:
     """The trained agent in ``run_dir`` plays ``episodes`` greedy episodes, opponents spread evenly;
     its env's embedding network embeds the opponents as they play it."""
-    from vom_torchrl.training.evaluate import reseed
-    from vom_torchrl.training.loop import EVAL_SEED_OFFSET, restore
-
-    config, setup = restore(run_dir, eval_episodes=episodes)
-    setup.env.close(raise_if_closed=False)
-    env = setup.eval_env
-    reseed(env, config.seed + EVAL_SEED_OFFSET + 2)  # neither the curve's nor table 5.4's episodes
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(get_task(config.task).episode_length, setup.policy, break_when_any_done=False)
-    env.close(raise_if_closed=False)
-    torch.set_num_threads(config.threads)
-    return iicr_from_rollout(rollout, config.seed)
+    rollout, seed = greedy_rollout(run_dir, episodes, seed_offset=2)  # neither the curve's nor table 5.4's
+    return iicr_from_rollout(rollout, seed)
 
 
 def iicr_from_rollout(rollout: TensorDictBase, seed: int) -> AgainstAgent:

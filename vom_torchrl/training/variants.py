@@ -281,7 +281,7 @@ class Inference(Variant):
 
         settings = self.settings
         spec = get_task(config.task)
-        encoder = _load_model(pool, config, "vae")
+        encoder = _load_model(pool, config, self.model_kind)
         z_dim = encoder_sizes(encoder)[0]
         widths = {"observation": spec.learner_obs_dim, "action": spec.learner_action_dim, "reward": 1}
         network = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in settings.inputs],
