@@ -98,9 +98,9 @@ def _cmd_pool_report(args: argparse.Namespace) -> None:
 def _cmd_plot(args: argparse.Namespace) -> None:
     from pathlib import Path
 
-    from omegaconf import OmegaConf
-
+    from vom_torchrl.config import load_config
     from vom_torchrl.evaluation.curves import plot_return_curves
+    from vom_torchrl.training.config import TrainConfig
     from vom_torchrl.training.logger import metric_series
     from vom_torchrl.training.references import reference_returns
 
@@ -108,9 +108,15 @@ def _cmd_plot(args: argparse.Namespace) -> None:
     for run_dir in map(Path, args.runs):
         if not (run_dir / "metrics.csv").is_file():
             raise VomError(f"no metrics.csv in {run_dir}: is it a run folder?")
-        config = OmegaConf.load(run_dir / "config.yaml")
+        try:
+            config = load_config(TrainConfig(), run_dir / "config.yaml")
+        except VomError as err:
+            raise VomError(f"config.yaml in {run_dir}: {err}") from None
         configs.append(config)
-        curves[f"{config.variant} ({run_dir})"] = [metric_series(run_dir / "metrics.csv", "eval/return_mean")]
+        series = metric_series(run_dir / "metrics.csv", "eval/return_mean")
+        if not series[0]:
+            raise VomError(f"metrics.csv in {run_dir} holds no evaluation yet (eval/return_mean)")
+        curves[f"{config.variant} ({run_dir})"] = [series]
     references = reference_returns(configs[0]) if configs else {}
     path = plot_return_curves(curves, references, args.out, title=f"{configs[0].task} on {configs[0].backend}")
     print(f"wrote {path}")
@@ -193,6 +199,10 @@ def main(argv: list[str] | None = None) -> int:
         return args.run(args) or 0
     except VomError as err:
         print(f"vom: error: {err}", file=sys.stderr)
+        return 2
+    except OSError as err:  # the file system's refusal, with the path it refused
+        where = f"{err.filename}: " if err.filename else ""
+        print(f"vom: error: {where}{err.strerror or err}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vom: interrupted; the last checkpoints are kept: run the same command again to resume", file=sys.stderr)

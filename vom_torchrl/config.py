@@ -3,17 +3,22 @@
 Every job has a dataclass (the schema, its types and generic defaults) and may have an embedded
 default recipe shipped in the package (``vom_torchrl/recipes``, linked as ``recipes/`` in the
 repository): the one place its values are written. A user's recipe and ``key=value`` overrides go
-on top and change only what they name; a key that the dataclass does not have stops the job.
+on top and change only what they name; a key that the dataclass does not have stops the job, and
+so does a value outside the range its dataclass declares (:class:`Interval`, :func:`check_values`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
+import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, TypeVar
 
-from omegaconf import OmegaConf
+import yaml
+from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from vom_torchrl.errors import VomError
@@ -36,13 +41,81 @@ def load_config(default: T, path: str | Path | Sequence[str | Path | None] | Non
         bad = [o for o in overrides if "=" not in o]
         if bad:
             raise VomError(f"overrides must look like key=value, got {' '.join(bad)}")
-        layers.append(OmegaConf.from_dotlist(overrides))
+        layers.extend(_override_layer(o) for o in overrides)
     for layer in layers:
         try:
             config = OmegaConf.merge(config, layer)
         except OmegaConfBaseException as err:
             raise VomError(f"bad config: {_first_line(err)}") from None
-    return OmegaConf.to_object(config)  # type: ignore[return-value]
+    try:
+        loaded = OmegaConf.to_object(config)
+    except OmegaConfBaseException as err:  # an interpolation such as ${nope} fails only here
+        raise VomError(f"bad config: {_first_line(err)}") from None
+    import_modules(getattr(loaded, "imports", []))  # a user's kinds must be registered to be checked
+    check_values(loaded)
+    return loaded  # type: ignore[return-value]
+
+
+@dataclass(frozen=True)
+class Interval:
+    """The values a numeric key may take, declared beside the key in its config dataclass
+    (``limits``) and checked as the recipe is read, before anything is built."""
+
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False  # (low, ...: low itself is refused
+    high_open: bool = False
+
+    def holds(self, value: float) -> bool:
+        if isinstance(value, float) and math.isnan(value):
+            return False
+        above = self.low is None or (value > self.low if self.low_open else value >= self.low)
+        below = self.high is None or (value < self.high if self.high_open else value <= self.high)
+        return above and below
+
+    def __str__(self) -> str:
+        if self.high is None:
+            return f"above {_number(self.low)}" if self.low_open else f"at least {_number(self.low)}"
+        return (f"in {'(' if self.low_open else '['}{_number(self.low)}, {_number(self.high)}"
+                f"{')' if self.high_open else ']'}")
+
+
+def _number(bound: float | None) -> str:
+    return f"{bound:g}"
+
+
+#: the ranges most keys share
+COUNT = Interval(1)  # a positive count: sizes, budgets, episodes
+NON_NEGATIVE = Interval(0)
+POSITIVE = Interval(0, low_open=True)  # learning rates
+UNIT = Interval(0, 1, low_open=True)  # discounts, soft-update rates: (0, 1]
+FRACTION = Interval(0, 1, high_open=True)  # a share held out: [0, 1)
+
+
+def check_values(config: Any, prefix: str = "") -> None:
+    """Refuse, in one line naming the key, a value outside its dataclass's ``limits``; nested
+    config dataclasses are checked too, and a dataclass's own ``check()`` (known kinds, keys that
+    constrain each other) runs after its ranges."""
+    limits: dict[str, Interval] = getattr(type(config), "limits", {})
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        if dataclasses.is_dataclass(value):
+            check_values(value, f"{prefix}{field.name}.")
+        elif field.name in limits and value is not None and not limits[field.name].holds(value):
+            raise VomError(f"{prefix}{field.name} must be {limits[field.name]}, got {value!r}")
+    check = getattr(config, "check", None)
+    if callable(check):
+        try:
+            check()
+        except VomError as err:
+            raise VomError(f"{prefix}{err}") from None
+
+
+def _override_layer(override: str) -> Any:
+    try:
+        return OmegaConf.from_dotlist([override])
+    except (OmegaConfBaseException, ValueError, yaml.YAMLError) as err:  # the value is YAML: `{a: [1` does not parse
+        raise VomError(f"bad override {override!r}: {_first_line(err)}") from None
 
 
 def _recipe_layers(path: Path, seen: tuple[Path, ...] = ()) -> list[Any]:
@@ -53,8 +126,10 @@ def _recipe_layers(path: Path, seen: tuple[Path, ...] = ()) -> list[Any]:
         raise VomError(f"recipe {path} builds on itself through 'base'")
     try:
         layer = OmegaConf.load(path)
-    except (OmegaConfBaseException, OSError, ValueError) as err:
+    except (OmegaConfBaseException, OSError, ValueError, yaml.YAMLError) as err:
         raise VomError(f"cannot read recipe {path}: {_first_line(err)}") from None
+    if not isinstance(layer, DictConfig):
+        raise VomError(f"recipe {path} is not a mapping of keys to values (it holds a {type(layer).__name__})")
     base = layer.pop("base", None)
     below = _recipe_layers(path.parent / str(base), (*seen, path.resolve())) if base is not None else []
     return [*below, layer]
@@ -71,4 +146,8 @@ def import_modules(names: list[str]) -> None:
 
 
 def _first_line(err: Exception) -> str:
-    return str(err).strip().splitlines()[0]
+    """The first line of an error, led by the key it concerns where OmegaConf names one."""
+    lines = str(err).strip().splitlines()
+    line = lines[0] if lines else type(err).__name__
+    key = getattr(err, "full_key", None)
+    return f"{key}: {line}" if key and not line.startswith(str(key)) else line

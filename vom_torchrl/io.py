@@ -97,18 +97,34 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write(path, lambda p: p.write_text(text))
 
 
+def read_manifest(path: Path, what: str) -> dict[str, Any]:
+    """A JSON object from ``path``, or a one-line error naming ``what`` and the damage."""
+    if not path.is_file():
+        raise VomError(f"{what} file not found: {path}")
+    try:
+        manifest = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as err:
+        raise VomError(f"corrupt {what} manifest {path}: {err}") from None
+    if not isinstance(manifest, dict):
+        raise VomError(f"corrupt {what} manifest {path}: it holds a {type(manifest).__name__}, not an object")
+    return manifest
+
+
+def require_keys(manifest: dict[str, Any], keys: tuple[str, ...], what: str, path: Path) -> None:
+    """Refuse, in one line, a manifest that lacks any of ``keys`` (a damaged or foreign file)."""
+    missing = [k for k in keys if k not in manifest]
+    if missing:
+        raise VomError(f"{what} manifest {path} lacks {', '.join(missing)}")
+
+
 def read_manifest_and_tensors(manifest_path: Path, tensors_path: Path, what: str) -> tuple[Any, dict[str, torch.Tensor]]:
     """A JSON manifest and the safetensors file beside it, with one-line errors naming ``what``.
 
     Neither format can carry code, so reading them executes nothing from the files.
     """
-    for p in (manifest_path, tensors_path):
-        if not p.is_file():
-            raise VomError(f"{what} file not found: {p}")
-    try:
-        manifest = json.loads(manifest_path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as err:
-        raise VomError(f"corrupt {what} manifest {manifest_path}: {err}") from None
+    if not tensors_path.is_file():
+        raise VomError(f"{what} file not found: {tensors_path}")
+    manifest = read_manifest(manifest_path, what)
     try:
         tensors = load_file(str(tensors_path))
     except (SafetensorError, OSError, ValueError) as err:

@@ -10,12 +10,13 @@ from __future__ import annotations
 import csv
 import io
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import torch
 from tqdm import tqdm
 
+from vom_torchrl.config import COUNT, NON_NEGATIVE, Interval, check_values
 from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
-from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.tasks import TASKS, get_task
@@ -31,6 +32,8 @@ class TourConfig:
     episodes_per_opponent: int = 8
     seed: int = 0
     output_dir: str | None = None
+
+    limits: ClassVar[dict[str, Interval]] = {"episodes_per_opponent": COUNT, "seed": NON_NEGATIVE}
 
 
 @dataclass(frozen=True)
@@ -68,8 +71,7 @@ def run_tour(config: TourConfig) -> list[ReturnRow]:
     tasks = [get_task(t).name for t in config.tasks]
     for backend in config.backends:
         check_backend(backend)
-    if config.episodes_per_opponent < 1:
-        raise VomError(f"episodes_per_opponent must be at least 1, got {config.episodes_per_opponent}")
+    check_values(config)
     for task in tasks:  # a pool that does not fit stops the tour before it starts
         resolve_pool(task, config.pool)
     cells = [(t, b) for t in tasks for b in config.backends]

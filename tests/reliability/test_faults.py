@@ -1,9 +1,11 @@
-"""Faults injected into a real ``vom run``: a killed pipeline leaves no worker behind, and running
-the same command again finishes it with no duplicated metric rows."""
+"""Faults injected into real ``vom`` processes: a killed pipeline leaves no worker behind, and
+running the same command again finishes it with the numbers of an uninterrupted run and no
+duplicated metric rows; a second writer on a run folder is refused while the first runs."""
 
 from __future__ import annotations
 
 import csv
+import json
 import os
 import signal
 import subprocess
@@ -59,6 +61,20 @@ def _command(tmp_path: Path) -> list[str]:
             f"out={tmp_path / 'run'}"]
 
 
+def _numbers(out: Path) -> dict:
+    """What the report says, without the wall clock."""
+    results = json.loads((out / "results.json").read_text())
+    return {k: v for k, v in results.items() if k != "wall_clock_s"}
+
+
+@pytest.fixture(scope="module")
+def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> dict:
+    folder = tmp_path_factory.mktemp("uninterrupted")
+    done = subprocess.run(_command(folder), capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    return _numbers(folder / "run")
+
+
 def _start_and_kill(tmp_path: Path, sig: int) -> tuple[int, list[int]]:
     """Start the pipeline, wait until both workers have logged training rows, send ``sig``."""
     proc = subprocess.Popen(_command(tmp_path), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
@@ -89,7 +105,7 @@ def _rows_unique(path: Path) -> bool:
 @pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc; the parent-death watch is Linux's")
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-def test_a_killed_pipeline_leaves_no_worker_and_resumes(sig: int, tmp_path: Path) -> None:
+def test_a_killed_pipeline_leaves_no_worker_and_resumes(sig: int, tmp_path: Path, uninterrupted: dict) -> None:
     code, workers, err = _start_and_kill(tmp_path, sig)
     assert not [w for w in workers if _alive(w)], "workers outlived the pipeline"
     if sig == signal.SIGTERM:
@@ -99,3 +115,25 @@ def test_a_killed_pipeline_leaves_no_worker_and_resumes(sig: int, tmp_path: Path
     for metrics in (tmp_path / "run" / "arms").glob("*/metrics.csv"):
         assert _rows_unique(metrics), metrics
     assert (tmp_path / "run" / "report.md").is_file()
+    assert _numbers(tmp_path / "run") == uninterrupted
+
+
+@pytest.mark.slow
+def test_a_second_writer_is_refused_while_the_first_trains(tmp_path: Path) -> None:
+    run_dir = tmp_path / "train"
+    command = [sys.executable, "-m", "vom_torchrl.cli", "train", "num_envs=2", "frames_per_batch=50",
+               "total_frames=20000", "warmup_frames=100", "updates_per_batch=4", "batch_size=32", "depth=2",
+               "width=32", "eval_every=1000", "eval_episodes=5", "checkpoint_every=1000", "progress=false",
+               f"run_dir={run_dir}"]
+    first = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not (run_dir / "metrics.csv").exists():
+            time.sleep(0.2)
+        second = subprocess.run(command, capture_output=True, text=True, timeout=120)
+        assert second.returncode == 2
+        assert f"is in use by another process (pid {first.pid})" in second.stderr
+        assert second.stderr.count("\n") == 1
+    finally:
+        first.kill()
+        first.wait()

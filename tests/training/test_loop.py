@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
@@ -121,7 +122,7 @@ def test_killed_run_resumes_to_the_same_parameters(tiny, tmp_path: Path) -> None
 
 def test_resume_refuses_another_run(tiny, tmp_path: Path) -> None:
     train(tiny(total_frames=200))
-    with pytest.raises(VomError, match="belongs to another run: task='speaker_listener' \\(this run: 'spread'\\)"):
+    with pytest.raises(VomError, match="task='speaker_listener' \\(this run: 'spread'\\)"):
         train(tiny(task="spread"), resume=True)
     with pytest.raises(VomError, match="variant='nom' \\(this run: 'oracle_id'\\)"):
         train(tiny(variant="oracle_id"), resume=True)
@@ -129,6 +130,24 @@ def test_resume_refuses_another_run(tiny, tmp_path: Path) -> None:
         train(tiny())
     with pytest.raises(VomError, match="checkpoint not found"):
         train(tiny(run_dir=str(tmp_path / "empty")), resume=True)
+    assert not (tmp_path / "empty").exists()  # refused before the lock made the folder
+
+
+def test_resume_refuses_a_pool_changed_at_the_same_path(tiny, tmp_path: Path) -> None:
+    """The pool is part of the run by what its members do, not by its file name."""
+    from vom_torchrl.opponents.pool import OpponentPool
+
+    pool = OpponentPool.shipped("speaker_listener")
+    manifest = pool.save(tmp_path / "pools")
+    train(tiny(total_frames=200, pool=str(manifest)))
+    renamed = OpponentPool.load(manifest)
+    renamed.name = "moved"
+    train(tiny(total_frames=300, pool=str(renamed.save(tmp_path / "elsewhere"))), resume=True)  # same members
+    changed = OpponentPool(pool.task.name, pool.kind, {"code": pool.params["code"].roll(1, 0)}, pool.members,
+                           pool.command, name=pool.name)
+    changed.save(tmp_path / "pools")
+    with pytest.raises(VomError, match="belongs to another run: pool='sha256:"):
+        train(tiny(total_frames=400, pool=str(manifest)), resume=True)
 
 
 def test_one_identity_rule_for_resume_and_for_the_pipeline(tiny, capsys: pytest.CaptureFixture[str]) -> None:
@@ -199,7 +218,7 @@ def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tiny, monkeypatch: 
     ("overrides", "message"),
     [
         (dict(batch_size=5000), "batch_size 5000 is larger than the replay holds"),
-        (dict(updates_per_batch=0), "update ratio of zero"),
+        (dict(updates_per_batch=0), "updates_per_batch must be at least 1, got 0"),
         (dict(frames_per_batch=45), "must be a multiple of num_envs"),
         (dict(checkpoint_every=120), "must be a multiple of frames_per_batch"),
         (dict(variant="lola"), "unknown variant 'lola'"),
@@ -255,3 +274,13 @@ def test_restore_plays_the_trained_learner(tiny) -> None:
     assert read_result(result.run_dir)["final_eval"] == pytest.approx(result.final_eval)
     with pytest.raises(VomError, match="no checkpoint.pt in"):
         restore(result.run_dir.parent)
+
+
+def test_a_nan_stop_is_recovered_by_resuming_at_a_lower_learning_rate(tiny) -> None:
+    """The resumed learning rates reach the restored optimisers: a rate that blows the critics up
+    stops the run at its last good checkpoint, and the old rate from there finishes it."""
+    train(tiny(total_frames=200))
+    with pytest.raises(VomError, match="non-finite loss_"):
+        train(tiny(total_frames=600, lr_critic=1e38, lr_actor=1e38, grad_clip=1e38), resume=True)
+    result = train(tiny(total_frames=600), resume=True)
+    assert result.frames == 600 and math.isfinite(result.final_eval["eval/return_mean"])

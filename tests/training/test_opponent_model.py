@@ -161,8 +161,8 @@ def test_inference_variant_trains_its_network(inputs: list[str], saved_models, t
 def test_inference_variant_refuses_opponent_data(saved_models, tiny) -> None:
     from vom_torchrl.training.loop import train
 
-    with pytest.raises(VomError, match="acts without opponent data: variant_settings.inference.inputs may hold only "
-                                       "observation"):
+    with pytest.raises(VomError, match=r"variant_settings.inference.inputs may hold only observation, action, reward "
+                                       r"\(the inference network acts without opponent data\)"):
         train(tiny(**inference(inputs=["observation", "opponent_action"]), opponent_model=str(saved_models["vae"])))
 
 
@@ -229,7 +229,7 @@ def test_inference_actor_input(saved_models, tiny) -> None:
     assert result.frames == 200
     with pytest.raises(VomError, match="variant_settings.inference: Invalid value .oracle., expected one of"):
         train(tiny(**inference(actor_input="oracle"), opponent_model=model))
-    with pytest.raises(VomError, match="inference.batch_episodes must be positive"):
+    with pytest.raises(VomError, match="inference.batch_episodes must be at least 1, got 0"):
         train(tiny(**inference(batch_episodes=0), opponent_model=model))
 
 
@@ -271,7 +271,7 @@ def test_inference_warm_start(saved_models, tiny, tmp_path) -> None:
 
 @pytest.mark.parametrize(("changes", "message"), [
     (dict(warm_start_episodes=5), r"inference.warm_start_episodes \(5\) must be a multiple of num_envs \(2\)"),
-    (dict(warm_start_episodes=-2), "inference.warm_start_episodes must not be negative"),
+    (dict(warm_start_episodes=-2), "inference.warm_start_episodes must be at least 0, got -2"),
     (dict(warm_start_updates=3), "inference.warm_start_updates needs warm_start_episodes"),
 ])
 def test_inference_warm_start_bad_values(changes: dict, message: str, saved_models, tiny) -> None:

@@ -8,7 +8,7 @@ safetensors file (tensors ``[N, T, ...]``) and a JSON manifest beside it, writte
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -19,7 +19,7 @@ from tensordict.nn import TensorDictModuleBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors
+from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors, require_keys
 from vom_torchrl.keys import IS_INIT, OPPONENT_ACTION, OPPONENT_ID, OPPONENT_OBSERVATION
 from vom_torchrl.tasks import get_task
 
@@ -37,6 +37,9 @@ class OpponentDataset:
     learner: str
     episodes: TensorDict
     held_out: torch.Tensor  # [N] bool
+    # the settings it was collected with, as its maker names them (kept in the manifest, so that a
+    # caller reusing the file can refuse one made otherwise)
+    made_with: dict[str, Any] = field(default_factory=dict)
 
     def split(self) -> tuple[TensorDict, TensorDict]:
         """(training episodes, held-out episodes)."""
@@ -72,7 +75,7 @@ class OpponentDataset:
         atomic_write(path, lambda p: save_file(tensors, str(p)))
         manifest = {"format": FORMAT, "task": self.task, "pool": self.pool, "pool_size": self.pool_size,
                     "learner": self.learner, "episodes": int(self.episodes.shape[0]),
-                    "held_out": int(self.held_out.sum())}
+                    "held_out": int(self.held_out.sum()), "made_with": self.made_with}
         atomic_write_text(path.with_suffix(".json"), json.dumps(manifest, indent=2) + "\n")
         return path
 
@@ -83,14 +86,19 @@ class OpponentDataset:
         manifest, tensors = read_manifest_and_tensors(manifest_path, path, "opponent dataset")
         if manifest.get("format") != FORMAT:
             raise VomError(f"{manifest_path} is not an opponent dataset manifest")
+        require_keys(manifest, ("task", "pool", "pool_size", "learner"), "opponent dataset", manifest_path)
         if task is not None and get_task(task).name != manifest["task"]:
             raise VomError(f"opponent dataset {path} was collected on {manifest['task']}, not {get_task(task).name}")
         if pool is not None and pool != manifest["pool"]:
             raise VomError(f"opponent dataset {path} was collected against pool {manifest['pool']!r}, not {pool!r}")
-        held_out = tensors.pop("held_out")
-        data = {tuple(k.split(".")) if "." in k else k: v for k, v in tensors.items()}
-        episodes = TensorDict(data, batch_size=held_out.shape[:1] + data["is_init"].shape[1:2])
-        return cls(manifest["task"], manifest["pool"], manifest["pool_size"], manifest["learner"], episodes, held_out)
+        try:
+            held_out = tensors.pop("held_out")
+            data = {tuple(k.split(".")) if "." in k else k: v for k, v in tensors.items()}
+            episodes = TensorDict(data, batch_size=held_out.shape[:1] + data["is_init"].shape[1:2])
+        except (KeyError, RuntimeError) as err:
+            raise VomError(f"opponent dataset {path} does not hold [N, T] episodes: {err}") from None
+        return cls(manifest["task"], manifest["pool"], manifest["pool_size"], manifest["learner"], episodes, held_out,
+                   manifest.get("made_with", {}))
 
 
 def collect_opponent_dataset(

@@ -12,6 +12,8 @@ cut without a ``done`` (a new collector, an ``env.rollout`` call), which a done 
 
 from __future__ import annotations
 
+from copy import copy
+
 import torch
 from tensordict import TensorDictBase
 from torchrl.data import LazyTensorStorage, RandomSampler, SliceSampler, TensorDictReplayBuffer
@@ -35,7 +37,44 @@ def _require_frames(buffer: TensorDictReplayBuffer, frames: int) -> None:
         raise VomError(f"replay holds {len(buffer)} frames, a batch needs {frames}")
 
 
-class EpisodeReplay(TensorDictReplayBuffer):
+def _map_tensors(tree: dict, fn) -> dict:
+    """``tree`` with ``fn`` applied to every tensor; a copy of the same type that keeps the
+    ``_metadata`` (the stored TensorDict's batch size) a state dict carries."""
+    out = copy(tree)
+    for key, value in tree.items():
+        out[key] = _map_tensors(value, fn) if isinstance(value, dict) else fn(value)
+    return out
+
+
+class FilledRowsCheckpoint(TensorDictReplayBuffer):
+    """A replay whose ``state_dict`` holds only the storage rows written so far: a checkpoint taken
+    early in a run is the size of its data, not of the capacity (a 1M-frame replay allocated whole
+    would be written in full at every checkpoint). Loading pads the rows back to the capacity."""
+
+    #: leading storage rows at full capacity, and frames per row
+    capacity_rows: int
+    frames_per_row: int = 1
+
+    def state_dict(self) -> dict:
+        state = super().state_dict()
+        storage = state.get("_storage", {})
+        if isinstance(storage.get("_storage"), dict):
+            rows = min(self.capacity_rows, -(-storage["_len"] // self.frames_per_row))
+            storage["_storage"] = _map_tensors(storage["_storage"], lambda t: t[:rows].clone())
+        return state
+
+    def load_state_dict(self, state_dict: dict) -> None:
+        storage = dict(state_dict.get("_storage", {}))
+        if isinstance(storage.get("_storage"), dict):
+            def pad(t: torch.Tensor) -> torch.Tensor:
+                return torch.cat([t, t.new_zeros((self.capacity_rows - t.shape[0], *t.shape[1:]))])
+
+            storage["_storage"] = _map_tensors(storage["_storage"], pad)
+            state_dict = {**state_dict, "_storage": storage}
+        super().load_state_dict(state_dict)
+
+
+class EpisodeReplay(FilledRowsCheckpoint):
     """Samples ``[num_sequences, seq_len]`` sequences, each within one episode of one sub-environment.
 
     Every sequence has exactly ``seq_len`` steps (``strict_length=True``): episode pieces shorter
@@ -74,6 +113,7 @@ class EpisodeReplay(TensorDictReplayBuffer):
         self.seq_len = seq_len
         self.num_sequences = num_sequences
         self.steps_per_env = capacity // num_envs
+        self.capacity_rows, self.frames_per_row = self.steps_per_env, num_envs
         self._open_episode: torch.Tensor | None = None
         super().__init__(
             storage=LazyTensorStorage(capacity, ndim=2),
@@ -140,7 +180,7 @@ class EpisodeReplay(TensorDictReplayBuffer):
         return flat.reshape(self.num_sequences, self.seq_len)
 
 
-class TransitionReplay(TensorDictReplayBuffer):
+class TransitionReplay(FilledRowsCheckpoint):
     """Samples ``[batch_size]`` transitions uniformly, with replacement, for feed-forward learners.
 
     Batches of any shape are flattened on the way in: a transition carries its own ``("next", ...)``
@@ -152,7 +192,7 @@ class TransitionReplay(TensorDictReplayBuffer):
         batch_size = _positive_int("batch_size", batch_size)
         if batch_size > capacity:
             raise VomError(f"a batch of {batch_size} transitions is more than the capacity of {capacity}")
-        self.capacity = capacity
+        self.capacity = self.capacity_rows = capacity
         super().__init__(storage=LazyTensorStorage(capacity), sampler=RandomSampler(), batch_size=batch_size)
 
     def extend(self, data: TensorDictBase, *, update_priority: bool | None = None) -> torch.Tensor:

@@ -8,6 +8,7 @@ safetensors and JSON with :mod:`json`, so a pool file can never execute code.
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Mapping
 from pathlib import Path
@@ -17,7 +18,9 @@ import torch
 from safetensors.torch import save_file
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import atomic_write, atomic_write_text, check_plain_name, read_manifest_and_tensors
+from vom_torchrl.io import (
+    atomic_write, atomic_write_text, check_plain_name, read_manifest_and_tensors, require_keys,
+)
 from vom_torchrl.opponents.learned import LEARNED_KINDS
 from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_families
 from vom_torchrl.tasks import TASKS, TaskSpec, get_task
@@ -69,6 +72,8 @@ class OpponentPool:
         self.task: TaskSpec = get_task(task)
         if kind not in POLICY_KINDS:
             raise VomError(f"unknown opponent policy kind {kind!r}; known kinds: {', '.join(POLICY_KINDS)}")
+        if not members:
+            raise VomError(f"pool {name!r} has no members")
         sizes = {k: v.shape[0] for k, v in params.items()}
         if set(sizes.values()) != {len(members)}:
             raise VomError(f"pool {name!r}: parameter member counts {sizes} do not match {len(members)} members")
@@ -79,6 +84,25 @@ class OpponentPool:
         self.name = name
         self.report = report or {}
         self._act = POLICY_KINDS[kind]
+        self._check_members_act()
+
+    def _check_members_act(self) -> None:
+        """Every member acts on a few observations (zeros and each unit vector) with finite
+        actions of the task's shape: parameters of the wrong shape, dtype or values are refused
+        here in one line, not at the first environment step from inside torch."""
+        task, members = self.task, len(self)
+        probes = torch.cat([torch.zeros(1, task.opponent_obs_dim), torch.eye(task.opponent_obs_dim)])
+        obs = probes[:, None].expand(-1, task.n_opponents, -1).repeat(members, 1, 1)
+        ids = torch.arange(members).repeat_interleave(len(probes))
+        wanted = (len(ids), task.n_opponents, sum(task.opponent_action_heads))
+        try:
+            actions = self._act(obs, {k: v[ids] for k, v in self.params.items()})
+        except (RuntimeError, IndexError, KeyError, ValueError, TypeError) as err:
+            raise VomError(f"pool {self.name!r}: the members' parameters do not fit policy kind {self.kind!r}: "
+                           f"{_first_line(err)}") from None
+        if tuple(actions.shape) != wanted or not actions.is_floating_point() or not torch.isfinite(actions).all():
+            raise VomError(f"pool {self.name!r}: the members' parameters do not fit policy kind {self.kind!r}: "
+                           f"actions of shape {list(actions.shape)} ({actions.dtype}), expected finite {list(wanted)}")
 
     def __len__(self) -> int:
         return len(self.members)
@@ -122,6 +146,16 @@ class OpponentPool:
         members = [{**self.members[i], "id": new, "source_id": i} for new, i in enumerate(ids)]
         return OpponentPool(self.task.name, self.kind, {k: v[index] for k, v in self.params.items()}, members,
                             self.command, name=f"{self.name}:{','.join(map(str, ids))}")
+
+    def digest(self) -> str:
+        """What the members do (their kind and parameters), not what the files are called: a pool
+        changed at the same path gets another digest, a renamed copy the same one."""
+        sha = hashlib.sha256(self.kind.encode())
+        for key in sorted(self.params):
+            tensor = self.params[key]
+            sha.update(f"{key}:{tensor.dtype}:{list(tensor.shape)}".encode())
+            sha.update(tensor.contiguous().view(torch.uint8).numpy().tobytes())
+        return "sha256:" + sha.hexdigest()[:16]
 
     # ----------------------------------------------------------------------------------- storage
     def manifest(self) -> dict[str, Any]:
@@ -202,16 +236,22 @@ class OpponentPool:
         return cls(family.task, family.kind, family.params, members, SCRIPTED_COMMAND, name=name)
 
 
+def _first_line(err: Exception) -> str:
+    lines = str(err).strip().splitlines()
+    return lines[0] if lines else type(err).__name__
+
+
 def _check_manifest(manifest: Any, path: Path, task: str | None) -> None:
     required = ("format", "version", "name", "task", "kind", "opponent_agents", "opponent_obs_dim",
                 "opponent_action_heads", "size", "command", "members")
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise VomError(f"{path} is not an opponent pool manifest (format must be {FORMAT!r})")
-    missing = [k for k in required if k not in manifest]
-    if missing:
-        raise VomError(f"opponent pool manifest {path} lacks {', '.join(missing)}")
+    require_keys(manifest, required, "opponent pool", path)
     if manifest["version"] != FORMAT_VERSION:
-        raise VomError(f"opponent pool {path} has format version {manifest['version']}, this library reads {FORMAT_VERSION}")
+        raise VomError(f"opponent pool {path} has format version {manifest['version']!r} (this library reads "
+                       f"{FORMAT_VERSION!r})")
+    if not isinstance(manifest["members"], list) or not all(isinstance(m, dict) for m in manifest["members"]):
+        raise VomError(f"opponent pool {path}: members must be a list of objects, got {manifest['members']!r:.60}")
     spec = get_task(manifest["task"])
     if task is not None and get_task(task).name != spec.name:
         raise VomError(f"opponent pool {path} was made for task {spec.name}, not {get_task(task).name}")

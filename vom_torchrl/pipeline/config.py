@@ -11,9 +11,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
-from vom_torchrl.config import RECIPES, load_config
+from vom_torchrl.config import COUNT, FRACTION, RECIPES, Interval, load_config
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.opponent_model import OpponentModelConfig
 
@@ -69,6 +69,11 @@ class PipelineConfig:
     # trained agents (each seed's, with its embedding network); no such arm: the column is left out
     iicr_arm: str = "tom"
     iicr_episodes: int = 500  # spread evenly over the pool
+
+    limits: ClassVar[dict[str, Interval]] = {
+        **dict.fromkeys(("jobs", "dataset_episodes", "identification_episodes", "iicr_episodes"), COUNT),
+        "held_out_fraction": FRACTION,
+    }
 
     def pool_name(self) -> str:
         return self.pool or QUICK_POOLS.get(self.task, "scripted")

@@ -27,16 +27,16 @@ import torch
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from vom_torchrl.config import import_modules
+from vom_torchrl.config import check_values, import_modules
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import atomic_write_text, folder_lock
+from vom_torchrl.io import atomic_write_text, check_plain_name, folder_lock
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
 from vom_torchrl.pipeline.report import PipelineResults, write_report
 from vom_torchrl.pipeline.stages import (
-    Job, arms_stage, dataset_stage, identification_stage, iicr_against_agent_stage, model_name,
-    model_stage, refuse_changed_run, timed,
+    Job, arms_stage, dataset_settings, dataset_stage, identification_stage, iicr_against_agent_stage, model_name,
+    model_settings, model_stage, refuse_changed_run, refuse_changed_stages, timed,
 )
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.config import TrainConfig
@@ -49,11 +49,17 @@ def arm_config(config: PipelineConfig, arm: str) -> TrainConfig:
     definitions = {**ARMS, **config.define_arms}
     if arm not in definitions:
         raise VomError(f"unknown arm {arm!r}; known arms: {', '.join(definitions)} (add one under define_arms)")
+    check_plain_name(arm, "arm name")  # it names the arm's run folders, arms/ARM-sSEED
     try:
         merged = OmegaConf.merge(OmegaConf.structured(config.train), definitions[arm])
     except OmegaConfBaseException as err:
         raise VomError(f"arm {arm!r}: {str(err).strip().splitlines()[0]}") from None
-    return OmegaConf.to_object(merged)  # type: ignore[return-value]
+    train = OmegaConf.to_object(merged)
+    try:
+        check_values(train, "train.")
+    except VomError as err:
+        raise VomError(f"arm {arm!r}: {err}") from None
+    return train  # type: ignore[return-value]
 
 
 def plan(config: PipelineConfig, out: Path) -> list[Job]:
@@ -123,18 +129,22 @@ def _sigterm_as_interrupt() -> Iterator[None]:
 
 def _run_stages(config: PipelineConfig, out: Path, jobs: list[Job], pool: OpponentPool) -> Path:
     """Every stage, in order, with the pipeline folder's lock held by the caller."""
+    backend = config.train.backend
+    needed = sorted({(j.variant.model_kind, j.seed if config.opponent_model_per_seed else None)
+                     for j in jobs if j.variant.model_kind}, key=str)
+    model_configs = {model_name(kind, seed): replace(
+        config.opponent_model, kind=kind, seed=config.opponent_model.seed if seed is None else seed)
+        for kind, seed in needed}
+    refuse_changed_stages(out, dataset_settings(pool, backend, config.dataset_episodes, config.held_out_fraction),
+                          {name: model_settings(c) for name, c in model_configs.items()})
     atomic_write_text(out / "pipeline.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
     torch.set_num_threads(max(1, config.jobs))
     stages: dict[str, float] = {}
-    backend = config.train.backend
 
     dataset = timed(stages, "dataset", lambda: dataset_stage(
         out, pool, backend, config.dataset_episodes, config.held_out_fraction))
-    needed = sorted({(j.variant.model_kind, j.seed if config.opponent_model_per_seed else None)
-                     for j in jobs if j.variant.model_kind}, key=str)
-    models = {model_name(kind, seed): timed(stages, f"opponent model ({kind})", lambda kind=kind, seed=seed: model_stage(
-        out, dataset, replace(config.opponent_model, kind=kind, seed=config.opponent_model.seed if seed is None else seed),
-        config.progress, model_name(kind, seed))) for kind, seed in needed}
+    models = {name: timed(stages, f"opponent model ({c.kind})", lambda name=name, c=c: model_stage(
+        out, dataset, c, config.progress, name)) for name, c in model_configs.items()}
     longest_first = sorted(jobs, key=lambda j: -j.variant.relative_cost)  # no worker idles at the end
     runs = timed(stages, "variants", lambda: arms_stage(longest_first, config.jobs, config.progress))
     inference_runs = {j.name: Path(j.config.run_dir) for j in jobs if j.variant.identifies}

@@ -19,8 +19,9 @@ import sys
 import time
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -32,7 +33,7 @@ from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_
 from vom_torchrl.envs.make_env import make_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.metrics import identification_accuracy, iicr
-from vom_torchrl.io import atomic_write_text
+from vom_torchrl.io import atomic_write_text, read_manifest
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import reference_learner, reference_name
 from vom_torchrl.tasks import get_task
@@ -54,10 +55,40 @@ if _QUIET_TRACKER not in sys.warnoptions:
     sys.warnoptions.append(_QUIET_TRACKER)
 
 
+# ---------------------------------------------------------------------------- stages 1-2 reused
+def dataset_settings(pool: OpponentPool, backend: str, episodes: int, held_out_fraction: float,
+                     seed: int = 0) -> dict[str, Any]:
+    """What makes stage 1's dataset, by the pipeline's key names; the pool by its digest."""
+    return {"pool": pool.name, "pool_digest": pool.digest(), "train.backend": backend,
+            "dataset_episodes": episodes, "held_out_fraction": held_out_fraction, "seed": seed}
+
+
+def model_settings(config: OpponentModelConfig) -> dict[str, Any]:
+    """What makes one of stage 2's embedding networks (every key but how often it logs)."""
+    return {f"opponent_model.{k}": v for k, v in asdict(config).items() if k != "log_every"}
+
+
+def refuse_changed_stages(out: Path, dataset: dict[str, Any], models: dict[str, dict[str, Any]]) -> None:
+    """Stop, before anything is written, if the dataset or an embedding network (by name) already
+    in ``out`` was made with other settings than these: reusing it would report another
+    experiment. A damaged manifest is refused here too."""
+    files = [(out / f"{DATASET}.json", "opponent dataset", dataset),
+             *((out / "models" / f"{name}.json", "opponent model", wanted) for name, wanted in models.items())]
+    for path, what, wanted in files:
+        if not path.exists():
+            continue
+        changed = identity_changes(read_manifest(path, what).get("made_with", {}), wanted)
+        if changed:
+            raise VomError(f"{path.with_suffix('.safetensors')} was made with other settings ("
+                           + "; ".join(f"{k}: {a!r} -> {b!r}" for k, (a, b) in sorted(changed.items()))
+                           + "): give the pipeline another out= or delete that file")
+
+
 # ------------------------------------------------------------------------------------- stage 1
 def dataset_stage(out: Path, pool: OpponentPool, backend: str, episodes: int, held_out_fraction: float,
                   seed: int = 0) -> OpponentDataset:
-    """``episodes`` greedy episodes per member against :func:`reference_learner`."""
+    """``episodes`` greedy episodes per member against :func:`reference_learner`; the dataset
+    already in ``out`` if there is one (checked by :func:`refuse_changed_stages`)."""
     path = out / f"{DATASET}.safetensors"
     if path.is_file():
         return OpponentDataset.load(path, pool.task.name, pool.name)
@@ -68,6 +99,7 @@ def dataset_stage(out: Path, pool: OpponentPool, backend: str, episodes: int, he
 
     dataset = collect_opponent_dataset(factory, pool.task.name, pool.name, len(pool), episodes, learner,
                                        reference_name(learner), held_out_fraction, seed)
+    dataset = replace(dataset, made_with=dataset_settings(pool, backend, episodes, held_out_fraction, seed))
     dataset.save(path)
     return dataset
 
@@ -96,7 +128,7 @@ def model_stage(out: Path, dataset: OpponentDataset, config: OpponentModelConfig
     path = out / "models" / f"{name or config.kind}.safetensors"
     if not path.is_file():
         model = train_opponent_model(dataset, config, progress)
-        save_opponent_model(path, model, dataset, config)
+        save_opponent_model(path, model, dataset, config, model_settings(config))
         history = "".join(json.dumps(row) + "\n" for row in model.history)
         atomic_write_text(path.with_suffix(".history.jsonl"), history)
     encoder, manifest = load_opponent_model(path, dataset.task, dataset.pool)

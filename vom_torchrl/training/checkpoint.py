@@ -10,10 +10,11 @@ from typing import Any
 
 import torch
 
+from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write
 
-FORMAT_VERSION = 3  # 3: the whole run identity; the inference loss keeps its target network
+FORMAT_VERSION = 4  # 4: the pool by digest; 3: the whole run identity, the inference target network
 #: keys that say where a run lives and how it reports, not what it learns or measures: a resumed
 #: run (or a pipeline reusing a run folder) may change them
 REPORTING_KEYS = ("run_dir", "progress", "wandb", "wandb_project", "threads", "imports", "checkpoint_every")
@@ -30,9 +31,10 @@ def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
     """What makes two configs the same run: every key but the reporting ones and the budget (the
     one rule both a resumed checkpoint and a pipeline reusing a run folder apply).
 
-    The opponent model is named by a digest of its weights rather than its path, so that a moved
-    run folder still resumes and a different model at the same path does not; without ``digest``
-    it is left out, for a caller that places the model itself and has the digest checked on resume.
+    The opponent model and the pool are named by digests of their weights rather than by their
+    paths, so that a moved run folder or pool file still resumes and a different model or pool at
+    the same path does not; without ``digest`` the pool keeps its name and the model is left out,
+    for a caller (the pipeline) that places the files itself and checks them by digest.
     """
     identity = {k: v for k, v in asdict(config).items() if k not in REPORTING_KEYS and k != BUDGET_KEY}
     if "variant_settings" in identity:  # only this run's variant's settings touch it, key by key
@@ -40,12 +42,21 @@ def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
         identity.update({f"variant_settings.{k}": v for k, v in settings.items()})
     if not digest:
         identity.pop("opponent_model", None)
-    elif identity.get("opponent_model") is not None:
+        return identity
+    identity["pool"] = resolve_pool(config.task, config.pool).digest()
+    if identity.get("opponent_model") is not None:
         weights = Path(identity["opponent_model"]).with_suffix(".safetensors")
         if not weights.is_file():
             raise VomError(f"opponent model file not found: {weights}")
         identity["opponent_model"] = "sha256:" + hashlib.sha256(weights.read_bytes()).hexdigest()[:16]
     return identity
+
+
+def _reason(err: Exception) -> str:
+    """The first line of a loading error, without torch's advice to load with ``weights_only=False``
+    (which would let the file run code)."""
+    lines = [line for line in str(err).strip().splitlines() if line.strip() and "weights_only" not in line]
+    return lines[0].strip() if lines else type(err).__name__
 
 
 def identity_changes(then: dict[str, Any], now: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
@@ -66,10 +77,12 @@ def load_checkpoint(path: str | Path, identity: dict[str, Any], resumable: tuple
     path = Path(path)
     if not path.is_file():
         raise VomError(f"checkpoint not found: {path}")
+    if path.stat().st_size == 0:
+        raise VomError(f"checkpoint {path} is empty (a write that never finished?): resume from a copy or start again")
     try:
         state = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as err:  # torch raises several types for a damaged or foreign file
-        raise VomError(f"cannot load checkpoint {path}: {str(err).splitlines()[0]}") from None
+        raise VomError(f"cannot load checkpoint {path}: {_reason(err)}") from None
     if not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION or "identity" not in state:
         raise VomError(f"{path} is not a vom-torchrl checkpoint of format {FORMAT_VERSION}")
     changes = identity_changes(state["identity"], identity)

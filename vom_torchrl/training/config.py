@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
+from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, UNIT, Interval
 from vom_torchrl.envs.make_env import Backend
 
 
@@ -54,3 +55,13 @@ class TrainConfig:
     wandb_project: str = "vom-torchrl"
     threads: int = 1
     progress: bool = True
+
+    #: the values each numeric key may take (checked as the recipe is read, see config.check_values)
+    limits: ClassVar[dict[str, Interval]] = {
+        **dict.fromkeys(("num_envs", "total_frames", "frames_per_batch", "updates_per_batch", "batch_size",
+                         "replay_capacity", "actor_update_every", "depth", "width", "eval_every",
+                         "eval_episodes", "checkpoint_every", "threads"), COUNT),
+        **dict.fromkeys(("seed", "warmup_frames", "logit_regularization"), NON_NEGATIVE),
+        **dict.fromkeys(("lr_actor", "lr_critic", "grad_clip"), POSITIVE),
+        **dict.fromkeys(("gamma", "tau"), UNIT),
+    }

@@ -59,6 +59,16 @@ class MetricsLogger:
             self._wandb.experiment.finish()
 
 
+#: characters wandb refuses in a run id (the run folder's name is the id)
+WANDB_REFUSED = ":;,#?/'"
+
+
+def check_wandb_run_name(name: str) -> None:
+    bad = sorted({c for c in name if c in WANDB_REFUSED})
+    if bad:
+        raise VomError(f"run name {name!r} cannot be a wandb run id (it holds {' '.join(bad)}): choose another run_dir")
+
+
 def read_metrics(path: str | Path) -> list[dict[str, str]]:
     """The rows of a ``metrics.csv``; a last line cut short by a kill is skipped."""
     with Path(path).open(newline="") as f:
@@ -66,5 +76,11 @@ def read_metrics(path: str | Path) -> list[dict[str, str]]:
 
 
 def metric_series(path: str | Path, name: str) -> tuple[list[int], list[float]]:
-    rows = [r for r in read_metrics(path) if r["metric"] == name]
-    return [int(r["frames"]) for r in rows], [float(r["value"]) for r in rows]
+    """The ``(frames, values)`` of one metric (empty if the run never logged it); a damaged file is
+    refused in one line."""
+    try:
+        rows = [r for r in read_metrics(path) if r["metric"] == name]
+        series = [int(r["frames"]) for r in rows], [float(r["value"]) for r in rows]
+    except (KeyError, TypeError, ValueError, csv.Error, UnicodeDecodeError) as err:
+        raise VomError(f"damaged metrics.csv in {Path(path).parent}: {err}") from None
+    return series

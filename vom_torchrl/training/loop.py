@@ -26,7 +26,7 @@ from torchrl.envs import EnvBase
 from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
-from vom_torchrl.config import import_modules
+from vom_torchrl.config import check_values, import_modules
 from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text, folder_lock, remove_stale_temp_files
@@ -37,7 +37,7 @@ from vom_torchrl.training.checkpoint import RESUMABLE_KEYS, load_checkpoint, run
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate, reseed
 from vom_torchrl.training.learner import Learner, first_non_finite, mean_outputs
-from vom_torchrl.training.logger import FIELDS, MetricsLogger
+from vom_torchrl.training.logger import FIELDS, MetricsLogger, check_wandb_run_name
 from vom_torchrl.training.policy_learners import POLICY, get_learner
 from vom_torchrl.training.variants import Context, get_variant
 
@@ -81,13 +81,7 @@ def check_config(config: TrainConfig) -> None:
     """Refuse a config that cannot run, before anything is built."""
     get_task(config.task)
     check_backend(config.backend)
-    positive = ("num_envs", "total_frames", "frames_per_batch", "batch_size", "replay_capacity",
-                "actor_update_every", "eval_every", "eval_episodes", "checkpoint_every", "depth", "width", "threads")
-    for key in positive:
-        if getattr(config, key) < 1:
-            raise VomError(f"{key} must be at least 1, got {getattr(config, key)}")
-    if config.updates_per_batch < 1:
-        raise VomError(f"updates_per_batch must be at least 1 (an update ratio of zero never learns), got {config.updates_per_batch}")
+    check_values(config)  # a config built in code has not been through load_config
     if config.frames_per_batch % config.num_envs:
         raise VomError(f"frames_per_batch ({config.frames_per_batch}) must be a multiple of num_envs ({config.num_envs})")
     if config.checkpoint_every % config.frames_per_batch:
@@ -95,6 +89,8 @@ def check_config(config: TrainConfig) -> None:
     get_learner(config.learner)
     if config.batch_size > config.replay_capacity:
         raise VomError(f"batch_size {config.batch_size} is larger than the replay holds ({config.replay_capacity} frames)")
+    if config.wandb:
+        check_wandb_run_name((Path(config.run_dir) if config.run_dir else default_run_dir(config)).name)
     get_variant(config).check(config)
 
 
@@ -231,6 +227,8 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
     """The loop: ``build(config)`` says what to train; this collects, updates, evaluates, logs and
     checkpoints it, segment by segment, holding the run folder's lock throughout (one writer)."""
     run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
+    if resume and not (run_dir / CHECKPOINT).is_file():  # before the lock makes the folder
+        raise VomError(f"checkpoint not found: {run_dir / CHECKPOINT}; nothing to resume (leave out --resume to start)")
     with folder_lock(run_dir, "run folder"):
         remove_stale_temp_files(run_dir)  # what a write cut by a kill left behind
         return _run(config, run_dir, build, resume)

@@ -13,7 +13,7 @@ import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 from safetensors.torch import save_file
@@ -24,10 +24,11 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 from tqdm import tqdm
 
+from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, Interval
 from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.metrics import iicr
-from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors
+from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors, require_keys
 from vom_torchrl.modules.opponent_model import EMBEDDING_DIM, EMBEDDING_WIDTH
 from vom_torchrl.objectives.triplet import LAMBDA
 from vom_torchrl.objectives.vae import BETA
@@ -47,6 +48,18 @@ class OpponentModelConfig:
     width: int = EMBEDDING_WIDTH
     seed: int = 0
     log_every: int = 100
+
+    limits: ClassVar[dict[str, Interval]] = {
+        **dict.fromkeys(("steps", "rounds_per_batch", "z_dim", "width", "log_every"), COUNT),
+        **dict.fromkeys(("beta", "lam", "seed"), NON_NEGATIVE),
+        "lr": POSITIVE,
+    }
+
+    def check(self) -> None:
+        try:
+            get_opponent_model(self.kind)
+        except VomError as err:
+            raise VomError(f"kind: {err}") from None
 
 
 @dataclass
@@ -112,8 +125,9 @@ MODEL_FORMAT = "vom-torchrl/opponent-model"
 
 
 def save_opponent_model(path: str | Path, model: OpponentModel, dataset: OpponentDataset,
-                        config: OpponentModelConfig) -> Path:
-    """``NAME.safetensors`` (the encoder's weights) and ``NAME.json`` (what it is, what it fits)."""
+                        config: OpponentModelConfig, made_with: dict[str, Any] | None = None) -> Path:
+    """``NAME.safetensors`` (the encoder's weights) and ``NAME.json`` (what it is, what it fits,
+    and ``made_with``: the settings its maker names, for a caller that reuses the file)."""
     path = Path(path).with_suffix(".safetensors")
     weights = {k: v.contiguous() for k, v in model.encoder.state_dict().items()}
     atomic_write(path, lambda p: save_file(weights, str(p)))
@@ -121,6 +135,7 @@ def save_opponent_model(path: str | Path, model: OpponentModel, dataset: Opponen
         "format": MODEL_FORMAT, "kind": model.kind, "task": dataset.task, "pool": dataset.pool,
         "pool_size": dataset.pool_size, "z_dim": config.z_dim, "width": config.width,
         "iicr_held_out": model.history[-1]["opponent_model/iicr_held_out"],
+        **({"made_with": made_with} if made_with else {}),
     }
     atomic_write_text(path.with_suffix(".json"), json.dumps(manifest, indent=2) + "\n")
     return path
@@ -132,6 +147,8 @@ def load_opponent_model(path: str | Path, task: str, pool: str) -> tuple[TensorD
     manifest, weights = read_manifest_and_tensors(path.with_suffix(".json"), path, "opponent model")
     if manifest.get("format") != MODEL_FORMAT:
         raise VomError(f"{path.with_suffix('.json')} is not an opponent model manifest")
+    require_keys(manifest, ("kind", "task", "pool", "z_dim", "width", "iicr_held_out"), "opponent model",
+                 path.with_suffix(".json"))
     if manifest["task"] != get_task(task).name or manifest["pool"] != pool:
         raise VomError(f"opponent model {path} was trained on {manifest['task']} against pool "
                        f"{manifest['pool']!r}, not {get_task(task).name} against {pool!r}")

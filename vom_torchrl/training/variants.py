@@ -23,6 +23,7 @@ from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 from torchrl.objectives import SoftUpdate
 
+from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, Interval, check_values
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import OBSERVATION, PREV_ACTION, PREV_REWARD
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext, OpponentIdOneHot
@@ -94,9 +95,11 @@ class Variant:
             return cls()
         try:
             merged = OmegaConf.merge(OmegaConf.structured(cls.settings_class), given)
-            return cls(OmegaConf.to_object(merged))
+            settings = OmegaConf.to_object(merged)
         except OmegaConfBaseException as err:
             raise VomError(f"variant_settings.{cls.name}: {str(err).strip().splitlines()[0]}") from None
+        check_values(settings, f"variant_settings.{cls.name}.")
+        return cls(settings)
 
     def context(self, pool: OpponentPool, config: TrainConfig) -> Context:
         """What the policy reads besides the observation, built once per run."""
@@ -220,20 +223,18 @@ class InferenceSettings:
     warm_start_episodes: int = 0  # random-learner episodes the inference replay starts with
     warm_start_updates: int = 0  # inference updates on them before the first frame
 
-    def __post_init__(self) -> None:
+    limits: ClassVar[dict[str, Interval]] = {
+        "depth": Interval(3),  # input layer, LSTM and head
+        **dict.fromkeys(("width", "batch_episodes"), COUNT),
+        **dict.fromkeys(("warm_start_episodes", "warm_start_updates"), NON_NEGATIVE),
+        **dict.fromkeys(("lr", "grad_clip"), POSITIVE),
+    }
+
+    def check(self) -> None:
         bad = [name for name in self.inputs if name not in INFERENCE_INPUTS]
         if bad or not self.inputs:
-            raise VomError(f"the inference network acts without opponent data: variant_settings.inference.inputs may "
-                           f"hold only {', '.join(INFERENCE_INPUTS)}; got {list(self.inputs)}")
-        if self.depth < 3:
-            raise VomError(f"variant_settings.inference.depth must be at least 3 (input, LSTM, head), got {self.depth}")
-        for name in ("width", "batch_episodes"):
-            value = getattr(self, name)
-            if value is not None and value < 1:
-                raise VomError(f"variant_settings.inference.{name} must be positive, got {value}")
-        for name in ("warm_start_episodes", "warm_start_updates"):
-            if getattr(self, name) < 0:
-                raise VomError(f"variant_settings.inference.{name} must not be negative, got {getattr(self, name)}")
+            raise VomError(f"inputs may hold only {', '.join(INFERENCE_INPUTS)} (the inference network acts "
+                           f"without opponent data); got {list(self.inputs)}")
 
 
 @register_variant
