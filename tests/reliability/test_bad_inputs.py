@@ -73,6 +73,8 @@ CASES: list[tuple[str, list[str], str]] = [
     ("resume without checkpoint", ["train", "--resume", "run_dir={tmp}/fresh"], "checkpoint not found"),
     ("plot damaged config", ["plot", "{run}", "--out", "{tmp}/c.png"], "config.yaml in"),
     ("plot damaged metrics", ["plot", "{run}", "--out", "{tmp}/c.png"], "metrics.csv in"),
+    ("resume damaged metrics", ["train", "--resume", "--config", "{run}/config.yaml", "total_frames=600"],
+     "damaged metrics.csv in"),
     ("plot no run", ["plot", "{tmp}/nothing", "--out", "{tmp}/c.png"], "no metrics.csv in"),
     # names and file systems
     ("run_dir is a file", ["train", "run_dir={inputs}/syntax.yaml"], "syntax.yaml"),
@@ -197,6 +199,8 @@ def test_bad_input(name: str, argv: list[str], message: str, finished_run: Path,
         (run / "config.yaml").write_text("task: [speaker\n")
     if name == "plot damaged metrics":
         (run / "metrics.csv").write_text("frames,metric,value\n100,eval/return_mean\n")
+    if name == "resume damaged metrics":
+        (run / "metrics.csv").write_text("frames,metric,value\nabc,eval/return_mean,1.0\n")
     if name == "damaged dataset manifest":
         (tmp_path / "pipe").mkdir()
         (tmp_path / "pipe" / "dataset.json").write_text("{not json")

@@ -70,17 +70,27 @@ def check_wandb_run_name(name: str) -> None:
 
 
 def read_metrics(path: str | Path) -> list[dict[str, str]]:
-    """The rows of a ``metrics.csv``; a last line cut short by a kill is skipped."""
-    with Path(path).open(newline="") as f:
-        return [r for r in csv.DictReader(f) if r.get("value") not in (None, "")]
+    """The rows of a ``metrics.csv``; a last line cut short by a kill is skipped, any other damage
+    (a foreign header, a frame count or value that is not a number) is refused in one line."""
+    path = Path(path)
+    with path.open(newline="") as f:
+        reader = csv.DictReader(f)
+        try:
+            rows = [r for r in reader if r.get("value") not in (None, "")]
+        except (csv.Error, UnicodeDecodeError) as err:
+            raise VomError(f"damaged metrics.csv in {path.parent}: {err}") from None
+    if tuple(reader.fieldnames or ()) != FIELDS:
+        raise VomError(f"damaged metrics.csv in {path.parent}: header {reader.fieldnames}, expected {list(FIELDS)}")
+    for line, row in enumerate(rows, start=2):
+        try:
+            int(row["frames"]), float(row["value"])
+        except (TypeError, ValueError):
+            raise VomError(f"damaged metrics.csv in {path.parent}: row {line} is {list(row.values())}") from None
+    return rows
 
 
 def metric_series(path: str | Path, name: str) -> tuple[list[int], list[float]]:
     """The ``(frames, values)`` of one metric (empty if the run never logged it); a damaged file is
     refused in one line."""
-    try:
-        rows = [r for r in read_metrics(path) if r["metric"] == name]
-        series = [int(r["frames"]) for r in rows], [float(r["value"]) for r in rows]
-    except (KeyError, TypeError, ValueError, csv.Error, UnicodeDecodeError) as err:
-        raise VomError(f"damaged metrics.csv in {Path(path).parent}: {err}") from None
-    return series
+    rows = [r for r in read_metrics(path) if r["metric"] == name]
+    return [int(r["frames"]) for r in rows], [float(r["value"]) for r in rows]

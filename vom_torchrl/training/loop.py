@@ -37,7 +37,7 @@ from vom_torchrl.training.checkpoint import RESUMABLE_KEYS, load_checkpoint, run
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate, reseed
 from vom_torchrl.training.learner import Learner, first_non_finite, mean_outputs
-from vom_torchrl.training.logger import FIELDS, MetricsLogger, check_wandb_run_name
+from vom_torchrl.training.logger import FIELDS, MetricsLogger, check_wandb_run_name, read_metrics
 from vom_torchrl.training.policy_learners import POLICY, get_learner
 from vom_torchrl.training.variants import Context, get_variant
 
@@ -241,6 +241,8 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
     if checkpoint_path.exists() and not resume:
         raise VomError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another run_dir")
     state = load_checkpoint(checkpoint_path, identity, RESUMABLE_KEYS) if resume else None
+    if resume and (run_dir / "metrics.csv").is_file():
+        read_metrics(run_dir / "metrics.csv")  # damage is refused before anything is rewritten
     for key, (then, now) in (state or {}).get("changes", {}).items():
         print(f"resuming {run_dir} with {key} {then!r} -> {now!r}", file=sys.stderr)
     (run_dir / RESULT).unlink(missing_ok=True)  # a resumed run is unfinished until it ends again
