@@ -4,8 +4,8 @@ Training at one update per frame is bound by the update, not the simulator, so t
 measures what one ``GumbelTD3Loss`` update costs and how much of it is TensorDict/TorchRL
 machinery. For each task and backend it runs, in one process:
 
-* **loop**: :func:`vom_torchrl.training.loop.train` at the thesis network sizes (4 linear layers
-  of 200 units, batch 100) for a short run in a temporary directory. Its ``metrics.csv`` gives the
+* **loop**: :func:`vom_torchrl.training.loop.train` at each of ``--sizes`` (``thesis``: 4 linear
+  layers of 200 units, batch 100; ``quick``: the quick default's 3 x 128, batch 256) for a short run in a temporary directory. Its ``metrics.csv`` gives the
   frames/s of the whole loop (the greedy evaluation at frame 0 included; the one checkpoint,
   written after the last batch, not) and the updates/s of the update phases (replay sampling
   included). Frames/s without the update phases is the collection side: env, policy, replay
@@ -16,9 +16,10 @@ machinery. For each task and backend it runs, in one process:
 * **bare PyTorch**: the same TD3 update written with plain ``torch.nn``: twin critic MLPs and an
   actor MLP with target copies, straight-through Gumbel-softmax actions, the reward
   normalisation of eq. 5.1, the min of the twin targets, ``gamma * (1 - terminated)``, the actor
-  loss ``-Q1 + 1e-3 * mean(logits ** 2)``, Adam, gradient-norm clipping and Polyak averaging. It
-  starts from the library's weights and runs as many updates on the same batches, converted to
-  plain tensors beforehand. Before timing, both losses are computed on the first batch from the
+  loss ``-Q1 + 1e-3 * mean(logits ** 2)``, fused Adam (as the library's), gradient-norm clipping
+  and Polyak averaging. It starts from the library's weights and runs as many updates on the same batches, converted to
+  plain tensors beforehand. The two take turns, update by update, so that other load on the
+  machine slows both alike. Before timing, both losses are computed on the first batch from the
   same seed and must agree, which checks that the two updates do the same maths.
 
 The ratios (library / bare) say what fraction of the bare update rate the library keeps.
@@ -86,6 +87,7 @@ class Row:
 
     task: str
     backend: str
+    size: str
     loop: LoopRates | None = None
     update_only_ups: float = math.nan
     bare_ups: float = math.nan
@@ -103,13 +105,18 @@ class Batch(NamedTuple):
 
 
 # ----------------------------------------------------------------------------------------- loop
-def loop_config(task: str, backend: str, args: argparse.Namespace, run_dir: Path) -> TrainConfig:
-    """A short run at the thesis network sizes; one segment, so one checkpoint at its end."""
+#: network sizes measured: (depth, width, batch); the thesis's (table 5.2) and the quick default's
+SIZES = {"thesis": (4, 200, 100), "quick": (3, 128, 256)}
+
+
+def loop_config(task: str, backend: str, size: str, args: argparse.Namespace, run_dir: Path) -> TrainConfig:
+    """A short run at one of :data:`SIZES`; one segment, so one checkpoint at its end."""
+    depth, width, batch = SIZES[size]
     return TrainConfig(
         task=task, backend=backend, seed=args.seed, num_envs=args.num_envs,
         total_frames=args.total_frames, frames_per_batch=args.frames_per_batch,
         warmup_frames=args.warmup_frames, updates_per_batch=args.updates_per_batch,
-        batch_size=100, depth=4, width=200, replay_capacity=args.total_frames,
+        batch_size=batch, depth=depth, width=width, replay_capacity=args.total_frames,
         eval_every=args.total_frames, eval_episodes=args.eval_episodes,
         checkpoint_every=args.total_frames, run_dir=str(run_dir), threads=args.threads, progress=False,
     )
@@ -184,8 +191,8 @@ class BareTD3:
         self.critic_params = list(self.critics.parameters())
         self.sources = self.actor_params + self.critic_params
         self.targets = list(self.target_actor.parameters()) + list(self.target_critics.parameters())
-        self.opt_actor = torch.optim.Adam(self.actor_params, lr=config.lr_actor, foreach=True)
-        self.opt_critic = torch.optim.Adam(self.critic_params, lr=config.lr_critic, foreach=True)
+        self.opt_actor = torch.optim.Adam(self.actor_params, lr=config.lr_actor, fused=True)
+        self.opt_critic = torch.optim.Adam(self.critic_params, lr=config.lr_critic, fused=True)
 
     def load_library_weights(self, learner: Learner) -> None:
         """Copy the weights (and target weights) of a ``GumbelTD3Loss``; leaves share layer order."""
@@ -250,21 +257,27 @@ def check_agreement(learner: Learner, bare: BareTD3, batch: TensorDictBase, seed
         raise RuntimeError(f"bare losses {mine} disagree with the library's {library}")
 
 
-def updates_per_second(step: Callable[[Any, int], object], batches: Sequence[Any], warmup: int) -> float:
-    """``step`` over ``warmup`` batches untimed, then over every batch timed."""
-    for i, batch in enumerate(batches[:warmup]):
-        step(batch, i)
-    start = time.perf_counter()
-    for i, batch in enumerate(batches):
-        step(batch, warmup + i)
-    return len(batches) / (time.perf_counter() - start)
+def interleaved_updates_per_second(steps: Sequence[Callable[[Any, int], object]], batches: Sequence[Sequence[Any]],
+                                   warmup: int) -> list[float]:
+    """Each ``steps[k]`` over ``batches[k]``, taking turns update by update (so that other load on
+    the machine slows every contender alike): ``warmup`` rounds untimed, then every batch timed."""
+    for i in range(warmup):
+        for step, own in zip(steps, batches):
+            step(own[i], i)
+    spent = [0.0] * len(steps)
+    for i in range(len(batches[0])):
+        for k, (step, own) in enumerate(zip(steps, batches)):
+            start = time.perf_counter()
+            step(own[i], warmup + i)
+            spent[k] += time.perf_counter() - start
+    return [len(batches[0]) / t for t in spent]
 
 
-def measure(task: str, backend: str, args: argparse.Namespace) -> Row:
-    """The loop, then the loop's update alone, then the bare update, in this order."""
+def measure(task: str, backend: str, size: str, args: argparse.Namespace) -> Row:
+    """The loop, then the loop's update alone and the bare update, taking turns."""
     with tempfile.TemporaryDirectory() as tmp:
-        config = loop_config(task, backend, args, Path(tmp) / "run")
-        print(f"{task} {backend}: loop, {config.total_frames} frames", file=sys.stderr)
+        config = loop_config(task, backend, size, args, Path(tmp) / "run")
+        print(f"{task} {backend} {size}: loop, {config.total_frames} frames", file=sys.stderr)
         train(config)
         loop = loop_rates(Path(config.run_dir) / "metrics.csv", config, torch.get_num_threads())
         learner, replay = restore(config)
@@ -277,32 +290,32 @@ def measure(task: str, backend: str, args: argparse.Namespace) -> Row:
     bare = BareTD3(spec.learner_obs_dim, spec.learner_action_heads, config)
     bare.load_library_weights(learner)
     check_agreement(learner, bare, batches[0], args.seed)
-    print(f"{task} {backend}: {args.updates} updates, library then bare", file=sys.stderr)
-    update_only = updates_per_second(lambda b, i: learner.update(i, b), batches, args.warmup_updates)
-    plain_batches = [plain(b) for b in batches]
-    bare_ups = updates_per_second(lambda b, i: bare.update(b), plain_batches, args.warmup_updates)
-    return Row(task, backend, loop, update_only, bare_ups)
+    print(f"{task} {backend} {size}: {args.updates} updates, library and bare taking turns", file=sys.stderr)
+    update_only, bare_ups = interleaved_updates_per_second(
+        [lambda b, i: learner.update(i, b), lambda b, i: bare.update(b)], [batches, [plain(b) for b in batches]],
+        args.warmup_updates)
+    return Row(task, backend, size, loop, update_only, bare_ups)
 
 
-def guarded(task: str, backend: str, args: argparse.Namespace) -> Row:
+def guarded(task: str, backend: str, size: str, args: argparse.Namespace) -> Row:
     """A failed cell becomes an error row instead of ending the benchmark."""
     try:
-        return measure(task, backend, args)
+        return measure(task, backend, size, args)
     except Exception as err:  # noqa: BLE001 - one broken backend must not hide the other rows
         message = f"{type(err).__name__}: {err}".splitlines()[0]
         print(f"  error: {message}", file=sys.stderr)
-        return Row(task, backend, error=message)
+        return Row(task, backend, size, error=message)
 
 
 # -------------------------------------------------------------------------------------- table
 def markdown_table(rows: Sequence[Row]) -> str:
     """The rows as a GitHub markdown table."""
     header = [
-        "task", "backend", "loop frames/s", "loop frames/s w/o updates", "loop updates/s",
+        "task", "backend", "networks, batch", "loop frames/s", "loop frames/s w/o updates", "loop updates/s",
         "update-only updates/s", "bare-PyTorch updates/s", "update-only / bare", "loop / bare",
         "torch threads after loop",
     ]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * 8) + "|"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * 8) + "|"]
     for row in rows:
         if row.error or row.loop is None:
             cells = [f"error: {row.error}".replace("|", "\\|")] + ["-"] * 7
@@ -313,7 +326,8 @@ def markdown_table(rows: Sequence[Row]) -> str:
                 f"{row.update_only_ups / row.bare_ups:.2f}", f"{row.loop.ups / row.bare_ups:.2f}",
                 str(row.loop.threads_after),
             ]
-        lines.append("| " + " | ".join([row.task, row.backend, *cells]) + " |")
+        depth, width, batch = SIZES[row.size]
+        lines.append("| " + " | ".join([row.task, row.backend, f"{row.size}: {depth}x{width}, {batch}", *cells]) + " |")
     return "\n".join(lines)
 
 
@@ -322,9 +336,9 @@ def machine_line(args: argparse.Namespace) -> str:
         f"Machine: {os.cpu_count()} CPUs (os.cpu_count()), torch {torch.__version__}, "
         f"torchrl {torchrl.__version__}, torch threads {args.threads}. Loop: {args.total_frames} frames "
         f"({args.warmup_frames} warmup) over {args.num_envs} envs, {args.updates_per_batch} updates per "
-        f"{args.frames_per_batch} frames, networks 4x200, batch 100, one greedy eval of "
-        f"{args.eval_episodes} episodes at frame 0. Update-only and bare: {args.updates} updates each "
-        f"after {args.warmup_updates} untimed."
+        f"{args.frames_per_batch} frames, one greedy eval of {args.eval_episodes} episodes at frame 0. "
+        f"Update-only and bare: {args.updates} updates each, taking turns, after {args.warmup_updates} "
+        "untimed."
     )
 
 
@@ -343,6 +357,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--warmup-updates", type=int, default=20, help="untimed updates before each timed run")
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--sizes", nargs="+", default=list(SIZES), choices=list(SIZES),
+                        help="network sizes: thesis (4x200, batch 100), quick (3x128, batch 256)")
     args = parser.parse_args(argv)
     if args.warmup_updates > args.updates:
         parser.error("--warmup-updates may not exceed --updates (warm-up reuses the timed batches)")
@@ -353,7 +369,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines go to stdout, under the table
-    rows = [guarded(task, backend, args) for task in args.tasks for backend in args.backends]
+    rows = [guarded(task, backend, size, args) for task in args.tasks for backend in args.backends for size in args.sizes]
     print(markdown_table(rows))
     print()
     print(machine_line(args))
@@ -364,7 +380,8 @@ def summary_line(rows: list[Row]) -> str:
     """``summary: update/bare=R loop/bare=L`` for the thesis-size speaker-listener VMAS cell (the
     first measured cell if that one was not asked for), for a script to read."""
     cells = [r for r in rows if r.error is None and r.loop is not None]
-    cell = next((r for r in cells if (r.task, r.backend) == ("speaker_listener", "vmas")), cells[0] if cells else None)
+    wanted = ("speaker_listener", "vmas", "thesis")
+    cell = next((r for r in cells if (r.task, r.backend, r.size) == wanted), cells[0] if cells else None)
     if cell is None:
         return "summary: update/bare=nan loop/bare=nan"
     return f"summary: update/bare={cell.update_only_ups / cell.bare_ups:.2f} loop/bare={cell.loop.ups / cell.bare_ups:.2f}"

@@ -8,8 +8,9 @@ from __future__ import annotations
 
 from vom_torchrl.objectives.grover import GroverLoss
 from vom_torchrl.objectives.inference_kl import InferenceKLLoss
+from vom_torchrl.objectives.soft_update import ForeachSoftUpdate
 from vom_torchrl.objectives.td3_gumbel import GumbelTD3Loss
 from vom_torchrl.objectives.triplet import TripletLoss
 from vom_torchrl.objectives.vae import VAELoss
 
-__all__ = ["GroverLoss", "GumbelTD3Loss", "InferenceKLLoss", "TripletLoss", "VAELoss"]
+__all__ = ["ForeachSoftUpdate", "GroverLoss", "GumbelTD3Loss", "InferenceKLLoss", "TripletLoss", "VAELoss"]

@@ -9,6 +9,7 @@ the squared-logit regulariser of eq. 5.2, and rewards may be normalised per batc
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 
 import torch
@@ -197,26 +198,62 @@ class GumbelTD3Loss(LossModule):
     def _cached_detach_qvalue_network_params(self) -> TensorDictParams:
         return self.qvalue_network_params.detach()
 
-    def _critics(self, tensordict: TensorDictBase, params: TensorDictParams) -> torch.Tensor:
-        """All critics' values ``[num_qvalue_nets, *batch]`` (the per-agent value dim squeezed)."""
+    @property
+    @_cache_values
+    def _cached_detach_first_qvalue_params(self) -> TensorDictBase:
+        """The first critic's detached parameters, still stacked (``[1, ...]``)."""
+        return self._cached_detach_qvalue_network_params[:1]
+
+    def _critics(self, tensordict: TensorDictBase, params: TensorDictBase) -> torch.Tensor:
+        """The values ``[K, *batch]`` of the K critics stacked in ``params`` (the per-agent value
+        dim squeezed). A critic whose network can run stacked parameters itself (``ConcatMLP``'s
+        ``forward_stacked``) is called once with them; any other is vmapped over copies."""
+        stacked = getattr(self.qvalue_network, "module", None)
+        if hasattr(stacked, "forward_stacked") and len(self.qvalue_network.out_keys) == 1:
+            inputs = [tensordict.get(key) for key in self.qvalue_network.in_keys]
+            return stacked.forward_stacked(params.get("module"), *inputs).squeeze(-1)
         td = tensordict.select(*self.qvalue_network.in_keys, strict=False)
-        td = td.expand(self.num_qvalue_nets, *td.batch_size)
+        td = td.expand(params.batch_size[0], *td.batch_size)
         return self._vmap_qvalue(td, params).get(self.tensor_keys.state_action_value).squeeze(-1)
 
     def _act(self, tensordict: TensorDictBase, params: TensorDictParams) -> TensorDictBase:
         td = tensordict.select(*self.actor_network.in_keys, strict=False)
-        with params.to_module(self.actor_network), set_exploration_type(ExplorationType.RANDOM):
-            return self.actor_network(td)
+        with set_exploration_type(ExplorationType.RANDOM):
+            module = self._actor_holding(params)
+            if module is not None:
+                return module(td)
+            with params.to_module(self.actor_network):
+                return self.actor_network(td)
+
+    def _actor_holding(self, params: TensorDictParams) -> TensorDictModule | None:
+        """An actor module whose own tensors are ``params``: the actor itself for its parameters
+        (``convert_to_functional`` leaves a single network holding them), a copy bound once to the
+        target parameters for those; None for others, which are swapped in. Swapping parameters in
+        and out cost more than the actor's maths at the thesis's sizes. A bound module is trusted
+        only while it holds the very first tensor of ``params`` (a ``.to(device)`` replaces them)."""
+        first = next(iter(params.values(True, True)))
+        if params is self.actor_network_params:
+            return self.actor_network if next(iter(self.actor_network.parameters())) is first else None
+        if params is not self.target_actor_network_params:
+            return None
+        bound = self.__dict__.get("_bound_target_actor")  # kept out of the module tree and the state dict
+        if bound is None or bound[0] is not first:
+            module = copy.deepcopy(self.actor_network)
+            params.to_module(module)
+            bound = self.__dict__["_bound_target_actor"] = (first, module)
+        return bound[1]
 
     def actor_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """``-Q1(o, mu(o)) + reg * mean(logits ** 2)`` (eq. 4.8 and 5.2)."""
         acted = self._act(tensordict, self.actor_network_params)
         context = tensordict.exclude(*acted.keys(True, True)).select(*self.qvalue_network.in_keys, strict=False)
-        values = self._critics(acted.update(context), self._cached_detach_qvalue_network_params)
-        loss_q = -values[0].mean()
+        # the first critic alone: the actor loss reads no other, and running the twins would double
+        # its forward and backward for a value it throws away
+        value = self._critics(acted.update(context), self._cached_detach_first_qvalue_params)[0]
+        loss_q = -value.mean()
         penalty = self.logit_regularization * acted.get(self.tensor_keys.logits).pow(2).mean()
         return loss_q + penalty, {
-            "state_action_value_actor": values[0].detach().mean(),
+            "state_action_value_actor": value.detach().mean(),
             "logit_penalty": penalty.detach(),
         }
 

@@ -47,7 +47,9 @@ class OptimiserGroup:
     def __post_init__(self) -> None:
         if self.every < 1:
             raise VomError(f"optimiser group {self.name!r}: every must be at least 1, got {self.every}")
-        self.optimiser = torch.optim.Adam(self.params, lr=self.lr, foreach=True)
+        # fused: Adam's step as one kernel over every parameter (the same update as foreach, in
+        # about half the time on one CPU thread at the thesis's sizes)
+        self.optimiser = torch.optim.Adam(self.params, lr=self.lr, fused=True)
 
     def due(self, update_index: int) -> bool:
         return update_index % self.every == 0

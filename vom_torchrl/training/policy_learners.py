@@ -28,14 +28,14 @@ from tensordict.nn import (
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.modules import OneHotCategorical, ProbabilisticActor
-from torchrl.objectives import DiscreteSACLoss, LossModule, SoftUpdate
+from torchrl.objectives import DiscreteSACLoss, LossModule
 
 from vom_torchrl.data.replay import make_episode_replay, make_transition_replay
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import ACTION, LEARNER, LOGITS, OBSERVATION, REWARD
 from vom_torchrl.modules import make_actor, make_critic
 from vom_torchrl.modules.networks import ConcatMLP
-from vom_torchrl.objectives import GumbelTD3Loss
+from vom_torchrl.objectives import ForeachSoftUpdate, GumbelTD3Loss
 from vom_torchrl.registry import Registry
 from vom_torchrl.tasks import TaskSpec, get_task
 from vom_torchrl.training.config import TrainConfig
@@ -95,7 +95,7 @@ def transition_learner(config: TrainConfig, loss: LossModule, groups: list[Optim
         return frames >= config.warmup_frames and len(replay) >= needed
 
     keys = {*loss.in_keys, ("next", "done"), ("next", "terminated"), *(relabel.in_keys if relabel else ())}
-    return Learner(POLICY, loss, groups, replay, ready, target_updater=SoftUpdate(loss, tau=config.tau),
+    return Learner(POLICY, loss, groups, replay, ready, target_updater=ForeachSoftUpdate(loss, tau=config.tau),
                    keys=sorted(keys, key=str), prepare=relabel)
 
 

@@ -21,7 +21,6 @@ from omegaconf.errors import OmegaConfBaseException
 from tensordict.nn import TensorDictModule
 from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
-from torchrl.objectives import SoftUpdate
 
 from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, Interval, check_values
 from vom_torchrl.errors import VomError
@@ -29,6 +28,7 @@ from vom_torchrl.keys import OBSERVATION, PREV_ACTION, PREV_REWARD
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext, OpponentIdOneHot
 from vom_torchrl.modules.opponent_model import encoder_sizes
 from vom_torchrl.objectives.inference_kl import InferenceContext
+from vom_torchrl.objectives.soft_update import ForeachSoftUpdate
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.registry import Registry
 from vom_torchrl.training.config import TrainConfig
@@ -311,7 +311,7 @@ class Inference(Variant):
 
             group = OptimiserGroup("inference", ("loss_inference",), list(network.parameters()), settings.lr,
                                    settings.grad_clip)
-            target = SoftUpdate(loss, tau=config.tau) if settings.target_network else None
+            target = ForeachSoftUpdate(loss, tau=config.tau) if settings.target_network else None
             return [Learner("inference", loss, [group], replay, ready, target_updater=target, monitor=_collected_kl,
                             keys=[*loss.in_keys, "is_init"], warm_start_data=warm_start_data if warm_frames else None,
                             warm_start_updates=settings.warm_start_updates)]

@@ -1,0 +1,69 @@
+"""The update's fast paths compute what the general paths compute: the stacked critics against
+vmap over functional copies, the actor's own parameters without a swap, one foreach lerp against
+TorchRL's ``SoftUpdate``."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+from tensordict import TensorDict
+from torchrl.objectives import SoftUpdate
+
+from vom_torchrl.modules import make_actor, make_critic
+from vom_torchrl.objectives import ForeachSoftUpdate, GumbelTD3Loss
+
+
+def _loss() -> GumbelTD3Loss:
+    torch.manual_seed(0)
+    return GumbelTD3Loss(make_actor(6, [3, 2], depth=3, width=16), make_critic(6, 5, depth=3, width=16))
+
+
+def _batch(n: int = 7) -> TensorDict:
+    return TensorDict({("agent", "observation"): torch.randn(n, 1, 6),
+                       ("agent", "action"): torch.eye(5)[torch.randint(5, (n, 1))]}, [n])
+
+
+def test_stacked_critics_equal_vmap_over_copies() -> None:
+    loss, batch = _loss(), _batch()
+    params = loss.qvalue_network_params
+    fast = loss._critics(batch, params)
+    vmapped = loss._vmap_qvalue(batch.expand(2, *batch.shape), params).get(("agent", "state_action_value")).squeeze(-1)
+    assert fast.shape == (2, 7, 1)
+    torch.testing.assert_close(fast, vmapped)
+    torch.testing.assert_close(loss._critics(batch, params[:1]), vmapped[:1])  # the actor loss's first critic
+    fast.sum().backward()  # the gradient reaches the stacked parameters
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in params.values(True, True))
+
+
+@pytest.mark.parametrize("which", ["actor_network_params", "target_actor_network_params"])
+def test_the_actor_runs_live_and_target_parameters_without_a_swap(which: str) -> None:
+    """Also after the target moved: the bound copy holds the target tensors themselves."""
+    loss, batch = _loss(), _batch()
+    params = getattr(loss, which)
+    assert loss._actor_holding(params) is not None  # bound before the parameters move
+    with torch.no_grad():
+        loss.actor_network_params.apply(lambda p: p.add_(1.0))
+    ForeachSoftUpdate(loss, tau=0.3).step()
+    torch.manual_seed(1)
+    direct = loss._act(batch, params)
+    torch.manual_seed(1)
+    with params.to_module(loss.actor_network):
+        swapped = loss.actor_network(batch.select(*loss.actor_network.in_keys))
+    torch.testing.assert_close(direct["agent", "logits"], swapped["agent", "logits"])
+    torch.testing.assert_close(direct["agent", "action"], swapped["agent", "action"])
+    assert not any("bound" in key for key in loss.state_dict())
+
+
+def test_foreach_soft_update_moves_targets_as_soft_update_does() -> None:
+    ours, theirs = _loss(), _loss()
+    updaters = ForeachSoftUpdate(ours, tau=0.1), SoftUpdate(theirs, tau=0.1)
+    for step in range(3):
+        for loss in (ours, theirs):
+            with torch.no_grad():
+                torch.manual_seed(step)
+                loss.actor_network_params.apply(lambda p: p.add_(torch.randn_like(p)))
+                loss.qvalue_network_params.apply(lambda p: p.add_(torch.randn_like(p)))
+        for updater in updaters:
+            updater.step()
+    for name in ("target_actor_network_params", "target_qvalue_network_params"):
+        assert (getattr(ours, name) == getattr(theirs, name)).all()
