@@ -21,7 +21,7 @@ import yaml
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from vom_torchrl.errors import VomError
+from vom_torchrl.errors import VomError, first_line
 
 T = TypeVar("T")
 
@@ -46,11 +46,11 @@ def load_config(default: T, path: str | Path | Sequence[str | Path | None] | Non
         try:
             config = OmegaConf.merge(config, layer)
         except OmegaConfBaseException as err:
-            raise VomError(f"bad config: {_first_line(err)}") from None
+            raise VomError(f"bad config: {_keyed_first_line(err)}") from None
     try:
         loaded = OmegaConf.to_object(config)
     except OmegaConfBaseException as err:  # an interpolation such as ${nope} fails only here
-        raise VomError(f"bad config: {_first_line(err)}") from None
+        raise VomError(f"bad config: {_keyed_first_line(err)}") from None
     import_modules(getattr(loaded, "imports", []))  # a user's kinds must be registered to be checked
     check_values(loaded)
     return loaded  # type: ignore[return-value]
@@ -115,7 +115,7 @@ def _override_layer(override: str) -> Any:
     try:
         return OmegaConf.from_dotlist([override])
     except (OmegaConfBaseException, ValueError, yaml.YAMLError) as err:  # the value is YAML: `{a: [1` does not parse
-        raise VomError(f"bad override {override!r}: {_first_line(err)}") from None
+        raise VomError(f"bad override {override!r}: {_keyed_first_line(err)}") from None
 
 
 def _recipe_layers(path: Path, seen: tuple[Path, ...] = ()) -> list[Any]:
@@ -127,7 +127,7 @@ def _recipe_layers(path: Path, seen: tuple[Path, ...] = ()) -> list[Any]:
     try:
         layer = OmegaConf.load(path)
     except (OmegaConfBaseException, OSError, ValueError, yaml.YAMLError) as err:
-        raise VomError(f"cannot read recipe {path}: {_first_line(err)}") from None
+        raise VomError(f"cannot read recipe {path}: {_keyed_first_line(err)}") from None
     if not isinstance(layer, DictConfig):
         raise VomError(f"recipe {path} is not a mapping of keys to values (it holds a {type(layer).__name__})")
     base = layer.pop("base", None)
@@ -142,12 +142,11 @@ def import_modules(names: list[str]) -> None:
         try:
             importlib.import_module(name)
         except ImportError as err:
-            raise VomError(f"imports: cannot import {name!r}: {_first_line(err)}") from None
+            raise VomError(f"imports: cannot import {name!r}: {_keyed_first_line(err)}") from None
 
 
-def _first_line(err: Exception) -> str:
+def _keyed_first_line(err: Exception) -> str:
     """The first line of an error, led by the key it concerns where OmegaConf names one."""
-    lines = str(err).strip().splitlines()
-    line = lines[0] if lines else type(err).__name__
+    line = first_line(err)
     key = getattr(err, "full_key", None)
     return f"{key}: {line}" if key and not line.startswith(str(key)) else line

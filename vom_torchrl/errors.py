@@ -9,3 +9,11 @@ from __future__ import annotations
 
 class VomError(ValueError):
     """Bad input to vom-torchrl: an unknown name, a file that does not fit, a shape mismatch."""
+
+
+def first_line(err: BaseException, skip: str | None = None) -> str:
+    """The first non-empty line of an error's message (leaving out lines that hold ``skip``), or
+    its type's name if none is left (an ``EOFError`` says nothing): what a one-line message quotes
+    of an error from below."""
+    lines = [line.strip() for line in str(err).splitlines() if line.strip() and not (skip and skip in line)]
+    return lines[0] if lines else type(err).__name__

@@ -15,7 +15,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file
 
-from vom_torchrl.errors import VomError
+from vom_torchrl.errors import VomError, first_line
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], object]) -> Path:
@@ -128,5 +128,5 @@ def read_manifest_and_tensors(manifest_path: Path, tensors_path: Path, what: str
     try:
         tensors = load_file(str(tensors_path))
     except (SafetensorError, OSError, ValueError) as err:
-        raise VomError(f"corrupt {what} tensors {tensors_path}: {str(err).splitlines()[0]}") from None
+        raise VomError(f"corrupt {what} tensors {tensors_path}: {first_line(err)}") from None
     return manifest, tensors

@@ -17,7 +17,7 @@ from typing import Any
 import torch
 from safetensors.torch import save_file
 
-from vom_torchrl.errors import VomError
+from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import (
     atomic_write, atomic_write_text, check_plain_name, read_manifest_and_tensors, require_keys,
 )
@@ -99,7 +99,7 @@ class OpponentPool:
             actions = self._act(obs, {k: v[ids] for k, v in self.params.items()})
         except (RuntimeError, IndexError, KeyError, ValueError, TypeError) as err:
             raise VomError(f"pool {self.name!r}: the members' parameters do not fit policy kind {self.kind!r}: "
-                           f"{_first_line(err)}") from None
+                           f"{first_line(err)}") from None
         if tuple(actions.shape) != wanted or not actions.is_floating_point() or not torch.isfinite(actions).all():
             raise VomError(f"pool {self.name!r}: the members' parameters do not fit policy kind {self.kind!r}: "
                            f"actions of shape {list(actions.shape)} ({actions.dtype}), expected finite {list(wanted)}")
@@ -234,11 +234,6 @@ class OpponentPool:
             for i, d in enumerate(family.descriptions)
         ]
         return cls(family.task, family.kind, family.params, members, SCRIPTED_COMMAND, name=name)
-
-
-def _first_line(err: Exception) -> str:
-    lines = str(err).strip().splitlines()
-    return lines[0] if lines else type(err).__name__
 
 
 def _check_manifest(manifest: Any, path: Path, task: str | None) -> None:

@@ -29,7 +29,7 @@ from omegaconf.errors import OmegaConfBaseException
 
 from vom_torchrl.config import check_values, import_modules
 from vom_torchrl.envs.make_env import resolve_pool
-from vom_torchrl.errors import VomError
+from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write_text, check_plain_name, folder_lock
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
@@ -53,7 +53,7 @@ def arm_config(config: PipelineConfig, arm: str) -> TrainConfig:
     try:
         merged = OmegaConf.merge(OmegaConf.structured(config.train), definitions[arm])
     except OmegaConfBaseException as err:
-        raise VomError(f"arm {arm!r}: {str(err).strip().splitlines()[0]}") from None
+        raise VomError(f"arm {arm!r}: {first_line(err)}") from None
     train = OmegaConf.to_object(merged)
     try:
         check_values(train, "train.")

@@ -11,7 +11,7 @@ from typing import Any
 import torch
 
 from vom_torchrl.envs.make_env import resolve_pool
-from vom_torchrl.errors import VomError
+from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write
 
 FORMAT_VERSION = 4  # 4: the pool by digest; 3: the whole run identity, the inference target network
@@ -52,13 +52,6 @@ def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
     return identity
 
 
-def _reason(err: Exception) -> str:
-    """The first line of a loading error, without torch's advice to load with ``weights_only=False``
-    (which would let the file run code)."""
-    lines = [line for line in str(err).strip().splitlines() if line.strip() and "weights_only" not in line]
-    return lines[0].strip() if lines else type(err).__name__
-
-
 def identity_changes(then: dict[str, Any], now: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
     """The identity keys in which ``now`` differs from ``then``, as ``key: (then, now)``."""
     return {k: (then.get(k), now.get(k)) for k in {*then, *now} if then.get(k) != now.get(k)}
@@ -82,7 +75,8 @@ def load_checkpoint(path: str | Path, identity: dict[str, Any], resumable: tuple
     try:
         state = torch.load(path, weights_only=True, map_location="cpu")
     except Exception as err:  # torch raises several types for a damaged or foreign file
-        raise VomError(f"cannot load checkpoint {path}: {_reason(err)}") from None
+        # without torch's advice to load with weights_only=False, which would let the file run code
+        raise VomError(f"cannot load checkpoint {path}: {first_line(err, skip='weights_only')}") from None
     if not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION or "identity" not in state:
         raise VomError(f"{path} is not a vom-torchrl checkpoint of format {FORMAT_VERSION}")
     changes = identity_changes(state["identity"], identity)

@@ -28,7 +28,7 @@ from tqdm import tqdm
 
 from vom_torchrl.config import check_values, import_modules
 from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
-from vom_torchrl.errors import VomError
+from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write_text, folder_lock, remove_stale_temp_files
 from vom_torchrl.keys import OPPONENT_ID, REWARD
 from vom_torchrl.opponents.pool import OpponentPool
@@ -90,7 +90,7 @@ def check_config(config: TrainConfig) -> None:
     if config.batch_size > config.replay_capacity:
         raise VomError(f"batch_size {config.batch_size} is larger than the replay holds ({config.replay_capacity} frames)")
     if config.wandb:
-        check_wandb_run_name((Path(config.run_dir) if config.run_dir else default_run_dir(config)).name)
+        check_wandb_run_name(run_dir_of(config).name)
     get_variant(config).check(config)
 
 
@@ -100,8 +100,9 @@ def make_eval_env(config: TrainConfig, pool: OpponentPool) -> EnvBase:
                     opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
 
 
-def default_run_dir(config: TrainConfig) -> Path:
-    return Path("runs") / f"{config.task}-{config.variant}-{config.backend}-s{config.seed}"
+def run_dir_of(config: TrainConfig) -> Path:
+    """``config.run_dir``, or ``runs/TASK-VARIANT-BACKEND-sSEED`` when it is not set."""
+    return Path(config.run_dir) if config.run_dir else Path("runs") / f"{config.task}-{config.variant}-{config.backend}-s{config.seed}"
 
 
 def learner_setup(config: TrainConfig, pool: OpponentPool | None = None, context: Context | None = None) -> Setup:
@@ -161,7 +162,7 @@ def play_only(config: TrainConfig, pool: OpponentPool) -> TrainResult:
     """A variant that does not learn (random): its return on the evaluation episodes, logged at the
     first and the last frame so that it draws as a flat line beside the learning curves."""
     spec = pool.task
-    run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
+    run_dir = run_dir_of(config)
     started = time.perf_counter()
     eval_env = make_eval_env(config, pool)
     torch.manual_seed(config.seed)
@@ -214,7 +215,7 @@ def load_learned(setup: Setup, state: dict, path: Path) -> None:
             learner.loss.load_state_dict(state["learners"][learner.name]["loss"])
     except (RuntimeError, KeyError) as err:
         raise VomError(f"checkpoint {path} does not fit the networks its config builds "
-                       f"(embedding size or network sizes changed?): {str(err).strip().splitlines()[0]}") from None
+                       f"(embedding size or network sizes changed?): {first_line(err)}") from None
 
 
 def read_result(run_dir: str | Path) -> dict | None:
@@ -226,7 +227,7 @@ def read_result(run_dir: str | Path) -> dict | None:
 def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool = False) -> TrainResult:
     """The loop: ``build(config)`` says what to train; this collects, updates, evaluates, logs and
     checkpoints it, segment by segment, holding the run folder's lock throughout (one writer)."""
-    run_dir = Path(config.run_dir) if config.run_dir else default_run_dir(config)
+    run_dir = run_dir_of(config)
     if resume and not (run_dir / CHECKPOINT).is_file():  # before the lock makes the folder
         raise VomError(f"checkpoint not found: {run_dir / CHECKPOINT}; nothing to resume (leave out --resume to start)")
     with folder_lock(run_dir, "run folder"):

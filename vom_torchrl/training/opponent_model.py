@@ -26,7 +26,7 @@ from tqdm import tqdm
 
 from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, Interval
 from vom_torchrl.data.opponent_dataset import OpponentDataset
-from vom_torchrl.errors import VomError
+from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.evaluation.metrics import iicr
 from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors, require_keys
 from vom_torchrl.modules.opponent_model import EMBEDDING_DIM, EMBEDDING_WIDTH
@@ -157,5 +157,5 @@ def load_opponent_model(path: str | Path, task: str, pool: str) -> tuple[TensorD
     try:
         encoder.load_state_dict(weights)
     except RuntimeError as err:
-        raise VomError(f"opponent model {path} does not match its manifest: {str(err).splitlines()[0]}") from None
+        raise VomError(f"opponent model {path} does not match its manifest: {first_line(err)}") from None
     return encoder, manifest

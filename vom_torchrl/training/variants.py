@@ -23,7 +23,7 @@ from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
 from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, Interval, check_values
-from vom_torchrl.errors import VomError
+from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.keys import OBSERVATION, PREV_ACTION, PREV_REWARD
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext, OpponentIdOneHot
 from vom_torchrl.modules.opponent_model import encoder_sizes
@@ -97,7 +97,7 @@ class Variant:
             merged = OmegaConf.merge(OmegaConf.structured(cls.settings_class), given)
             settings = OmegaConf.to_object(merged)
         except OmegaConfBaseException as err:
-            raise VomError(f"variant_settings.{cls.name}: {str(err).strip().splitlines()[0]}") from None
+            raise VomError(f"variant_settings.{cls.name}: {first_line(err)}") from None
         check_values(settings, f"variant_settings.{cls.name}.")
         return cls(settings)
 
