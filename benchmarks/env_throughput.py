@@ -6,7 +6,10 @@ sub-environments this script times two loops:
 * **learner view**: the env of :func:`vom_torchrl.envs.make_env` (opponent pool and
   ``OpponentSampling`` transform included), driven as TorchRL's collectors drive it: random
   one-hot learner actions from ``env.rand_action`` and ``env.step_and_maybe_reset``, so the
-  auto-reset every 25 steps and the per-episode opponent draw are part of the cost;
+  auto-reset every 25 steps and the per-episode opponent draw are part of the cost. On mpe2 it
+  is timed twice in the same run: batched as ``--mpe2-batching`` says (default ``vector``, the
+  library's ``BatchedMpe2Env``) and as ``--compare-batching`` says (default ``serial``, TorchRL's
+  ``SerialEnv`` of ``PettingZooWrapper``, the env ``vector`` replaced and matches number for number);
 * **raw mpe2**: no TorchRL at all, a plain Python loop over ``num_envs`` PettingZoo
   ``parallel_env(task)`` instances, every agent acting with random one-hot numpy actions and each
   env reset when its episode is truncated. This is the floor cost of the simulator.
@@ -59,6 +62,7 @@ class Row:
     num_envs: int
     learner: Timing
     raw: Timing
+    compare: Timing | None = None
 
 
 def cell_steps(task: str, num_envs: int, steps: int, max_frames: int) -> int:
@@ -151,24 +155,26 @@ def fmt_fps(timing: Timing) -> str:
     return f"error: {timing.error}".replace("|", "\\|") if timing.error else f"{timing.fps:,.0f}"
 
 
-def fmt_ratio(row: Row) -> str:
-    if row.learner.error or row.raw.error:
+def fmt_ratio(timing: Timing | None, raw: Timing) -> str:
+    if timing is None or timing.error or raw.error:
         return "-"
-    return f"{row.learner.fps / row.raw.fps:.2f}"
+    return f"{timing.fps / raw.fps:.2f}"
 
 
 def fmt_build(timing: Timing) -> str:
     return "-" if timing.error else f"{timing.build_s:.2f}"
 
 
-def markdown_table(rows: Sequence[Row]) -> str:
-    """The rows as a GitHub markdown table."""
-    header = ["task", "backend", "num_envs", "learner-view fps", "raw-mpe2 fps", "ratio", "build s (learner / raw)"]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * 4) + "|"]
+def markdown_table(rows: Sequence[Row], compare: str) -> str:
+    """The rows as a GitHub markdown table; the ``compare`` columns hold the mpe2 rows' second batching."""
+    header = ["task", "backend", "num_envs", "learner-view fps", "raw-mpe2 fps", "ratio",
+              f"{compare} fps", f"{compare} ratio", "build s (learner / raw)"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * 6) + "|"]
     for row in rows:
         build = f"{fmt_build(row.learner)} / {fmt_build(row.raw)}"
-        fps = [fmt_fps(row.learner), fmt_fps(row.raw), fmt_ratio(row)]
-        cells = [row.task, row.backend, str(row.num_envs), *fps, build]
+        fps = [fmt_fps(row.learner), fmt_fps(row.raw), fmt_ratio(row.learner, row.raw)]
+        old = ["-", "-"] if row.compare is None else [fmt_fps(row.compare), fmt_ratio(row.compare, row.raw)]
+        cells = [row.task, row.backend, str(row.num_envs), *fps, *old, build]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -177,7 +183,8 @@ def machine_line(args: argparse.Namespace) -> str:
     return (
         f"Machine: {os.cpu_count()} CPUs (os.cpu_count()), torch {torch.__version__}, "
         f"torchrl {torchrl.__version__}, torch threads {args.threads}, "
-        f"mpe2 batching {args.mpe2_batching}, steps {args.steps} (at most {args.max_frames} frames a cell)."
+        f"mpe2 batching {args.mpe2_batching} (beside it: {args.compare_batching}), "
+        f"steps {args.steps} (at most {args.max_frames} frames a cell)."
     )
 
 
@@ -197,7 +204,11 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     )
     parser.add_argument("--warmup", type=int, default=10, help="untimed batched steps before each timed loop")
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
-    parser.add_argument("--mpe2-batching", default="serial", choices=[b for b in BATCHING if b != "none"])
+    batchings = [b for b in BATCHING if b != "none"]
+    parser.add_argument("--mpe2-batching", default="vector", choices=batchings,
+                        help="the mpe2 learner view's batching, the one the ratio and summary report")
+    parser.add_argument("--compare-batching", default="serial", choices=[*batchings, "off"],
+                        help="a second mpe2 batching timed beside it in the same run; off skips it")
     parser.add_argument("--seed", type=int, default=0)
     return parser.parse_args(argv)
 
@@ -217,7 +228,13 @@ def run(args: argparse.Namespace) -> list[Row]:
                 learner = guarded(
                     time_learner_view, task, backend, n, steps[n], args.warmup, args.seed, args.mpe2_batching
                 )
-                rows.append(Row(task, backend, n, learner, raw[n]))
+                compare = None
+                if backend == "mpe2" and args.compare_batching != "off":
+                    print(f"{task} {backend} num_envs={n} batching={args.compare_batching}", file=sys.stderr)
+                    compare = guarded(
+                        time_learner_view, task, backend, n, steps[n], args.warmup, args.seed, args.compare_batching
+                    )
+                rows.append(Row(task, backend, n, learner, raw[n], compare))
     return rows
 
 
@@ -225,7 +242,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
     rows = run(args)
-    print(markdown_table(rows))
+    print(markdown_table(rows, args.compare_batching))
     print()
     print(machine_line(args))
     print(summary_line(rows))

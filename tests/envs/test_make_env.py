@@ -13,6 +13,7 @@ from vom_torchrl.tasks import TASKS
 
 CONFIGS = [
     ("mpe2", 1, "none"),
+    ("mpe2", 3, "vector"),
     ("mpe2", 3, "serial"),
     ("mpe2", 2, "parallel"),
     ("vmas", 1, "serial"),

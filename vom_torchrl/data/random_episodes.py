@@ -21,7 +21,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.tasks import get_task
 
-#: sub-environments per rollout at most (one VMAS batch; a SerialEnv of mpe2 envs beyond this is slow to build)
+#: sub-environments per rollout at most (one VMAS batch; more mpe2 envs than this are slow to build)
 MAX_ROLLOUT_ENVS = 200
 
 

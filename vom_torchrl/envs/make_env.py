@@ -2,15 +2,14 @@
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Sequence
 from functools import partial
 from pathlib import Path
 from typing import Literal, get_args
 
 from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, StepCounter, Transform, TransformedEnv
-from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 
+from vom_torchrl.envs.mpe2_batched import BatchedMpe2Env, pettingzoo_env
 from vom_torchrl.envs.opponent_sampling import OpponentSampling
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import LEARNER, OPPONENT
@@ -26,26 +25,17 @@ def check_backend(backend: str) -> str:
     if backend not in BACKENDS:
         raise VomError(f"unknown backend {backend!r}; known backends: {', '.join(BACKENDS)}")
     return backend
-BATCHING = ("serial", "parallel", "none")
+
+
+#: mpe2 batchings: ``vector`` is :class:`BatchedMpe2Env` (the default, fastest); ``serial`` (the
+#: reference ``vector`` is tested against) and ``parallel`` are TorchRL's ``SerialEnv``/``ParallelEnv``
+#: of ``PettingZooWrapper``; ``none`` is one unbatched ``PettingZooWrapper``.
+BATCHING = ("vector", "serial", "parallel", "none")
 
 
 def group_map(task: TaskSpec) -> dict[str, list[str]]:
     """The learner alone in group ``agent``, the opponents together in group ``opponent``."""
     return {LEARNER: [task.learner], OPPONENT: list(task.opponents)}
-
-
-def _mpe2_env(task: str, groups: dict[str, list[str]]) -> EnvBase:
-    from vom_torchrl.envs.mpe2_scenarios import parallel_env
-
-    spec = get_task(task)
-    with warnings.catch_warnings():
-        # TorchRL warns that it was tested with pettingzoo 1.24; mpe2 needs 1.27, which we test here.
-        warnings.filterwarnings("ignore", message="PettingZoo in TorchRL is tested")
-        return PettingZooWrapper(
-            parallel_env(task, max_cycles=spec.episode_length),
-            group_map=groups,
-            categorical_actions=False,
-        )
 
 
 def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]]) -> EnvBase:
@@ -92,7 +82,7 @@ def make_env(
     num_envs: int = 1,
     pool: str | Path | OpponentPool = "scripted",
     seed: int = 0,
-    batching: str = "serial",
+    batching: str = "vector",
     opponent_id: int | Sequence[int] | None = None,
     opponent_probs: Sequence[float] | None = None,
 ) -> TransformedEnv:
@@ -100,13 +90,14 @@ def make_env(
 
     Args:
         task: a name from :data:`vom_torchrl.tasks.TASKS`.
-        backend: ``"mpe2"`` (PettingZoo, batched with ``SerialEnv``/``ParallelEnv``) or ``"vmas"``
-            (natively batched; needs the ``vmas`` extra).
+        backend: ``"mpe2"`` (PettingZoo, batched by :class:`BatchedMpe2Env` or TorchRL's
+            ``SerialEnv``/``ParallelEnv``) or ``"vmas"`` (natively batched; needs the ``vmas`` extra).
         num_envs: sub-environments; the env's batch size is ``[num_envs]``.
         pool: an :class:`OpponentPool`, the name of a shipped pool, or a manifest path.
         seed: seeds the simulator and the opponent schedule.
-        batching: mpe2 only: ``"serial"``, ``"parallel"`` (one process per sub-env), or
-            ``"none"`` for one unbatched env (``num_envs`` must be 1; batch size ``[]``).
+        batching: mpe2 only: ``"vector"`` (one env stepping all sub-envs in a loop, the fastest),
+            ``"serial"`` (TorchRL's ``SerialEnv``, same numbers), ``"parallel"`` (one process per
+            sub-env), or ``"none"`` for one unbatched env (``num_envs`` must be 1; batch size ``[]``).
         opponent_id: always play this pool member, or one member per sub-environment.
         opponent_probs: draw members with these probabilities.
 
@@ -143,11 +134,13 @@ def multi_agent_env(
     spec = get_task(task)
     if backend == "vmas":
         base = _vmas_env(spec.name, num_envs, seed, groups)
+    elif batching == "vector":
+        base = BatchedMpe2Env(spec.name, groups, num_envs)
     elif batching == "none":
-        base = _mpe2_env(spec.name, groups)
+        base = pettingzoo_env(spec.name, groups)
     else:
         batched = SerialEnv if batching == "serial" else ParallelEnv
-        base = batched(num_envs, partial(_mpe2_env, spec.name, groups))
+        base = batched(num_envs, partial(pettingzoo_env, spec.name, groups))
     steps: list[Transform] = [*transforms, InitTracker()]
     if backend == "mpe2":
         base.set_seed(seed)

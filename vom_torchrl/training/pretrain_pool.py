@@ -124,7 +124,7 @@ def team_setup(config: TrainConfig) -> Setup:
         policy = TensorDictSequential(actor, prey)
 
     def env(num_envs: int):
-        return multi_agent_env(spec.name, config.backend, num_envs, config.seed, "serial", groups)
+        return multi_agent_env(spec.name, config.backend, num_envs, config.seed, "vector", groups)
 
     learner = td3_learner(config, actor, critic, action=(TEAM, "action"), logits=(TEAM, "logits"),
                           state_action_value=(TEAM, "state_action_value"), reward=(TEAM, "reward"))
