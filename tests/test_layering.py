@@ -14,7 +14,7 @@ FLOORS = {
     "envs": 3, "modules": 3, "objectives": 3, "data": 3, "evaluation": 3,
     "training": 4,
     "pipeline": 5, "tour": 5,
-    "cli": 6,
+    "sweep": 6, "cli": 6,
 }
 
 

@@ -61,6 +61,15 @@ def _cmd_run(args: argparse.Namespace) -> None:
     print(report.read_text().split("## Figures")[0], end="")
 
 
+def _cmd_sweep(args: argparse.Namespace) -> None:
+    from vom_torchrl.sweep.config import sweep_config
+    from vom_torchrl.sweep.run import run_sweep
+
+    table = run_sweep(sweep_config(args.sweep, args.overrides))
+    print(f"wrote {table} and {table.with_name('sweep.png')}")
+    print(table.read_text(), end="")
+
+
 def _cmd_pretrain_pool(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -163,6 +172,10 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--config", help="a pipeline recipe over the embedded quick default (recipes/run_*.yaml)")
     run.add_argument("overrides", nargs="*", help="key=value overrides, e.g. seeds=[0,1] train.total_frames=60000")
     run.set_defaults(run=_cmd_run)
+    sweep = sub.add_parser("sweep", help="a grid or Optuna sweep of vom run over pipeline keys (recipes/sweep_*.yaml)")
+    sweep.add_argument("sweep", help="a sweep file, e.g. recipes/sweep_quick.yaml")
+    sweep.add_argument("overrides", nargs="*", help="key=value overrides of the sweep file, e.g. out=runs/s1")
+    sweep.set_defaults(run=_cmd_sweep)
     pretrain = sub.add_parser("pretrain-pool", help="train a MADDPG opponent pool (one team per seed)")
     pretrain.add_argument("task", help="double_speaker_listener, predator_prey or spread")
     pretrain.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])

@@ -47,6 +47,9 @@ def load_config(default: T, path: str | Path | Sequence[str | Path | None] | Non
             config = OmegaConf.merge(config, layer)
         except OmegaConfBaseException as err:
             raise VomError(f"bad config: {_keyed_first_line(err)}") from None
+        except TypeError as err:  # a mapping put where a list was, under a free-form (dict[str, Any]) key
+            keys = ", ".join(str(k) for k in layer) if isinstance(layer, DictConfig) else "?"
+            raise VomError(f"bad config at {keys}: {first_line(err)} (a mapping and a list)") from None
     try:
         loaded = OmegaConf.to_object(config)
     except OmegaConfBaseException as err:  # an interpolation such as ${nope} fails only here

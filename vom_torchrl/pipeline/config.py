@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from vom_torchrl.config import COUNT, FRACTION, RECIPES, Interval, load_config
+from vom_torchrl.errors import VomError
+from vom_torchrl.pipeline.executors import EXECUTORS, SlurmSettings
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.opponent_model import OpponentModelConfig
 
@@ -48,8 +50,12 @@ class PipelineConfig:
     pool: str | None = None  # a pool name or manifest path; None: QUICK_POOLS, else the task's scripted pool
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])
     out: str | None = None  # the run folder; default runs/TASK
-    jobs: int = 2  # training runs side by side, one process and one thread each
+    jobs: int = 2  # jobs side by side, one process and one thread each (ray: the cluster's CPUs decide)
     progress: bool = True
+    # where the jobs run (docs/scale-out.md): local (worker processes here), ray or slurm
+    executor: str = "local"
+    ray_address: str | None = None  # executor ray: None starts one here, auto, or ray://host:port
+    slurm: SlurmSettings = field(default_factory=SlurmSettings)  # executor slurm (submitit)
     # stage 1: the opponents' trajectories, played against the task's reference learner
     dataset_episodes: int = 100  # per pool member
     held_out_fraction: float = 0.2
@@ -74,6 +80,10 @@ class PipelineConfig:
         **dict.fromkeys(("jobs", "dataset_episodes", "identification_episodes", "iicr_episodes"), COUNT),
         "held_out_fraction": FRACTION,
     }
+
+    def check(self) -> None:
+        if self.executor not in EXECUTORS:
+            raise VomError(f"unknown executor {self.executor!r}; known executors: {', '.join(EXECUTORS)}")
 
     def pool_name(self) -> str:
         return self.pool or QUICK_POOLS.get(self.task, "scripted")

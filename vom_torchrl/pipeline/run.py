@@ -20,10 +20,9 @@ import signal
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
-import torch
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
@@ -34,13 +33,16 @@ from vom_torchrl.io import atomic_write_text, check_plain_name, folder_lock
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
 from vom_torchrl.pipeline.report import PipelineResults, write_report
+from vom_torchrl.pipeline.executors import ExecutorSettings, make_executor
 from vom_torchrl.pipeline.stages import (
-    Job, arms_stage, dataset_settings, dataset_stage, identification_stage, iicr_against_agent_stage, model_name,
-    model_settings, model_stage, refuse_changed_run, refuse_changed_stages, timed,
+    DATASET, Job, dataset_job, dataset_settings, dataset_stage, identify, iicr_against_agent, model_job, model_name,
+    model_settings, model_stage, refuse_changed_run, refuse_changed_stages, train_job,
 )
+from vom_torchrl.pipeline.steps import GraphResult, Step, StepFailed, timed
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.loop import check_config
+from vom_torchrl.training.opponent_model import OpponentModelConfig
 from vom_torchrl.training.variants import get_variant
 
 
@@ -83,10 +85,26 @@ def plan(config: PipelineConfig, out: Path) -> list[Job]:
 
 
 def run_pipeline(config: PipelineConfig) -> Path:
-    """Run (or resume) the whole pipeline; returns the path of ``report.md``."""
+    """Run (or resume) the whole pipeline on ``config.executor``; returns the path of ``report.md``."""
+    pipeline = prepare(config)
+    executor = make_executor(executor_settings(config, pipeline.out))
+    with folder_lock(pipeline.out, "pipeline folder"), _sigterm_as_interrupt():
+        pipeline.start()
+        result = executor.run(pipeline.steps(), list(config.imports))
+        return pipeline.finish(result)
+
+
+def executor_settings(config: PipelineConfig, folder: Path) -> ExecutorSettings:
+    """The pipeline's executor keys, for an executor keeping its own files under ``folder``."""
+    return ExecutorSettings(config.executor, config.jobs, config.ray_address, config.slurm, folder, config.progress)
+
+
+def prepare(config: PipelineConfig) -> Pipeline:
+    """Every check of the pipeline, before anything is written: bad arms, variants that cannot run
+    on the pool, stages 1-2 or runs in the folder made with other settings."""
     import_modules(config.imports)  # here for the plan's checks; every worker imports them again
     spec = get_task(config.task)
-    out = Path(config.out) if config.out else Path("runs") / spec.name
+    out = run_folder(config)
     if not config.seeds or not config.arms:
         raise VomError("vom run needs at least one seed and one arm")
     for name, values in (("seeds", config.seeds), ("arms", config.arms)):
@@ -106,8 +124,18 @@ def run_pipeline(config: PipelineConfig) -> Path:
         job.variant.check(job.config)
         if job.config.opponent_model is None and job.variant.learns:
             job.variant.context(pool, job.config)
-    with folder_lock(out, "pipeline folder"), _sigterm_as_interrupt():
-        return _run_stages(config, out, jobs, pool)
+    needed = sorted({(j.variant.model_kind, j.seed if config.opponent_model_per_seed else None)
+                     for j in jobs if j.variant.model_kind}, key=str)
+    models = {model_name(kind, seed): replace(
+        config.opponent_model, kind=kind, seed=config.opponent_model.seed if seed is None else seed)
+        for kind, seed in needed}
+    pipeline = Pipeline(config, out, jobs, pool, models)
+    refuse_changed_stages(out, pipeline.dataset_settings(), {name: model_settings(c) for name, c in models.items()})
+    return pipeline
+
+
+def run_folder(config: PipelineConfig) -> Path:
+    return Path(config.out) if config.out else Path("runs") / get_task(config.task).name
 
 
 @contextmanager
@@ -127,31 +155,67 @@ def _sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _run_stages(config: PipelineConfig, out: Path, jobs: list[Job], pool: OpponentPool) -> Path:
-    """Every stage, in order, with the pipeline folder's lock held by the caller."""
-    backend = config.train.backend
-    needed = sorted({(j.variant.model_kind, j.seed if config.opponent_model_per_seed else None)
-                     for j in jobs if j.variant.model_kind}, key=str)
-    model_configs = {model_name(kind, seed): replace(
-        config.opponent_model, kind=kind, seed=config.opponent_model.seed if seed is None else seed)
-        for kind, seed in needed}
-    refuse_changed_stages(out, dataset_settings(pool, backend, config.dataset_episodes, config.held_out_fraction),
-                          {name: model_settings(c) for name, c in model_configs.items()})
-    atomic_write_text(out / "pipeline.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
-    torch.set_num_threads(max(1, config.jobs))
-    stages: dict[str, float] = {}
+@dataclass
+class Pipeline:
+    """A checked pipeline (:func:`prepare`): its graph of steps, and the report made of their outcomes."""
 
-    dataset = timed(stages, "dataset", lambda: dataset_stage(
-        out, pool, backend, config.dataset_episodes, config.held_out_fraction))
-    models = {name: timed(stages, f"opponent model ({c.kind})", lambda name=name, c=c: model_stage(
-        out, dataset, c, config.progress, name)) for name, c in model_configs.items()}
-    longest_first = sorted(jobs, key=lambda j: -j.variant.relative_cost)  # no worker idles at the end
-    runs = timed(stages, "variants", lambda: arms_stage(longest_first, config.jobs, config.progress))
-    inference_runs = {j.name: Path(j.config.run_dir) for j in jobs if j.variant.identifies}
-    identified = timed(stages, "identification", lambda: identification_stage(
-        inference_runs, config.identification_episodes, len(pool), config.progress))
-    against = {j.name: Path(j.config.run_dir) for j in jobs if j.arm == config.iicr_arm}
-    against_agent = timed(stages, "IICR against the agents", lambda: iicr_against_agent_stage(
-        against, config.iicr_episodes, config.progress))
-    results = PipelineResults(config, out, pool, dataset, models, jobs, runs, identified, against_agent, stages)
-    return timed(stages, "report", lambda: write_report(results))
+    config: PipelineConfig
+    out: Path
+    jobs: list[Job]
+    pool: OpponentPool
+    models: dict[str, OpponentModelConfig]  # model name -> its config
+
+    def dataset_settings(self) -> dict:
+        return dataset_settings(self.pool, self.config.train.backend, self.config.dataset_episodes,
+                                self.config.held_out_fraction)
+
+    def start(self) -> None:
+        """Write the resolved config (the folder's lock held): what this folder was asked to do."""
+        atomic_write_text(self.out / "pipeline.yaml", OmegaConf.to_yaml(OmegaConf.structured(self.config)))
+
+    def key(self, *parts: str) -> str:
+        return str(self.out.joinpath(*parts))
+
+    def _model_of(self, job: Job) -> str | None:
+        return Path(job.config.opponent_model).stem if job.config.opponent_model else None
+
+    def steps(self) -> list[Step]:
+        """Dataset -> embedding networks -> arms (those without an embedding start at once) ->
+        identification and IICR of the trained agents; each step names the ones it needs."""
+        config, logs = self.config, self.out / "logs"
+        dataset = Step(self.key(DATASET), "dataset", dataset_job, (
+            self.out, self.pool, config.train.backend, config.dataset_episodes, config.held_out_fraction),
+            log=str(logs / "dataset.log"))
+        models = [Step(self.key("models", name), f"opponent model ({c.kind})", model_job,
+                       (self.out, self.pool.task.name, self.pool.name, c, name), needs=(dataset.key,),
+                       log=str(logs / f"model-{name}.log")) for name, c in self.models.items()]
+        longest_first = sorted(self.jobs, key=lambda j: -j.variant.relative_cost)  # no worker idles at the end
+        arms = [Step(job.config.run_dir, "variants", train_job, (job.config,),
+                     needs=(self.key("models", model),) if (model := self._model_of(job)) else (),
+                     log=str(logs / f"{job.name}.log"), frames=job.config.total_frames, run_dir=job.config.run_dir)
+                for job in longest_first]
+        identify_steps = [Step(self.key("identification", job.name), "identification", identify, (
+            Path(job.config.run_dir), config.identification_episodes, len(self.pool)), needs=(job.config.run_dir,),
+            log=str(logs / f"identification-{job.name}.log")) for job in self.jobs if job.variant.identifies]
+        iicr_steps = [Step(self.key("iicr", job.name), "IICR against the agents", iicr_against_agent, (
+            Path(job.config.run_dir), config.iicr_episodes), needs=(job.config.run_dir,),
+            log=str(logs / f"iicr-{job.name}.log")) for job in self.jobs if job.arm == config.iicr_arm]
+        return [dataset, *models, *arms, *identify_steps, *iicr_steps]
+
+    def finish(self, result: GraphResult) -> Path:
+        """The report, from the steps' outcomes and the files they left; refused if a step failed."""
+        steps = self.steps()
+        failed = [result.outcomes[s.key] for s in steps if not result.outcomes[s.key].ok]
+        if failed:
+            raise StepFailed(failed)
+        stages = result.stage_seconds(steps)
+        dataset = timed(stages, "reading back", lambda: dataset_stage(
+            self.out, self.pool, self.config.train.backend, self.config.dataset_episodes,
+            self.config.held_out_fraction))
+        models = {name: model_stage(self.out, dataset, c, name) for name, c in self.models.items()}
+        runs = {j.name: result.value(j.config.run_dir) for j in self.jobs}
+        identified = {j.name: result.value(self.key("identification", j.name)) for j in self.jobs if j.variant.identifies}
+        against = {j.name: result.value(self.key("iicr", j.name)) for j in self.jobs if j.arm == self.config.iicr_arm}
+        results = PipelineResults(self.config, self.out, self.pool, dataset, models, self.jobs, runs, identified,
+                                  against, stages)
+        return timed(stages, "report", lambda: write_report(results))

@@ -3,22 +3,18 @@ reuses what is already there, so a killed pipeline resumes where it stopped.
 
 1. :func:`dataset_stage`: the opponents' trajectories against the task's reference learner;
 2. :func:`model_stage`: an embedding network (VAE or Grover's) trained on them;
-3. :func:`arms_stage`: every arm x seed trained side by side in worker processes;
-4. :func:`identification_stage`: table 5.4 with every inference agent;
-   :func:`iicr_against_agent_stage`: table 5.3 on opponent trajectories against trained agents.
+3. :func:`train_job`: one arm x seed;
+4. :func:`identify`: table 5.4 with one inference agent;
+   :func:`iicr_against_agent`: table 5.3 on opponent trajectories against one trained agent.
+
+Each is a step of the pipeline's graph (:mod:`vom_torchrl.pipeline.steps`), run by an executor
+wherever it runs; the driver reads the files back for the report.
 """
 
 from __future__ import annotations
 
 import json
 import logging
-import multiprocessing
-import os
-import signal
-import sys
-import time
-from collections.abc import Callable
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
@@ -26,7 +22,6 @@ from typing import Any
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
-from tqdm import tqdm
 
 from vom_torchrl.config import load_config
 from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_dataset
@@ -45,15 +40,6 @@ from vom_torchrl.training.opponent_model import (
 )
 
 DATASET = "dataset"
-
-# Stopped workers leave the pool's queue semaphores to multiprocessing's resource tracker, which
-# frees them and would print a warning under the one-line interruption message. The tracker takes
-# its warning filters from these options when it starts (with the first lock of the process, which
-# may be a progress bar's), so they are set on import, before any.
-_QUIET_TRACKER = "ignore::UserWarning:multiprocessing.resource_tracker"
-if _QUIET_TRACKER not in sys.warnoptions:
-    sys.warnoptions.append(_QUIET_TRACKER)
-
 
 # ---------------------------------------------------------------------------- stages 1-2 reused
 def dataset_settings(pool: OpponentPool, backend: str, episodes: int, held_out_fraction: float,
@@ -104,6 +90,11 @@ def dataset_stage(out: Path, pool: OpponentPool, backend: str, episodes: int, he
     return dataset
 
 
+def dataset_job(out: Path, pool: OpponentPool, backend: str, episodes: int, held_out_fraction: float) -> None:
+    """Stage 1 as a step: the dataset is its file, which the driver reads back."""
+    dataset_stage(out, pool, backend, episodes, held_out_fraction)
+
+
 # ------------------------------------------------------------------------------------- stage 2
 def model_name(kind: str, seed: int | None) -> str:
     """``vae`` for the one model every arm shares; ``vae-s1`` for the model of learner seed 1."""
@@ -121,17 +112,22 @@ class ModelSummary:
     held_out_labels: torch.Tensor  # [N]
 
 
-def model_stage(out: Path, dataset: OpponentDataset, config: OpponentModelConfig, progress: bool,
-                name: str | None = None) -> ModelSummary:
-    """Train (or reload) the ``config.kind`` embedding network as ``models/NAME`` (default: the
-    kind); measure it on the held-out episodes."""
-    path = out / "models" / f"{name or config.kind}.safetensors"
-    if not path.is_file():
-        model = train_opponent_model(dataset, config, progress)
-        save_opponent_model(path, model, dataset, config, model_settings(config))
-        history = "".join(json.dumps(row) + "\n" for row in model.history)
-        atomic_write_text(path.with_suffix(".history.jsonl"), history)
-    encoder, manifest = load_opponent_model(path, dataset.task, dataset.pool)
+def model_job(out: Path, task: str, pool: str, config: OpponentModelConfig, name: str) -> None:
+    """Stage 2 as a step: train the ``config.kind`` embedding network as ``models/NAME`` on the
+    dataset in ``out``, unless it is there already."""
+    path = out / "models" / f"{name}.safetensors"
+    if path.is_file():
+        return
+    dataset = OpponentDataset.load(out / f"{DATASET}.safetensors", task, pool)
+    model = train_opponent_model(dataset, config, progress=False)
+    save_opponent_model(path, model, dataset, config, model_settings(config))
+    history = "".join(json.dumps(row) + "\n" for row in model.history)
+    atomic_write_text(path.with_suffix(".history.jsonl"), history)
+
+
+def model_stage(out: Path, dataset: OpponentDataset, config: OpponentModelConfig, name: str) -> ModelSummary:
+    """The embedding network ``models/NAME`` (made by :func:`model_job`) measured on the held-out episodes."""
+    encoder, manifest = load_opponent_model(out / "models" / f"{name}.safetensors", dataset.task, dataset.pool)
     _, held_out = dataset.split()
     return ModelSummary(config.kind, config.seed, manifest["iicr_held_out"], embed_last_step(encoder, held_out, config.kind),
                         held_out["opponent_id"][:, 0, 0])
@@ -150,8 +146,8 @@ class Job:
         return f"{self.arm}-s{self.seed}"
 
 
-def _train_job(config: TrainConfig) -> dict:
-    """One arm x seed, in a worker process: resumed if a checkpoint is there, skipped if finished."""
+def train_job(config: TrainConfig) -> dict:
+    """One arm x seed (a step): resumed if a checkpoint is there, skipped if finished."""
     from vom_torchrl.training.loop import CHECKPOINT, read_result, train
 
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # a storage notice per replay would drown the bar
@@ -188,70 +184,6 @@ def changed_settings(config: TrainConfig) -> dict[str, tuple]:
     if config.total_frames < then.total_frames:
         changed["total_frames"] = (then.total_frames, config.total_frames)
     return changed
-
-
-def _frames_logged(run_dir: str) -> int:
-    """The frame count of the last row a running job logged (its metrics.csv is append-only)."""
-    path = Path(run_dir) / "metrics.csv"
-    try:
-        with path.open("rb") as f:
-            f.seek(max(0, path.stat().st_size - 256))
-            last = f.read().decode(errors="ignore").strip().splitlines()[-1]
-        return int(last.split(",", 1)[0])
-    except (OSError, IndexError, ValueError):
-        return 0
-
-
-def arms_stage(jobs: list[Job], workers: int, progress: bool) -> dict[str, dict]:
-    """Train every job, ``workers`` at a time, each in its own process at one thread.
-
-    The bar counts the frames of all jobs together. A job's error stops the stage with its message.
-    """
-    results: dict[str, dict] = {}
-    total = sum(j.config.total_frames for j in jobs)
-    bar = tqdm(total=total, unit="frame", desc="variants", disable=not progress)
-    context = multiprocessing.get_context("spawn")  # fresh interpreters: no forked torch state
-    pool = ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_die_with_parent,
-                               initargs=(os.getpid(),))
-    try:
-        running: dict[Future, Job] = {pool.submit(_train_job, j.config): j for j in jobs}
-        finished_frames = 0
-        while running:
-            done, _ = wait(running, timeout=2.0, return_when=FIRST_COMPLETED)
-            for future in done:
-                job = running.pop(future)
-                try:
-                    results[job.name] = future.result()
-                except VomError as err:
-                    raise VomError(f"{job.name}: {err}") from None
-                finished_frames += job.config.total_frames
-                bar.set_postfix_str(f"{job.name} {results[job.name]['final_eval']['eval/return_mean']:.2f}")
-            live = sum(min(_frames_logged(j.config.run_dir), j.config.total_frames) for j in running.values())
-            bar.n = finished_frames + live
-            bar.refresh()
-    except BaseException:
-        # an error, Ctrl-C or SIGTERM: stop every worker now (each keeps its last checkpoint)
-        # instead of waiting for the jobs in flight, and let none start
-        for process in list(getattr(pool, "_processes", {}).values()):
-            process.terminate()
-        pool.shutdown(wait=True, cancel_futures=True)
-        raise
-    pool.shutdown(wait=True)
-    bar.close()
-    return results
-
-
-def _die_with_parent(parent: int) -> None:
-    """A worker's initializer: it ends with the pipeline. Ctrl-C is the parent's to handle (it
-    stops the workers), and on Linux the kernel sends SIGTERM to the worker if the parent dies
-    however it dies, SIGKILL included, so that no orphan trains on and writes into the folder."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # the parent died before the watch was set
-        os._exit(1)
 
 
 # ------------------------------------------------------------------------------------- stage 4
@@ -297,12 +229,6 @@ def identification_from_rollout(rollout: TensorDictBase, pool_size: int, seed: i
                           embeddings, inferred, rollout[:, 0]["opponent_id"].flatten())
 
 
-def identification_stage(runs: dict[str, Path], episodes: int, pool_size: int,
-                         progress: bool) -> dict[str, Identification]:
-    return {name: identify(run_dir, episodes, pool_size)
-            for name, run_dir in tqdm(runs.items(), desc="identification", disable=not progress)}
-
-
 #: the seed of the embedding samples drawn for the IICR, apart from every training stream
 IICR_SAMPLE_SEED = 5_003
 
@@ -334,17 +260,3 @@ def iicr_from_rollout(rollout: TensorDictBase, seed: int) -> AgainstAgent:
     samples = loc + scale * torch.randn(loc.shape, generator=generator)
     labels = rollout[:, 0]["opponent_id"].flatten()
     return AgainstAgent(iicr(samples, labels), iicr(loc, labels), samples, labels)
-
-
-def iicr_against_agent_stage(runs: dict[str, Path], episodes: int, progress: bool) -> dict[str, AgainstAgent]:
-    return {name: iicr_against_agent(run_dir, episodes)
-            for name, run_dir in tqdm(runs.items(), desc="IICR against the agents", disable=not progress)}
-
-
-def timed(stages: dict[str, float], name: str, work: Callable[[], object]):
-    """Run one stage and record its wall clock in ``stages``."""
-    started = time.perf_counter()
-    out = work()
-    stages[name] = stages.get(name, 0.0) + time.perf_counter() - started
-    return out
-

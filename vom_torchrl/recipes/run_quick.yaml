@@ -8,8 +8,18 @@ task: speaker_listener    # or name it first on the command line: vom run spread
 pool: null                # null: cyclic3 for speaker_listener (3 speakers), scripted (5 members) elsewhere
 seeds: [0, 1, 2]          # every arm runs with every seed; figures show mean ± 2 standard errors
 out: null                 # the run folder; null: runs/TASK. Run the same command again to resume.
-jobs: 2                   # training runs side by side (one process, one thread each)
+jobs: 2                   # jobs side by side (one process, one thread each); ray: the cluster's CPUs decide
 progress: true
+# where the jobs run (docs/scale-out.md), with no other change to the recipe: local | ray | slurm
+executor: local
+ray_address: null         # executor ray: null starts Ray here (or joins RAY_ADDRESS), auto, ray://host:port
+slurm:                    # executor slurm, through submitit
+  partition: null         # null: the cluster's default
+  time_min: 180           # per job; a job cut off resumes from its checkpoint when the pipeline runs again
+  cpus_per_job: 1
+  mem_gb: null
+  folder: null            # submitit's own files; null: OUT/submitit
+  cluster: null           # null: SLURM; local: submitit's local executor (a laptop, the tests)
 
 # stage 1: the opponents' trajectories against the task's near-optimal reference learner
 dataset_episodes: 100     # per pool member

@@ -1,0 +1,142 @@
+"""``vom sweep``: the space and its trials, a grid on the local executor and on Ray with the same
+numbers, resuming, an Optuna study that asks the same trials from the same history, and bad sweep
+files in one line."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.scale_out.conftest import tiny_recipe
+from vom_torchrl.cli import main
+from vom_torchrl.errors import VomError
+from vom_torchrl.sweep.config import SweepConfig, sweep_config
+from vom_torchrl.sweep.run import _ask_optuna, run_sweep
+from vom_torchrl.sweep.space import Space, trial_id
+
+SPACE = {"train.lr_actor": [1.0e-3, 3.0e-4],
+         "schedule": {"slow": {"train.updates_per_batch": 2}, "fast": {"train.updates_per_batch": 4, "train.batch_size": 16}}}
+
+
+def test_the_grid_is_the_product_in_order_and_each_point_its_overrides() -> None:
+    space = Space({**SPACE, "arms": [["nom"], ["nom", "tom"]]})
+    grid = list(space.grid())
+    assert len(grid) == space.size() == 8
+    assert grid[0] == {"train.lr_actor": 1.0e-3, "schedule": "slow", "arms": '["nom"]'}
+    assert grid[1]["arms"] == '["nom", "tom"]' and grid[2]["schedule"] == "fast"  # the last key varies fastest
+    assert space.overrides(grid[3]) == ["train.lr_actor=0.001", "train.updates_per_batch=4", "train.batch_size=16",
+                                        'arms=["nom", "tom"]']
+    assert trial_id(grid[3]) == trial_id(dict(reversed(list(grid[3].items()))))  # the key order does not matter
+    assert len({trial_id(p) for p in grid}) == 8
+
+
+def test_bad_spaces_are_refused() -> None:
+    with pytest.raises(VomError, match="a grid needs listed values; train.tau is a range"):
+        list(Space({"train.tau": {"low": 1e-3, "high": 1e-2}}).grid())
+    with pytest.raises(VomError, match="space.train.tau: a range needs numbers low < high"):
+        Space({"train.tau": {"low": 1e-2, "high": 1e-3}})
+    with pytest.raises(VomError, match="space.x lists no values"):
+        Space({"x": []})
+    with pytest.raises(VomError, match="the sweep's space is empty"):
+        Space({})
+
+
+def test_keys_the_sweep_lacks_go_to_every_trial(tmp_path: Path) -> None:
+    path = tmp_path / "s.yaml"
+    path.write_text('recipe: tiny.yaml\noverrides: ["seeds=[0]"]\nspace: {train.tau: [0.1]}\n')
+    config = sweep_config(path, ["out=elsewhere", "executor=ray", "train.total_frames=100"])
+    assert config.out == "elsewhere" and config.recipe == str(tmp_path / "tiny.yaml")
+    assert config.overrides == ["seeds=[0]", "executor=ray", "train.total_frames=100"]
+
+
+def test_optuna_asks_the_same_trials_from_the_same_history() -> None:
+    pytest.importorskip("optuna")
+    space = Space({"train.lr_actor": {"low": 1e-4, "high": 1e-2, "log": True}, "schedule": SPACE["schedule"]})
+    config = SweepConfig(method="optuna", trials=6, parallel_trials=2)
+    rows = {"a": {"trial": "0", "id": "a", "status": "ok", "objective": "-3.5", "train.lr_actor": "0.001",
+                  "schedule": "fast"},
+            "b": {"trial": "1", "id": "b", "status": "failed", "objective": "", "train.lr_actor": "0.0002",
+                  "schedule": "slow"}}
+    first, again = _ask_optuna(config, space, rows), _ask_optuna(config, space, rows)
+    assert first == again and [n for n, _ in first] == [2, 3]
+    assert all(1e-4 <= a["train.lr_actor"] <= 1e-2 and a["schedule"] in ("slow", "fast") for _, a in first)
+    assert _ask_optuna(SweepConfig(method="optuna", trials=2), space, rows) == []  # the study is full
+
+
+def _sweep_file(folder: Path, **keys) -> Path:
+    recipe = tiny_recipe(folder)
+    sweep = {"recipe": recipe.name, "overrides": ["arms=[nom]", "train.total_frames=200"], "out": str(folder / "sweep"),
+             "parallel_trials": 4, "objective_arm": "nom", "space": SPACE, **keys}
+    path = folder / "sweep.yaml"
+    path.write_text(json.dumps(sweep))
+    return path
+
+
+def _rows(out: Path) -> list[dict]:
+    return list(csv.DictReader((out / "trials.csv").open()))
+
+
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    folder = tmp_path_factory.mktemp("sweep")
+    run_sweep(sweep_config(_sweep_file(folder)))
+    return folder / "sweep"
+
+
+def test_a_grid_writes_one_row_per_trial_and_a_figure(local_sweep: Path) -> None:
+    rows = _rows(local_sweep)
+    assert [r["trial"] for r in rows] == ["0", "1", "2", "3"] and {r["status"] for r in rows} == {"ok"}
+    assert [(r["train.lr_actor"], r["schedule"]) for r in rows] == [
+        ("0.001", "slow"), ("0.001", "fast"), ("0.0003", "slow"), ("0.0003", "fast")]
+    for r in rows:  # the objective is the trial's own arm's final greedy return
+        result = json.loads((local_sweep / "trials" / r["id"] / "arms" / "nom-s0" / "result.json").read_text())
+        assert float(r["objective"]) == pytest.approx(result["final_eval"]["eval/return_mean"], rel=1e-5)
+        assert float(r["wall_clock_s"]) > 0 and float(r["job_seconds"]) > 0
+    assert (local_sweep / "sweep.png").read_bytes()[:4] == b"\x89PNG"
+    datasets = {(local_sweep / "trials" / r["id"] / "dataset.safetensors").stat().st_ino for r in rows}
+    assert len(datasets) == 1  # the trials share the first one's dataset
+
+
+def test_a_finished_sweep_runs_no_trial_again(local_sweep: Path) -> None:
+    result = next((local_sweep / "trials").glob("*/arms/nom-s0/result.json"))
+    written, table = result.stat().st_mtime_ns, (local_sweep / "trials.csv").read_text()
+    run_sweep(sweep_config(local_sweep.parent / "sweep.yaml"))
+    assert result.stat().st_mtime_ns == written and (local_sweep / "trials.csv").read_text() == table
+
+
+@pytest.fixture
+def engine(request: pytest.FixtureRequest) -> str:
+    if request.param == "ray":
+        request.getfixturevalue("ray_cluster")
+    return request.param
+
+
+@pytest.mark.parametrize("engine", ["ray", "slurm"], indirect=True)
+def test_the_sweep_on_every_engine_gives_the_local_numbers(engine: str, local_sweep: Path, tmp_path: Path) -> None:
+    run_sweep(sweep_config(_sweep_file(tmp_path), [f"executor={engine}", "slurm.cluster=local"]))
+    mine = [(r["id"], r["objective"]) for r in _rows(tmp_path / "sweep")]
+    assert mine == [(r["id"], r["objective"]) for r in _rows(local_sweep)]
+
+
+def test_a_changed_sweep_in_the_same_folder_is_refused(local_sweep: Path) -> None:
+    with pytest.raises(VomError, match="holds a sweep with other space"):
+        run_sweep(sweep_config(local_sweep.parent / "sweep.yaml", ["space={train.tau: [0.5]}"]))
+
+
+@pytest.mark.parametrize("keys, expected", [
+    ({"method": "random"}, "method must be grid or optuna, got 'random'"),
+    ({"method": "optuna"}, "method optuna needs trials"),
+    ({"objective_arm": "tom"}, "objective_arm 'tom' is not among the trials' arms (nom)"),
+    ({"space": {"train.tau": {"low": 0.1, "high": 0.5}}}, "a grid needs listed values; train.tau is a range"),
+    ({"space": {"train.gamma": [3.0]}}, "train.gamma must be in (0, 1], got 3.0"),
+    ({"parallel_trials": 0}, "parallel_trials must be at least 1, got 0"),
+])
+def test_bad_sweep_files_are_one_line(keys: dict, expected: str, tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["sweep", str(_sweep_file(tmp_path, **keys))]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and expected in err, err
+    assert not (tmp_path / "sweep" / "trials.csv").exists()

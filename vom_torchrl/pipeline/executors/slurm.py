@@ -1,0 +1,57 @@
+"""``executor: slurm``: every step a SLURM job submitted through submitit, once the steps it needs
+are done, at most ``jobs`` queued at once. Needs the ``slurm`` extra. ``slurm.cluster: local``
+runs the same jobs through submitit's local executor (a laptop, the tests)."""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from vom_torchrl.errors import first_line
+from vom_torchrl.pipeline.executors.base import EXECUTORS, PollingExecutor, require
+from vom_torchrl.pipeline.steps import Step, StepOutcome, run_step
+
+
+@EXECUTORS.register("slurm")
+class SlurmExecutor(PollingExecutor):
+    """One submitit job per step, with the ``slurm`` keys as its parameters; submitit's files go
+    to ``slurm.folder`` (default ``OUT/submitit``), the step's own log to the run folder."""
+
+    def check(self) -> None:
+        require("submitit", "slurm", "slurm")
+
+    def _engine(self) -> Any:
+        if getattr(self, "_executor", None) is None:
+            submitit = require("submitit", "slurm", "slurm")
+            slurm = self.settings.slurm
+            folder = slurm.folder or str(self.settings.folder / "submitit")
+            cluster = None if slurm.cluster == "slurm" else slurm.cluster
+            executor = submitit.AutoExecutor(folder=f"{folder}/%j", cluster=cluster)
+            executor.update_parameters(timeout_min=slurm.time_min, cpus_per_task=slurm.cpus_per_job,
+                                       mem_gb=slurm.mem_gb, slurm_partition=slurm.partition)
+            self._executor = executor
+        return self._executor
+
+    def submit(self, step: Step, imports: list[str]) -> Any:
+        engine = self._engine()
+        engine.update_parameters(name=step.key.rsplit("/", 2)[-1])
+        return engine.submit(run_step, step, imports)
+
+    def wait(self, handles: list[Any], timeout: float) -> list[Any]:
+        deadline = time.monotonic() + timeout
+        while True:
+            done = [job for job in handles if job.done()]
+            if done or time.monotonic() >= deadline:
+                return done
+            time.sleep(0.25)
+
+    def outcome(self, handle: Any, step: Step) -> StepOutcome:
+        try:
+            return handle.result()
+        except Exception as err:  # submitit's FailedJobError / UncompletedJobError: killed, timed out
+            return StepOutcome(step.key, False, error=f"slurm job {handle.job_id}: {first_line(err)}",
+                               log=str(handle.paths.stderr))
+
+    def cancel(self, handles: list[Any]) -> None:
+        for job in handles:
+            job.cancel(check=False)
