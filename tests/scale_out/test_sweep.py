@@ -133,6 +133,8 @@ def test_a_changed_sweep_in_the_same_folder_is_refused(local_sweep: Path) -> Non
     ({"space": {"train.tau": {"low": 0.1, "high": 0.5}}}, "a grid needs listed values; train.tau is a range"),
     ({"space": {"train.gamma": [3.0]}}, "train.gamma must be in (0, 1], got 3.0"),
     ({"parallel_trials": 0}, "parallel_trials must be at least 1, got 0"),
+    ({"objective_arm": "tom", "space": {"arms": [["nom"], ["nom", "grover"]]}},
+     "trial 0 (arms=[\"nom\"]): objective_arm 'tom' is not among the trials' arms (nom)"),
 ])
 def test_bad_sweep_files_are_one_line(keys: dict, expected: str, tmp_path: Path,
                                       capsys: pytest.CaptureFixture[str]) -> None:

@@ -80,6 +80,9 @@ def test_metrics_and_checkpoint(tiny) -> None:
     assert frames == [0, 200, 400]
     names = {r["metric"] for r in read_metrics(result.run_dir / "metrics.csv")}
     assert {"train/loss_actor", "train/loss_qvalue", "train/reward", "timers/frames_per_second"} <= names
+    _, clock = metric_series(result.run_dir / "metrics.csv", "timers/wall_clock_s")
+    _, evaluating = metric_series(result.run_dir / "metrics.csv", "timers/eval_s")
+    assert clock == sorted(clock) and 0 < evaluating[-1] < clock[-1] <= result.wall_clock_s
     state = load_checkpoint(result.run_dir / CHECKPOINT, run_identity(config))
     assert state["frames"] == 400 and state["updates"] == result.updates
     assert (result.run_dir / "config.yaml").read_text().count("variant: oracle_id") == 1

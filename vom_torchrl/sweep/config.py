@@ -23,7 +23,8 @@ class SweepConfig:
     trials: int | None = None  # grid: the first N points (None: all); optuna: the study's size
     parallel_trials: int = 4  # trials whose jobs run side by side, on the executor's workers
     sampler_seed: int = 0  # optuna's TPE sampler
-    # the objective: the final greedy return of this arm (None: the first arm), mean over the seeds
+    # the objective: the final greedy return of this arm (None: each trial's first arm, so that a
+    # sweep may vary `arms`), mean over the trial's seeds
     objective_arm: str | None = None
     direction: str = "maximize"
     # trials with the same dataset and embedding-network settings share those of the first of them

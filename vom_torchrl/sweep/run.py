@@ -60,9 +60,8 @@ def run_sweep(config: SweepConfig) -> Path:
     space = Space(config.space)
     out = Path(config.out)
     base = pipeline_config(config.recipe, list(config.overrides))
-    arm = config.objective_arm or base.arms[0]
-    if arm not in base.arms:
-        raise VomError(f"objective_arm {arm!r} is not among the trials' arms ({', '.join(base.arms)})")
+    if "arms" not in space.names:  # else each trial's own arms are checked as it is prepared
+        _objective_arm(config, base.arms)
     if config.method == "optuna":
         require("optuna", "sweep", "of the optuna sweep")
         space.optuna_distributions()  # a bad range stops here
@@ -90,11 +89,21 @@ def run_sweep(config: SweepConfig) -> Path:
                     t.pipeline.start()
                 result = executor.run(steps, list(base.imports))
             for t in trials:
-                rows[t.id] = _row(t, result, arm, space)
+                rows[t.id] = _row(t, result, _objective_arm(config, t.pipeline.config.arms), space)
             _write_rows(out / "trials.csv", rows, space.names)
         plot_sweep(sorted(rows.values(), key=lambda r: int(r["trial"])), space.names, out / "sweep.png",
-                   config.direction == "maximize", f"{config.method} sweep, objective: {arm}")
+                   config.direction == "maximize",
+                   f"{config.method} sweep, objective: {config.objective_arm or 'the first arm of each trial'}")
     return out / "trials.csv"
+
+
+def _objective_arm(config: SweepConfig, arms: list[str]) -> str:
+    """The arm whose return is the objective: ``objective_arm``, or the trial's first arm (a sweep
+    may vary ``arms`` itself)."""
+    arm = config.objective_arm or arms[0]
+    if arm not in arms:
+        raise VomError(f"objective_arm {arm!r} is not among the trials' arms ({', '.join(arms)})")
+    return arm
 
 
 def _refuse_changed_sweep(out: Path, config: SweepConfig) -> None:
@@ -168,6 +177,7 @@ def _trial(config: SweepConfig, space: Space, number: int, assignment: dict[str,
     overrides = [*config.overrides, *space.overrides(assignment), f"out={json.dumps(str(folder))}", "progress=false"]
     try:
         pipeline = prepare(pipeline_config(config.recipe, overrides))
+        _objective_arm(config, pipeline.config.arms)
     except VomError as err:
         raise VomError(f"trial {number} ({_describe(assignment)}): {err}") from None
     return Trial(number, assignment, pipeline)

@@ -252,12 +252,14 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
     env, eval_env, learners = setup.env, setup.eval_env, setup.learners
     frames = updates = 0
     elapsed_before = 0.0  # wall clock of earlier sittings: a resumed run reports its whole time
+    eval_s = 0.0  # of which greedy evaluation, all sittings: return per training second reads both
     if state is not None:
         load_learned(setup, state, checkpoint_path)
         for learner in learners:
             learner.load_state_dict(state["learners"][learner.name])
         frames, updates = state["frames"], state["updates"]
         elapsed_before = state.get("wall_clock_s", 0.0)
+        eval_s = state.get("eval_s", 0.0)
     run_dir.mkdir(parents=True, exist_ok=True)
     atomic_write_text(run_dir / "config.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
     logger = MetricsLogger(run_dir, asdict(config), config.wandb, config.wandb_project)
@@ -269,8 +271,11 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
     eval_seed = config.seed + EVAL_SEED_OFFSET
 
     def greedy_eval() -> dict[str, float]:
-        return evaluate(eval_env, setup.policy, spec.episode_length,
-                        eval_seed, setup.reward_key, setup.id_key)
+        nonlocal eval_s
+        tick = time.perf_counter()
+        returns = evaluate(eval_env, setup.policy, spec.episode_length, eval_seed, setup.reward_key, setup.id_key)
+        eval_s += time.perf_counter() - tick
+        return returns
 
     started, start_frames = time.perf_counter(), frames
     last_eval: dict[str, float] = {}
@@ -311,6 +316,10 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
                 if frames // config.eval_every > (frames - batch.numel()) // config.eval_every:
                     last_eval = greedy_eval()
                     metrics.update(last_eval)
+                # the run's wall clock so far (every sitting) and its evaluations' share: a return
+                # curve against wall clock compares schedules (docs/performance.md)
+                metrics["timers/wall_clock_s"] = elapsed_before + time.perf_counter() - started
+                metrics["timers/eval_s"] = eval_s
                 logger.log(frames, metrics)
                 bar.update(batch.numel())
                 bar.set_postfix(eval_return=f"{last_eval.get('eval/return_mean', math.nan):.2f}", updates=updates)
@@ -319,7 +328,7 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
             collector.shutdown(close_env=False)
             save_checkpoint(checkpoint_path, {
                 "identity": identity, "frames": frames, "updates": updates,
-                "wall_clock_s": elapsed_before + time.perf_counter() - started,
+                "wall_clock_s": elapsed_before + time.perf_counter() - started, "eval_s": eval_s,
                 "learners": {learner.name: learner.state_dict() for learner in learners},
             })
     finally:

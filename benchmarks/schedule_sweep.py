@@ -1,0 +1,137 @@
+"""The data-rich schedule sweep of the speed issue: write its sweep file, then read its trials back.
+
+Updates per frame {1/2, 1/8, 1/50, 1/100} x batch {100, 256, 1024} x sub-environments {10, 100},
+for every arm given, on the quick default's networks, each cell run for about the same wall clock:
+its frame budget is ``budget / (seconds per frame + updates per frame x seconds per update)``,
+from the costs measured by ``benchmarks/train_throughput.py`` (the options below). Every run logs
+``timers/wall_clock_s`` and ``timers/eval_s`` beside its evaluations, so ``report`` reads each
+cell's greedy return at the same *training* wall clock (evaluation left out) and plots return
+against it; the costs only decide how many frames a cell gets, not what it is compared at.
+
+    python benchmarks/schedule_sweep.py write --task speaker_listener --arms nom tom inference \
+        --out runs/schedule/speaker_listener.yaml
+    vom sweep runs/schedule/speaker_listener.yaml            # resumable, hours on 2 cores
+    python benchmarks/schedule_sweep.py report runs/schedule/speaker_listener --budget 150
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+from vom_torchrl.training.logger import metric_series  # noqa: E402
+
+RATIOS = {"1/2": 2, "1/8": 8, "1/50": 50, "1/100": 100}  # frames per update
+BATCHES = (100, 256, 1024)
+ENVS = (10, 100)
+
+
+def cell(frames_per_update: int, batch: int, envs: int, args: argparse.Namespace) -> dict[str, int]:
+    """The ``train.*`` keys of one cell: a batch of whole env steps holding a whole number of updates."""
+    steps = math.lcm(envs, frames_per_update) // envs  # env steps per batch
+    frames_per_batch = max(envs * steps, 250 if envs == 10 else 2500)
+    frames_per_batch -= frames_per_batch % math.lcm(envs, frames_per_update)
+    seconds_per_frame = 1 / args.frames_per_second[ENVS.index(envs)] + (
+        1 / frames_per_update / args.updates_per_second[BATCHES.index(batch)])
+    total = int(args.budget * args.margin / seconds_per_frame)
+    total = max(frames_per_batch * 4, total - total % frames_per_batch)
+    return {"train.num_envs": envs, "train.frames_per_batch": frames_per_batch,
+            "train.updates_per_batch": frames_per_batch // frames_per_update, "train.batch_size": batch,
+            "train.total_frames": total, "train.replay_capacity": min(total, 1_000_000),
+            "train.warmup_frames": min(2_500, total // 10),
+            "train.eval_every": max(frames_per_batch, total // 12 - (total // 12) % frames_per_batch),
+            "train.checkpoint_every": max(frames_per_batch, total // 4 - (total // 4) % frames_per_batch)}
+
+
+def write(args: argparse.Namespace) -> None:
+    schedules = {f"{ratio} b{batch} n{envs}": cell(fpu, batch, envs, args)
+                 for ratio, fpu in RATIOS.items() for batch in BATCHES for envs in ENVS}
+    sweep = {"recipe": None, "overrides": [f"task={args.task}", f"seeds={json.dumps(args.seeds)}"],
+             "out": str(Path(args.out).with_suffix("")), "method": "grid", "parallel_trials": 2,
+             "objective_arm": None, "share_stages": True,
+             "space": {"arms": [[arm] for arm in args.arms], "schedule": schedules}}
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(sweep, indent=1))  # JSON is YAML
+    print(f"wrote {args.out}: {len(args.arms) * len(schedules)} trials of about {args.budget:.0f} s each")
+
+
+def report(args: argparse.Namespace) -> None:
+    """Each (arm, cell): the last greedy return at or before ``budget`` training seconds, the
+    mean over seeds; the table, best first per arm, and return against training wall clock."""
+    folder = Path(args.sweep)
+    rows = [r for r in csv.DictReader((folder / "trials.csv").open()) if r["status"] == "ok"]
+    table, curves = [], {}
+    for row in rows:
+        arm = json.loads(row["arms"])[0]
+        returns, ends = [], []
+        for run in sorted((folder / "trials" / row["id"] / "arms").glob(f"{arm}-s*")):
+            metrics = run / "metrics.csv"
+            frames, values = metric_series(metrics, "eval/return_mean")
+            clock = dict(zip(*metric_series(metrics, "timers/wall_clock_s")))
+            spent = dict(zip(*metric_series(metrics, "timers/eval_s")))
+            seconds = [clock.get(f, 0.0) - spent.get(f, 0.0) for f in frames]
+            curves.setdefault((arm, row["schedule"]), []).append((seconds, values))
+            within = [v for s, v in zip(seconds, values) if s <= args.budget]
+            returns.append(within[-1] if within else math.nan)
+            ends.append(seconds[-1])
+        table.append((arm, row["schedule"], sum(returns) / len(returns), min(ends)))
+    print(f"| arm | schedule (updates per frame, batch, sub-envs) | greedy return at {args.budget:.0f} training s "
+          "| training s run |")
+    print("|---|---|---:|---:|")
+    for arm, schedule, value, end in sorted(table, key=lambda t: (t[0], -t[2])):
+        print(f"| {arm} | {schedule} | {value:.2f} | {end:.0f} |")
+    fig, axes = plt.subplots(1, len({a for a, _ in curves}), figsize=(6 * len({a for a, _ in curves}), 4),
+                             squeeze=False)
+    for ax, arm in zip(axes[0], sorted({a for a, _ in curves})):
+        best = sorted((t for t in table if t[0] == arm), key=lambda t: -t[2])[:args.top]
+        for i, (_, schedule, _, _) in enumerate(best):
+            for j, (seconds, values) in enumerate(curves[(arm, schedule)]):
+                ax.plot(seconds, values, color=f"C{i}", linewidth=1.5, label=schedule if j == 0 else None)
+        ax.axvline(args.budget, color="0.5", linestyle="--", linewidth=1)
+        ax.set(title=f"{arm}: the {len(best)} best schedules", xlabel="training wall clock (s)",
+               ylabel="greedy episode return")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(args.figure, dpi=120)
+    print(f"wrote {args.figure}")
+
+
+def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    w = sub.add_parser("write", help="write the sweep file")
+    w.add_argument("--task", default="speaker_listener")
+    w.add_argument("--arms", nargs="+", default=["nom", "tom", "inference"])
+    w.add_argument("--seeds", type=int, nargs="+", default=[0])
+    w.add_argument("--budget", type=float, default=150.0, help="seconds of training per cell")
+    w.add_argument("--margin", type=float, default=1.5, help="frames for this many budgets, so every cell reaches it")
+    # quick-size costs on 2 idle cores (docs/performance.md): the loop's frames/s without updates
+    # at 10 and 100 sub-environments, update-only updates/s at batch 100, 256, 1024
+    w.add_argument("--frames-per-second", type=float, nargs=2, default=[2_100.0, 15_000.0])
+    w.add_argument("--updates-per-second", type=float, nargs=3, default=[230.0, 185.0, 70.0])
+    w.add_argument("--out", default="runs/schedule/speaker_listener.yaml")
+    r = sub.add_parser("report", help="the table and figure of a finished (or partial) sweep")
+    r.add_argument("sweep", help="the sweep's folder (its out)")
+    r.add_argument("--budget", type=float, default=150.0)
+    r.add_argument("--top", type=int, default=4, help="schedules per arm in the figure")
+    r.add_argument("--figure", default="docs/figures/schedule_sweep.png")
+    return parser.parse_args(argv)
+
+
+def main(argv: Sequence[str] | None = None) -> None:
+    args = parse_args(argv)
+    write(args) if args.command == "write" else report(args)
+
+
+if __name__ == "__main__":
+    main()
