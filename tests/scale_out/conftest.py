@@ -25,6 +25,14 @@ def ray_cluster() -> Iterator[None]:
     ray.shutdown()
 
 
+@pytest.fixture
+def engine(request: pytest.FixtureRequest) -> str:
+    """The executor a test is parametrized with (``indirect``); ``ray`` brings the package's cluster up."""
+    if request.param == "ray":
+        request.getfixturevalue("ray_cluster")
+    return request.param
+
+
 def tiny_recipe(folder: Path, **changes) -> Path:
     """The tiny pipeline (tests/pipeline/conftest.py) as a recipe file: NOM and TOM, one seed."""
     config = tiny_pipeline(folder / "unused", arms=["nom", "tom"], seeds=[0], **changes)

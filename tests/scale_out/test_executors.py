@@ -25,13 +25,6 @@ def _settings(name: str, folder: Path) -> ExecutorSettings:
     return ExecutorSettings(name, jobs=2, slurm=SlurmSettings(cluster="local"), folder=folder, progress=False)
 
 
-@pytest.fixture
-def engine(request: pytest.FixtureRequest) -> str:
-    if request.param == "ray":
-        request.getfixturevalue("ray_cluster")
-    return request.param
-
-
 @pytest.mark.parametrize("engine", ENGINES, indirect=True)
 def test_a_failed_job_is_reported_with_its_log_and_the_others_finish(engine: str, tmp_path: Path) -> None:
     logs = tmp_path / "logs"

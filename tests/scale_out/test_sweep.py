@@ -107,13 +107,6 @@ def test_a_finished_sweep_runs_no_trial_again(local_sweep: Path) -> None:
     assert result.stat().st_mtime_ns == written and (local_sweep / "trials.csv").read_text() == table
 
 
-@pytest.fixture
-def engine(request: pytest.FixtureRequest) -> str:
-    if request.param == "ray":
-        request.getfixturevalue("ray_cluster")
-    return request.param
-
-
 @pytest.mark.parametrize("engine", ["ray", "slurm"], indirect=True)
 def test_the_sweep_on_every_engine_gives_the_local_numbers(engine: str, local_sweep: Path, tmp_path: Path) -> None:
     run_sweep(sweep_config(_sweep_file(tmp_path), [f"executor={engine}", "slurm.cluster=local"]))

@@ -80,7 +80,7 @@ def plan(config: PipelineConfig, out: Path) -> list[Job]:
                             run_dir=str(out / "arms" / f"{arm}-s{seed}"))
             check_config(train)
             refuse_changed_run(train)
-            jobs.append(Job(arm, seed, train, variant))
+            jobs.append(Job(arm, seed, train, variant, name))
     return jobs
 
 
@@ -176,9 +176,6 @@ class Pipeline:
     def key(self, *parts: str) -> str:
         return str(self.out.joinpath(*parts))
 
-    def _model_of(self, job: Job) -> str | None:
-        return Path(job.config.opponent_model).stem if job.config.opponent_model else None
-
     def steps(self) -> list[Step]:
         """Dataset -> embedding networks -> arms (those without an embedding start at once) ->
         identification and IICR of the trained agents; each step names the ones it needs."""
@@ -191,7 +188,7 @@ class Pipeline:
                        log=str(logs / f"model-{name}.log")) for name, c in self.models.items()]
         longest_first = sorted(self.jobs, key=lambda j: -j.variant.relative_cost)  # no worker idles at the end
         arms = [Step(job.config.run_dir, "variants", train_job, (job.config,),
-                     needs=(self.key("models", model),) if (model := self._model_of(job)) else (),
+                     needs=(self.key("models", job.model),) if job.model else (),
                      log=str(logs / f"{job.name}.log"), frames=job.config.total_frames, run_dir=job.config.run_dir)
                 for job in longest_first]
         identify_steps = [Step(self.key("identification", job.name), "identification", identify, (

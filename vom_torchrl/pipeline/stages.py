@@ -140,6 +140,7 @@ class Job:
     seed: int
     config: TrainConfig
     variant: Variant  # config.variant with its settings, resolved once
+    model: str | None = None  # the name of the embedding network it plays with (models/NAME)
 
     @property
     def name(self) -> str:
