@@ -1,4 +1,4 @@
-# A small sweep that runs on one machine in minutes: TOM on the quick default's speaker-listener,
+# A small sweep that runs on one machine in minutes (12.7 CPU-minutes, docs/scale-out.md): TOM on the quick default's speaker-listener,
 # one seed, four trials (two actor learning rates x two batch sizes), sharing one dataset and VAE.
 #   vom sweep recipes/sweep_quick.yaml
 #   vom sweep recipes/sweep_quick.yaml executor=ray out=runs/sweep_quick_ray   # the same sweep on Ray
