@@ -89,7 +89,7 @@ def test_a_missing_engine_names_its_extra(monkeypatch: pytest.MonkeyPatch) -> No
     with pytest.raises(VomError, match=r"^executor 'ray' needs ray: pip install 'vom-torchrl\[ray\]'$"):
         make_executor(ExecutorSettings("ray"))
     monkeypatch.setitem(sys.modules, "submitit", None)
-    with pytest.raises(VomError, match=r"pip install 'vom-torchrl\[slurm\]'$"):
+    with pytest.raises(VomError, match=r"^executor 'slurm' needs submitit: pip install 'vom-torchrl\[slurm\]'$"):
         make_executor(ExecutorSettings("slurm"))
 
 

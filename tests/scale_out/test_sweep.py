@@ -52,6 +52,15 @@ def test_keys_the_sweep_lacks_go_to_every_trial(tmp_path: Path) -> None:
     assert config.overrides == ["seeds=[0]", "executor=ray", "train.total_frames=100"]
 
 
+def test_an_optuna_sweep_without_optuna_names_its_extra(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "optuna", None)  # `import optuna` now fails as if it were not installed
+    path = _sweep_file(tmp_path, method="optuna", trials=2)
+    with pytest.raises(VomError, match=r"^method optuna needs optuna: pip install 'vom-torchrl\[sweep\]'$"):
+        run_sweep(sweep_config(path))
+
+
 def test_optuna_asks_the_same_trials_from_the_same_history() -> None:
     pytest.importorskip("optuna")
     space = Space({"train.lr_actor": {"low": 1e-4, "high": 1e-2, "log": True}, "schedule": SPACE["schedule"]})

@@ -63,7 +63,7 @@ def run_sweep(config: SweepConfig) -> Path:
     if "arms" not in space.names:  # else each trial's own arms are checked as it is prepared
         _objective_arm(config, base.arms)
     if config.method == "optuna":
-        require("optuna", "sweep", "of the optuna sweep")
+        require("optuna", "sweep", "method optuna")
         space.optuna_distributions()  # a bad range stops here
     else:
         next(space.grid())  # a range in a grid stops here

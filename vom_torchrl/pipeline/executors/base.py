@@ -125,12 +125,12 @@ class PollingExecutor(Executor):
         """Free what :meth:`run` started."""
 
 
-def require(module: str, extra: str, executor: str) -> ModuleType:
-    """``module``, or one line saying which extra installs it."""
+def require(module: str, extra: str, needed_by: str) -> ModuleType:
+    """``module``, or one line saying what needs it and which extra installs it."""
     try:
         return importlib.import_module(module)
     except ImportError:
-        raise VomError(f"executor {executor!r} needs {module}: pip install 'vom-torchrl[{extra}]'") from None
+        raise VomError(f"{needed_by} needs {module}: pip install 'vom-torchrl[{extra}]'") from None
 
 
 class Progress:

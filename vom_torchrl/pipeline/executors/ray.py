@@ -26,10 +26,10 @@ class RayExecutor(Executor):
     Ray already initialised in this process (a notebook, a test) is used as it is."""
 
     def check(self) -> None:
-        require("ray", "ray", "ray")
+        require("ray", "ray", "executor 'ray'")
 
     def run(self, steps, imports: list[str]) -> GraphResult:
-        ray = require("ray", "ray", "ray")
+        ray = require("ray", "ray", "executor 'ray'")
         steps = list(steps)
         check_graph(steps)
         started_here = not ray.is_initialized()

@@ -18,11 +18,11 @@ class SlurmExecutor(PollingExecutor):
     to ``slurm.folder`` (default ``OUT/submitit``), the step's own log to the run folder."""
 
     def check(self) -> None:
-        require("submitit", "slurm", "slurm")
+        require("submitit", "slurm", "executor 'slurm'")
 
     def _engine(self) -> Any:
         if getattr(self, "_executor", None) is None:
-            submitit = require("submitit", "slurm", "slurm")
+            submitit = require("submitit", "slurm", "executor 'slurm'")
             slurm = self.settings.slurm
             folder = slurm.folder or str(self.settings.folder / "submitit")
             cluster = None if slurm.cluster == "slurm" else slurm.cluster
