@@ -74,11 +74,13 @@ def cell_steps(task: str, num_envs: int, steps: int, max_frames: int) -> int:
 
 # --------------------------------------------------------------------------------- learner view
 def time_learner_view(
-    task: str, backend: str, num_envs: int, steps: int, warmup: int, seed: int, batching: str
+    task: str, backend: str, num_envs: int, steps: int, warmup: int, seed: int, batching: str, device: str = "cpu"
 ) -> Timing:
-    """Build the learner's env, then time ``steps`` collector-style steps with auto-reset."""
+    """Build the learner's env, then time ``steps`` collector-style steps with auto-reset. VMAS runs
+    on ``device`` (mpe2 always on the CPU); a GPU's queue is drained before the clock is read."""
+    device = device if backend == "vmas" else "cpu"
     start = time.perf_counter()
-    env = make_env(task, backend=backend, num_envs=num_envs, seed=seed, batching=batching)
+    env = make_env(task, backend=backend, num_envs=num_envs, seed=seed, batching=batching, device=device)
     build_s = time.perf_counter() - start
     try:
         td = env.reset()
@@ -87,6 +89,8 @@ def time_learner_view(
         start = time.perf_counter()
         for _ in range(steps):
             _, td = env.step_and_maybe_reset(env.rand_action(td))
+        if torch.device(device).type == "cuda":
+            torch.cuda.synchronize()
         elapsed = time.perf_counter() - start
     finally:
         env.close()
@@ -184,7 +188,7 @@ def machine_line(args: argparse.Namespace) -> str:
         f"Machine: {os.cpu_count()} CPUs (os.cpu_count()), torch {torch.__version__}, "
         f"torchrl {torchrl.__version__}, torch threads {args.threads}, "
         f"mpe2 batching {args.mpe2_batching} (beside it: {args.compare_batching}), "
-        f"steps {args.steps} (at most {args.max_frames} frames a cell)."
+        f"steps {args.steps} (at most {args.max_frames} frames a cell), VMAS on {args.device}."
     )
 
 
@@ -210,6 +214,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--compare-batching", default="serial", choices=[*batchings, "off"],
                         help="a second mpe2 batching timed beside it in the same run; off skips it")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu", help="where the VMAS learner view steps: cpu | cuda (mpe2: cpu)")
     return parser.parse_args(argv)
 
 
@@ -226,7 +231,8 @@ def run(args: argparse.Namespace) -> list[Row]:
             for n in args.num_envs:
                 print(f"{task} {backend} num_envs={n} steps={steps[n]}", file=sys.stderr)
                 learner = guarded(
-                    time_learner_view, task, backend, n, steps[n], args.warmup, args.seed, args.mpe2_batching
+                    time_learner_view, task, backend, n, steps[n], args.warmup, args.seed, args.mpe2_batching,
+                    args.device,
                 )
                 compare = None
                 if backend == "mpe2" and args.compare_batching != "off":

@@ -119,6 +119,7 @@ def loop_config(task: str, backend: str, size: str, args: argparse.Namespace, ru
         batch_size=batch, depth=depth, width=width, replay_capacity=args.total_frames,
         eval_every=args.total_frames, eval_episodes=args.eval_episodes,
         checkpoint_every=args.total_frames, run_dir=str(run_dir), threads=args.threads, progress=False,
+        device=args.device if backend == "vmas" else "cpu",
     )
 
 
@@ -258,17 +259,20 @@ def check_agreement(learner: Learner, bare: BareTD3, batch: TensorDictBase, seed
 
 
 def interleaved_updates_per_second(steps: Sequence[Callable[[Any, int], object]], batches: Sequence[Sequence[Any]],
-                                   warmup: int) -> list[float]:
+                                   warmup: int, sync: Callable[[], None] = lambda: None) -> list[float]:
     """Each ``steps[k]`` over ``batches[k]``, taking turns update by update (so that other load on
-    the machine slows every contender alike): ``warmup`` rounds untimed, then every batch timed."""
+    the machine slows every contender alike): ``warmup`` rounds untimed, then every batch timed.
+    ``sync`` waits for queued work (a GPU's) before the clock is read."""
     for i in range(warmup):
         for step, own in zip(steps, batches):
             step(own[i], i)
     spent = [0.0] * len(steps)
     for i in range(len(batches[0])):
         for k, (step, own) in enumerate(zip(steps, batches)):
+            sync()
             start = time.perf_counter()
             step(own[i], warmup + i)
+            sync()
             spent[k] += time.perf_counter() - start
     return [len(batches[0]) / t for t in spent]
 
@@ -287,13 +291,14 @@ def measure(task: str, backend: str, size: str, args: argparse.Namespace) -> Row
     torch.manual_seed(args.seed)
     batches = [replay.sample() for _ in range(args.updates)]
     spec = get_task(task)
-    bare = BareTD3(spec.learner_obs_dim, spec.learner_action_heads, config)
+    with torch.device(config.device):  # beside the library's networks, on its device
+        bare = BareTD3(spec.learner_obs_dim, spec.learner_action_heads, config)
     bare.load_library_weights(learner)
     check_agreement(learner, bare, batches[0], args.seed)
     print(f"{task} {backend} {size}: {args.updates} updates, library and bare taking turns", file=sys.stderr)
     update_only, bare_ups = interleaved_updates_per_second(
         [lambda b, i: learner.update(i, b), lambda b, i: bare.update(b)], [batches, [plain(b) for b in batches]],
-        args.warmup_updates)
+        args.warmup_updates, torch.cuda.synchronize if torch.device(config.device).type == "cuda" else lambda: None)
     return Row(task, backend, size, loop, update_only, bare_ups)
 
 
@@ -338,7 +343,7 @@ def machine_line(args: argparse.Namespace) -> str:
         f"({args.warmup_frames} warmup) over {args.num_envs} envs, {args.updates_per_batch} updates per "
         f"{args.frames_per_batch} frames, one greedy eval of {args.eval_episodes} episodes at frame 0. "
         f"Update-only and bare: {args.updates} updates each, taking turns, after {args.warmup_updates} "
-        "untimed."
+        f"untimed. Device: {args.device} (VMAS cells)."
     )
 
 
@@ -357,6 +362,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--warmup-updates", type=int, default=20, help="untimed updates before each timed run")
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="cpu", help="where VMAS and the networks run: cpu | cuda (mpe2: cpu)")
     parser.add_argument("--sizes", nargs="+", default=list(SIZES), choices=list(SIZES),
                         help="network sizes: thesis (4x200, batch 100), quick (3x128, batch 256)")
     args = parser.parse_args(argv)

@@ -67,3 +67,39 @@ def test_foreach_soft_update_moves_targets_as_soft_update_does() -> None:
             updater.step()
     for name in ("target_actor_network_params", "target_qvalue_network_params"):
         assert (getattr(ours, name) == getattr(theirs, name)).all()
+
+
+@pytest.mark.parametrize("front", [1, 2])
+def test_stacked_critics_behind_context_modules_equal_vmap_over_copies(front: int) -> None:
+    """Every variant's critic reads its context through parameter-free modules in front of the
+    network (``with_context``); the fast path runs them, then the stacked network."""
+    from tensordict.nn import TensorDictSequential
+
+    from vom_torchrl.keys import CONTEXT
+    from vom_torchrl.modules.context import EmbeddingContext
+
+    torch.manual_seed(0)
+    contexts = [EmbeddingContext(in_key=("embedding", "z"))] + [EmbeddingContext(in_key=("embedding", "z"))] * (front - 1)
+    critic = TensorDictSequential(*contexts, make_critic(6, 5, (CONTEXT,), 4, depth=3, width=16))
+    loss = GumbelTD3Loss(make_actor(6, [3, 2], (CONTEXT,), 4, depth=3, width=16), critic)
+    assert loss._stacked_critic is not None
+    batch = _batch().update({("embedding", "z"): torch.randn(7, 4)})
+    params = loss.qvalue_network_params
+    fast = loss._critics(batch, params)
+    vmapped = loss._vmap_qvalue(batch.expand(2, *batch.shape), params).get(("agent", "state_action_value")).squeeze(-1)
+    torch.testing.assert_close(fast, vmapped)
+    assert CONTEXT not in batch.keys(True)  # the caller's batch is left as it was
+    fast.sum().backward()
+    assert all(p.grad is not None and p.grad.abs().sum() > 0 for p in params.values(True, True))
+
+
+def test_a_critic_with_parameters_in_front_is_vmapped() -> None:
+    from tensordict.nn import TensorDictModule, TensorDictSequential
+    from torch import nn
+
+    from vom_torchrl.keys import CONTEXT
+
+    learned = TensorDictModule(nn.Linear(4, 4), in_keys=[("embedding", "z")], out_keys=[CONTEXT])
+    critic = TensorDictSequential(learned, make_critic(6, 5, (CONTEXT,), 4, depth=3, width=16))
+    loss = GumbelTD3Loss(make_actor(6, [3, 2], depth=3, width=16), critic)
+    assert loss._stacked_critic is None

@@ -1,4 +1,5 @@
-"""Tiny training configs: a run of a few hundred frames takes about a second."""
+"""Tiny training configs (a run of a few hundred frames takes about a second), and a tiny
+opponent dataset with a VAE and a Grover model trained on it, shared by every test module here."""
 
 from __future__ import annotations
 
@@ -7,7 +8,11 @@ from pathlib import Path
 
 import pytest
 
+from vom_torchrl.data.opponent_dataset import collect_opponent_dataset
+from vom_torchrl.envs import make_env
+from vom_torchrl.opponents.reference import centroid_listener
 from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.opponent_model import OpponentModelConfig, train_opponent_model
 
 TINY = dict(
     num_envs=2, total_frames=400, frames_per_batch=50, warmup_frames=100, updates_per_batch=4,
@@ -22,3 +27,24 @@ def tiny(tmp_path: Path):
         return replace(TrainConfig(**TINY), **{"run_dir": str(tmp_path / "run"), **overrides})
 
     return make
+
+
+@pytest.fixture(scope="session")
+def dataset():
+    def factory(num_envs, ids, seed):
+        return make_env("speaker_listener", "vmas", num_envs, seed=seed, opponent_id=ids)
+
+    return collect_opponent_dataset(factory, "speaker_listener", "scripted", 5, 12, centroid_listener(),
+                                    "centroid listener", held_out_fraction=0.25)
+
+
+@pytest.fixture(scope="session")
+def saved_models(dataset, tmp_path_factory):
+    from vom_torchrl.training.opponent_model import save_opponent_model
+
+    folder = tmp_path_factory.mktemp("models")
+    paths = {}
+    for kind in ("vae", "grover"):
+        config = OpponentModelConfig(kind=kind, steps=20, width=16, z_dim=4, log_every=20)
+        paths[kind] = save_opponent_model(folder / kind, train_opponent_model(dataset, config), dataset, config)
+    return paths

@@ -6,20 +6,8 @@ import math
 
 import pytest
 
-from vom_torchrl.data.opponent_dataset import collect_opponent_dataset
-from vom_torchrl.envs import make_env
 from vom_torchrl.errors import VomError
-from vom_torchrl.opponents.reference import centroid_listener
 from vom_torchrl.training.opponent_model import OpponentModelConfig, train_opponent_model
-
-
-@pytest.fixture(scope="module")
-def dataset():
-    def factory(num_envs, ids, seed):
-        return make_env("speaker_listener", "vmas", num_envs, seed=seed, opponent_id=ids)
-
-    return collect_opponent_dataset(factory, "speaker_listener", "scripted", 5, 12, centroid_listener(),
-                                    "centroid listener", held_out_fraction=0.25)
 
 
 #: the share by which training must lower the held-out IICR below the untrained encoder's
@@ -102,18 +90,6 @@ def test_kind_registry_refuses_a_taken_name_and_clashing_terms(dataset, register
              ("embedding", "z"))
     with pytest.raises(VomError, match="two losses of the opponent model write loss_triplet, triplet"):
         train_opponent_model(dataset, OpponentModelConfig(kind="twice", steps=1, width=16, z_dim=4))
-
-
-@pytest.fixture(scope="module")
-def saved_models(dataset, tmp_path_factory):
-    from vom_torchrl.training.opponent_model import save_opponent_model
-
-    folder = tmp_path_factory.mktemp("models")
-    paths = {}
-    for kind in ("vae", "grover"):
-        config = OpponentModelConfig(kind=kind, steps=20, width=16, z_dim=4, log_every=20)
-        paths[kind] = save_opponent_model(folder / kind, train_opponent_model(dataset, config), dataset, config)
-    return paths
 
 
 @pytest.mark.parametrize("variant", ["tom", "grover"])

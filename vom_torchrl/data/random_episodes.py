@@ -33,6 +33,7 @@ def random_learner_episodes(
     num_envs: int,
     transforms: Callable[[], list[Transform]] = list,
     seed: int = 0,
+    device: str | torch.device = "cpu",
 ) -> Iterator[TensorDictBase]:
     """Yields ``[num_envs, k * episode_length]`` chunks: each column is ``k`` whole episodes in a row,
     each starting at ``is_init``, the shape :meth:`EpisodeReplay.extend` takes.
@@ -49,7 +50,7 @@ def random_learner_episodes(
         raise VomError(f"warm-start episodes ({episodes}) must be a positive multiple of num_envs ({num_envs})")
     length = get_task(task).episode_length
     per_rollout = max(m for m in range(num_envs, max(MAX_ROLLOUT_ENVS, num_envs) + 1, num_envs) if episodes % m == 0)
-    env = make_env(task, backend, per_rollout, pool, seed=seed)
+    env = make_env(task, backend, per_rollout, pool, seed=seed, device=device)
     for transform in transforms():
         env.append_transform(transform)
     policy = RandomPolicy(env.full_action_spec)

@@ -66,7 +66,10 @@ class FilledRowsCheckpoint(TensorDictReplayBuffer):
     def load_state_dict(self, state_dict: dict) -> None:
         storage = dict(state_dict.get("_storage", {}))
         if isinstance(storage.get("_storage"), dict):
+            device = self._storage.device  # a checkpoint is read on the CPU; the replay may live on a GPU
+
             def pad(t: torch.Tensor) -> torch.Tensor:
+                t = t.to(device)
                 return torch.cat([t, t.new_zeros((self.capacity_rows - t.shape[0], *t.shape[1:]))])
 
             storage["_storage"] = _map_tensors(storage["_storage"], pad)
@@ -92,7 +95,8 @@ class EpisodeReplay(FilledRowsCheckpoint):
     The inherited ``batch_size`` counts frames (``num_sequences * seq_len``), as TorchRL's does.
     """
 
-    def __init__(self, *, capacity: int, num_envs: int, seq_len: int, num_sequences: int) -> None:
+    def __init__(self, *, capacity: int, num_envs: int, seq_len: int, num_sequences: int,
+                 device: str | torch.device = "cpu") -> None:
         capacity = _positive_int("capacity", capacity)
         num_envs = _positive_int("num_envs", num_envs)
         seq_len = _positive_int("seq_len", seq_len)
@@ -116,7 +120,7 @@ class EpisodeReplay(FilledRowsCheckpoint):
         self.capacity_rows, self.frames_per_row = self.steps_per_env, num_envs
         self._open_episode: torch.Tensor | None = None
         super().__init__(
-            storage=LazyTensorStorage(capacity, ndim=2),
+            storage=LazyTensorStorage(capacity, ndim=2, device=device),
             sampler=SliceSampler(
                 slice_len=seq_len,
                 traj_key=EPISODE_KEY,
@@ -152,9 +156,10 @@ class EpisodeReplay(FilledRowsCheckpoint):
         if is_init is None:
             raise VomError("episode replay needs an 'is_init' entry (torchrl's InitTracker) to find episode starts")
         first = self.write_count  # counts time steps, one row of all sub-environments each
-        step = torch.arange(first, first + steps).expand(self.num_envs, steps)
+        step = torch.arange(first, first + steps, device=is_init.device).expand(self.num_envs, steps)
         start = torch.where(is_init.reshape(data.shape), step, -1).cummax(dim=1).values
-        carried = self._open_episode if self._open_episode is not None else torch.full((self.num_envs,), -first - 1)
+        carried = (self._open_episode.to(is_init.device) if self._open_episode is not None
+                   else torch.full((self.num_envs,), -first - 1, device=is_init.device))
         episode = torch.where(start >= 0, start, carried.unsqueeze(1))
         self._open_episode = episode[:, -1].clone()
         stored = data.clone(recurse=False)
@@ -187,13 +192,14 @@ class TransitionReplay(FilledRowsCheckpoint):
     entries, so neither the sub-environment nor the time order is needed to learn from it.
     """
 
-    def __init__(self, *, capacity: int, batch_size: int) -> None:
+    def __init__(self, *, capacity: int, batch_size: int, device: str | torch.device = "cpu") -> None:
         capacity = _positive_int("capacity", capacity)
         batch_size = _positive_int("batch_size", batch_size)
         if batch_size > capacity:
             raise VomError(f"a batch of {batch_size} transitions is more than the capacity of {capacity}")
         self.capacity = self.capacity_rows = capacity
-        super().__init__(storage=LazyTensorStorage(capacity), sampler=RandomSampler(), batch_size=batch_size)
+        super().__init__(storage=LazyTensorStorage(capacity, device=device), sampler=RandomSampler(),
+                         batch_size=batch_size)
 
     def extend(self, data: TensorDictBase, *, update_priority: bool | None = None) -> torch.Tensor:
         """Stores every frame of ``data`` (e.g. a ``[num_envs, T]`` collector batch)."""
@@ -208,12 +214,14 @@ class TransitionReplay(FilledRowsCheckpoint):
         return super().sample()
 
 
-def make_episode_replay(capacity: int, num_envs: int, seq_len: int, batch_size: int) -> EpisodeReplay:
+def make_episode_replay(capacity: int, num_envs: int, seq_len: int, batch_size: int,
+                        device: str | torch.device = "cpu") -> EpisodeReplay:
     """A replay of ``capacity`` frames that samples ``batch_size`` sequences of ``seq_len`` steps.
 
     Capacity counts frames over all sub-environments, so each keeps ``capacity // num_envs`` steps
     and the oldest steps are overwritten first. A batch may not need more frames than the replay
-    can hold, so that a full replay can always serve one.
+    can hold, so that a full replay can always serve one. The storage lives on ``device``, where
+    its samples are used.
 
     Examples:
         >>> from torchrl.collectors import Collector
@@ -228,9 +236,10 @@ def make_episode_replay(capacity: int, num_envs: int, seq_len: int, batch_size: 
         >>> bool(sample["is_init"][:, 0].all()), bool(sample["is_init"][:, 1:].any())
         (True, False)
     """
-    return EpisodeReplay(capacity=capacity, num_envs=num_envs, seq_len=seq_len, num_sequences=batch_size)
+    return EpisodeReplay(capacity=capacity, num_envs=num_envs, seq_len=seq_len, num_sequences=batch_size,
+                         device=device)
 
 
-def make_transition_replay(capacity: int, batch_size: int) -> TransitionReplay:
-    """A replay of ``capacity`` frames that samples ``batch_size`` transitions uniformly."""
-    return TransitionReplay(capacity=capacity, batch_size=batch_size)
+def make_transition_replay(capacity: int, batch_size: int, device: str | torch.device = "cpu") -> TransitionReplay:
+    """A replay of ``capacity`` frames on ``device`` that samples ``batch_size`` transitions uniformly."""
+    return TransitionReplay(capacity=capacity, batch_size=batch_size, device=device)

@@ -7,6 +7,7 @@ from functools import partial
 from pathlib import Path
 from typing import Literal, get_args
 
+import torch
 from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, StepCounter, Transform, TransformedEnv
 
 from vom_torchrl.envs.mpe2_batched import BatchedMpe2Env, pettingzoo_env
@@ -27,6 +28,27 @@ def check_backend(backend: str) -> str:
     return backend
 
 
+def check_device(device: str, backend: str) -> torch.device:
+    """``device`` as a torch device, or a one-line refusal: a name torch does not know, a CUDA
+    device this machine does not have, or a device other than the CPU for mpe2 (which steps numpy).
+    The one place a device is checked; CPU stays the default everywhere."""
+    try:
+        parsed = torch.device(device)
+    except (RuntimeError, TypeError):
+        raise VomError(f"unknown device {device!r}; use cpu, cuda or cuda:N") from None
+    if parsed.type == "cpu":
+        return parsed
+    if parsed.type != "cuda":
+        raise VomError(f"device {device!r}: only cpu and cuda are supported")
+    if backend != "vmas":
+        raise VomError(f"device {device!r} needs backend vmas: the {backend} backend steps on the CPU")
+    if not torch.cuda.is_available():
+        raise VomError(f"device {device!r}: torch {torch.__version__} sees no CUDA GPU on this machine")
+    if parsed.index is not None and parsed.index >= torch.cuda.device_count():
+        raise VomError(f"device {device!r}: this machine has {torch.cuda.device_count()} CUDA device(s)")
+    return parsed
+
+
 #: mpe2 batchings: ``vector`` is :class:`BatchedMpe2Env` (the default, fastest); ``serial`` (the
 #: reference ``vector`` is tested against) and ``parallel`` are TorchRL's ``SerialEnv``/``ParallelEnv``
 #: of ``PettingZooWrapper``; ``none`` is one unbatched ``PettingZooWrapper``.
@@ -38,7 +60,7 @@ def group_map(task: TaskSpec) -> dict[str, list[str]]:
     return {LEARNER: [task.learner], OPPONENT: list(task.opponents)}
 
 
-def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]]) -> EnvBase:
+def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]], device: torch.device) -> EnvBase:
     try:
         from torchrl.envs.libs.vmas import VmasEnv
 
@@ -51,6 +73,7 @@ def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]])
         continuous_actions=True,
         group_map=groups,
         seed=seed,
+        device=device,
     )
 
 
@@ -85,6 +108,7 @@ def make_env(
     batching: str = "vector",
     opponent_id: int | Sequence[int] | None = None,
     opponent_probs: Sequence[float] | None = None,
+    device: str | torch.device = "cpu",
 ) -> TransformedEnv:
     """The learner's view of ``task``: only the learner acts; an opponent is drawn per episode.
 
@@ -100,6 +124,8 @@ def make_env(
             sub-env), or ``"none"`` for one unbatched env (``num_envs`` must be 1; batch size ``[]``).
         opponent_id: always play this pool member, or one member per sub-environment.
         opponent_probs: draw members with these probabilities.
+        device: where the env steps and its tensors live: ``cpu``, or ``cuda`` for VMAS (the
+            pool's members then act on the GPU too).
 
     Examples:
         >>> env = make_env("predator_prey", num_envs=2)
@@ -116,9 +142,10 @@ def make_env(
         raise VomError(f"unknown batching {batching!r}; choose one of {', '.join(BATCHING)}")
     if batching == "none" and num_envs != 1:
         raise VomError(f"batching='none' builds one unbatched env, but num_envs={num_envs}")
-    opponents = resolve_pool(spec.name, pool)
+    device = check_device(str(device), backend)
+    opponents = resolve_pool(spec.name, pool).to(device)
     sampling = OpponentSampling(opponents, opponent_id=opponent_id, probs=opponent_probs, seed=seed)
-    return multi_agent_env(spec.name, backend, num_envs, seed, batching, group_map(spec), [sampling])
+    return multi_agent_env(spec.name, backend, num_envs, seed, batching, group_map(spec), [sampling], device)
 
 
 def multi_agent_env(
@@ -129,11 +156,14 @@ def multi_agent_env(
     batching: str,
     groups: dict[str, list[str]],
     transforms: Sequence[Transform] = (),
+    device: str | torch.device = "cpu",
 ) -> TransformedEnv:
-    """Every agent of ``task`` acting, in ``groups``, with episode flags and ``is_init``."""
+    """Every agent of ``task`` acting, in ``groups``, with episode flags and ``is_init``; on
+    ``device`` (checked by :func:`check_device`: a GPU for VMAS only)."""
     spec = get_task(task)
+    device = check_device(str(device), backend)
     if backend == "vmas":
-        base = _vmas_env(spec.name, num_envs, seed, groups)
+        base = _vmas_env(spec.name, num_envs, seed, groups, device)
     elif batching == "vector":
         base = BatchedMpe2Env(spec.name, groups, num_envs)
     elif batching == "none":

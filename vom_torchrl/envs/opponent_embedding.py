@@ -61,9 +61,9 @@ class OpponentEmbedding(Transform):
         return self._embed(next_tensordict, tensordict)
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        batch = observation_spec.shape
+        batch, device = observation_spec.shape, observation_spec.device
         for key in self.outputs:
-            observation_spec[key] = Unbounded(shape=(*batch, self.z_dim))
+            observation_spec[key] = Unbounded(shape=(*batch, self.z_dim), device=device)
         for name in ("h", "c"):
-            observation_spec[(self.prefix, name)] = Unbounded(shape=(*batch, 1, self.width))
+            observation_spec[(self.prefix, name)] = Unbounded(shape=(*batch, 1, self.width), device=device)
         return observation_spec

@@ -22,12 +22,12 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.keys import ACTION, OPPONENT_ACTION, OPPONENT_ID, OPPONENT_OBSERVATION
 from vom_torchrl.opponents.pool import OpponentPool
 
-def one_hot_spec(heads: Sequence[int], shape: Sequence[int]) -> TensorSpec:
-    """A float one-hot spec for ``heads`` (one head: ``OneHot``; several: ``MultiOneHot``)."""
+def one_hot_spec(heads: Sequence[int], shape: Sequence[int], device: torch.device | None = None) -> TensorSpec:
+    """A float one-hot spec for ``heads`` (one head: ``OneHot``; several: ``MultiOneHot``) on ``device``."""
     full = torch.Size([*shape, sum(heads)])
     if len(heads) == 1:
-        return OneHot(heads[0], shape=full, dtype=torch.float32)
-    return MultiOneHot(list(heads), shape=full, dtype=torch.float32)
+        return OneHot(heads[0], shape=full, dtype=torch.float32, device=device)
+    return MultiOneHot(list(heads), shape=full, dtype=torch.float32, device=device)
 
 
 class OpponentSampling(Transform):
@@ -71,7 +71,8 @@ class OpponentSampling(Transform):
         if opponent_id is not None and probs is not None:
             raise VomError("give either a fixed opponent_id or sampling probs, not both")
         self.pool = pool
-        self.opponent_id = None if opponent_id is None else torch.as_tensor(opponent_id, dtype=torch.long)
+        # the schedule (fixed ids, probabilities, generator) lives on the CPU; ids move to the env's device
+        self.opponent_id = None if opponent_id is None else torch.as_tensor(opponent_id, dtype=torch.long, device="cpu")
         if self.opponent_id is not None:
             pool.check_ids(self.opponent_id)
         self.probs = None if probs is None else _check_probs(probs, len(pool))
@@ -93,13 +94,14 @@ class OpponentSampling(Transform):
             return self.opponent_id.expand(batch_shape).reshape(shape).clone()
         n = shape.numel()
         if self.probs is None:
-            ids = torch.randint(len(self.pool), (n,), generator=self.generator)
+            ids = torch.randint(len(self.pool), (n,), generator=self.generator, device=self.generator.device)
         else:
             ids = torch.multinomial(self.probs, n, replacement=True, generator=self.generator)
         return ids.view(shape)
 
     def _play(self, tensordict: TensorDictBase, ids: torch.Tensor) -> None:
         obs = tensordict.get(self.observation_key)
+        ids = ids.to(obs.device)  # drawn on the CPU by the schedule's generator
         tensordict.set(self.opponent_id_key, ids)
         tensordict.set(self.opponent_action_key, self.pool.act(obs, ids.squeeze(-1)).to(obs.dtype))
 
@@ -130,10 +132,12 @@ class OpponentSampling(Transform):
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
         task = self.pool.task
         batch = observation_spec.shape
+        device = observation_spec.device  # a spec on another device than its env's is refused
         observation_spec[self.opponent_action_key] = one_hot_spec(
-            task.opponent_action_heads, (*batch, task.n_opponents)
+            task.opponent_action_heads, (*batch, task.n_opponents), device
         )
-        observation_spec[self.opponent_id_key] = Categorical(len(self.pool), shape=(*batch, 1), dtype=torch.long)
+        observation_spec[self.opponent_id_key] = Categorical(len(self.pool), shape=(*batch, 1), dtype=torch.long,
+                                                             device=device)
         return observation_spec
 
     def transform_input_spec(self, input_spec: Composite) -> Composite:
@@ -146,12 +150,12 @@ class OpponentSampling(Transform):
         if not opponent.keys():
             del actions[group]
         batch = actions.shape
-        actions[self.action_key] = one_hot_spec(task.learner_action_heads, (*batch, 1))
+        actions[self.action_key] = one_hot_spec(task.learner_action_heads, (*batch, 1), actions.device)
         return input_spec
 
 
 def _check_probs(probs: Sequence[float], size: int) -> torch.Tensor:
-    p = torch.as_tensor(probs, dtype=torch.float64)
-    if p.shape != (size,) or (p < 0).any() or not torch.isclose(p.sum(), torch.tensor(1.0, dtype=torch.float64)):
+    p = torch.as_tensor(probs, dtype=torch.float64, device="cpu")
+    if p.shape != (size,) or (p < 0).any() or not torch.isclose(p.sum(), torch.ones((), dtype=torch.float64, device="cpu")):
         raise VomError(f"opponent probs must be {size} non-negative numbers summing to 1, got {list(probs)}")
     return p.float()

@@ -27,8 +27,9 @@ class PreviousActionReward(Transform):
     def _reset(self, tensordict: TensorDictBase, tensordict_reset: TensorDictBase) -> TensorDictBase:
         batch = tensordict_reset.batch_size
         prev_action, prev_reward = self.out_keys
-        tensordict_reset.set(prev_action, torch.zeros(*batch, 1, self.action_dim))
-        return tensordict_reset.set(prev_reward, torch.zeros(*batch, 1, 1))
+        device = tensordict_reset.device
+        tensordict_reset.set(prev_action, torch.zeros(*batch, 1, self.action_dim, device=device))
+        return tensordict_reset.set(prev_reward, torch.zeros(*batch, 1, 1, device=device))
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
         (action, reward), (prev_action, prev_reward) = self.in_keys, self.out_keys
@@ -36,8 +37,8 @@ class PreviousActionReward(Transform):
         return next_tensordict.set(prev_reward, next_tensordict.get(reward).clone())
 
     def transform_observation_spec(self, observation_spec: Composite) -> Composite:
-        batch = observation_spec.shape
+        batch, device = observation_spec.shape, observation_spec.device
         prev_action, prev_reward = self.out_keys
-        observation_spec[prev_action] = Unbounded(shape=(*batch, 1, self.action_dim))
-        observation_spec[prev_reward] = Unbounded(shape=(*batch, 1, 1))
+        observation_spec[prev_action] = Unbounded(shape=(*batch, 1, self.action_dim), device=device)
+        observation_spec[prev_reward] = Unbounded(shape=(*batch, 1, 1), device=device)
         return observation_spec

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
-from tensordict.nn import TensorDictModule, dispatch
+from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential, dispatch
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from torchrl.objectives.common import LossModule
@@ -131,6 +131,7 @@ class GumbelTD3Loss(LossModule):
         self.normalize_rewards = normalize_rewards
         self.loss_function = loss_function
         self._vmap_qvalue = _vmap_func(self.qvalue_network, randomness=self.vmap_randomness)
+        self._stacked_critic = _stacked_critic(self.qvalue_network)
 
     # ------------------------------------------------------------------------------------ keys
     def _forward_value_estimator_keys(self, **kwargs) -> None:
@@ -207,11 +208,17 @@ class GumbelTD3Loss(LossModule):
     def _critics(self, tensordict: TensorDictBase, params: TensorDictBase) -> torch.Tensor:
         """The values ``[K, *batch]`` of the K critics stacked in ``params`` (the per-agent value
         dim squeezed). A critic whose network can run stacked parameters itself (``ConcatMLP``'s
-        ``forward_stacked``) is called once with them; any other is vmapped over copies."""
-        stacked = getattr(self.qvalue_network, "module", None)
-        if hasattr(stacked, "forward_stacked") and len(self.qvalue_network.out_keys) == 1:
-            inputs = [tensordict.get(key) for key in self.qvalue_network.in_keys]
-            return stacked.forward_stacked(params.get("module"), *inputs).squeeze(-1)
+        ``forward_stacked``), alone or behind parameter-free context modules (every variant's
+        critic), is called once with them; any other is vmapped over copies."""
+        if self._stacked_critic is not None:
+            front, key, network = self._stacked_critic
+            td = tensordict
+            if front:  # the context modules write their keys into a copy, not the caller's batch
+                td = tensordict.select(*self.qvalue_network.in_keys, strict=False)
+                for module in front:
+                    td = module(td)
+            inputs = [td.get(k) for k in network.in_keys]
+            return network.module.forward_stacked(params.get(key), *inputs).squeeze(-1)
         td = tensordict.select(*self.qvalue_network.in_keys, strict=False)
         td = td.expand(params.batch_size[0], *td.batch_size)
         return self._vmap_qvalue(td, params).get(self.tensor_keys.state_action_value).squeeze(-1)
@@ -308,3 +315,21 @@ class GumbelTD3Loss(LossModule):
         self._clear_weakrefs(tensordict, "actor_network_params", "qvalue_network_params",
                              "target_actor_network_params", "target_qvalue_network_params")
         return out
+
+
+def _stacked_critic(network: TensorDictModuleBase) -> tuple[list[TensorDictModuleBase], tuple[str, ...], TensorDictModule] | None:
+    """How :meth:`GumbelTD3Loss._critics` may run ``network`` under stacked parameters without
+    vmap: ``(front, key, last)``, where ``front`` are parameter-free modules to run first, ``last``
+    wraps a module with ``forward_stacked`` and ``key`` is where its parameters sit in the loss's
+    stacked critic parameters. None for any other critic, which is vmapped."""
+    front: list[TensorDictModuleBase] = []
+    key: tuple[str, ...] = ("module",)
+    last = network
+    if isinstance(network, TensorDictSequential):
+        *front, last = network.module
+        if any(True for module in front for _ in module.parameters()):
+            return None
+        key = ("module", str(len(front)), "module")
+    if not isinstance(last, TensorDictModule) or not hasattr(last.module, "forward_stacked") or len(last.out_keys) != 1:
+        return None
+    return front, key, last

@@ -46,7 +46,7 @@ def team_mlp_code(obs: torch.Tensor, params: Params) -> torch.Tensor:
 def uniform_random(obs: torch.Tensor, params: Params) -> torch.Tensor:
     """A baseline, never shipped: every head uniformly at random (``params['heads']`` per member)."""
     heads = params["heads"].reshape(-1, params["heads"].shape[-1])[0].tolist()
-    parts = [F.one_hot(torch.randint(h, obs.shape[:-1]), h) for h in heads]
+    parts = [F.one_hot(torch.randint(h, obs.shape[:-1], device=obs.device), h) for h in heads]
     return torch.cat(parts, -1).to(obs.dtype)
 
 

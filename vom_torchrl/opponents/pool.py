@@ -91,9 +91,10 @@ class OpponentPool:
         actions of the task's shape: parameters of the wrong shape, dtype or values are refused
         here in one line, not at the first environment step from inside torch."""
         task, members = self.task, len(self)
-        probes = torch.cat([torch.zeros(1, task.opponent_obs_dim), torch.eye(task.opponent_obs_dim)])
+        device = next(iter(self.params.values())).device
+        probes = torch.cat([torch.zeros(1, task.opponent_obs_dim, device=device), torch.eye(task.opponent_obs_dim, device=device)])
         obs = probes[:, None].expand(-1, task.n_opponents, -1).repeat(members, 1, 1)
-        ids = torch.arange(members).repeat_interleave(len(probes))
+        ids = torch.arange(members, device=device).repeat_interleave(len(probes))
         wanted = (len(ids), task.n_opponents, sum(task.opponent_action_heads))
         try:
             actions = self._act(obs, {k: v[ids] for k, v in self.params.items()})
@@ -126,6 +127,19 @@ class OpponentPool:
         gathered = {k: v[ids] for k, v in self.params.items()}
         return self._act(obs, gathered)
 
+    @property
+    def device(self) -> torch.device:
+        """Where the members' parameters live, and so where they act."""
+        return next(iter(self.params.values())).device
+
+    def to(self, device: str | torch.device) -> OpponentPool:
+        """This pool acting on ``device`` (itself when it is there already): the same members,
+        name and manifest, so its digest is unchanged."""
+        if self.device == torch.device(device):
+            return self
+        moved = {k: v.to(device) for k, v in self.params.items()}
+        return OpponentPool(self.task.name, self.kind, moved, self.members, self.command, self.name, self.report)
+
     def check_ids(self, ids: torch.Tensor) -> None:
         if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= len(self)):
             raise VomError(
@@ -154,7 +168,7 @@ class OpponentPool:
         for key in sorted(self.params):
             tensor = self.params[key]
             sha.update(f"{key}:{tensor.dtype}:{list(tensor.shape)}".encode())
-            sha.update(tensor.contiguous().view(torch.uint8).numpy().tobytes())
+            sha.update(tensor.detach().cpu().contiguous().view(torch.uint8).numpy().tobytes())
         return "sha256:" + sha.hexdigest()[:16]
 
     # ----------------------------------------------------------------------------------- storage

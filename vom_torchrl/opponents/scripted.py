@@ -53,8 +53,8 @@ def overlapping_codes() -> torch.Tensor:
 
 def decoders(codes: torch.Tensor) -> torch.Tensor:
     """Inverse of each code: symbol -> colour (landmark) index, -1 for symbols a code never uses."""
-    decode = torch.full((codes.shape[0], THESIS_SYMBOLS), -1, dtype=torch.long)
-    decode.scatter_(1, codes, torch.arange(N_COLOURS).expand_as(codes).contiguous())
+    decode = torch.full((codes.shape[0], THESIS_SYMBOLS), -1, dtype=torch.long, device=codes.device)
+    decode.scatter_(1, codes, torch.arange(N_COLOURS, device=codes.device).expand_as(codes).contiguous())
     return decode
 
 
@@ -100,9 +100,9 @@ def _pursuit_targets(obs: torch.Tensor) -> torch.Tensor:
     pos, obstacles = obs[..., 2:4], obs[..., 4:8].unflatten(-1, (2, 2))
     prey, prey_vel = obs[..., 12:14], obs[..., 14:16]
     n_pred = obs.shape[-2]
-    angle = torch.arange(n_pred, dtype=obs.dtype) * (2 * math.pi / n_pred)
+    angle = torch.arange(n_pred, dtype=obs.dtype, device=obs.device) * (2 * math.pi / n_pred)
     ring = 0.25 * torch.stack([angle.cos(), angle.sin()], -1)  # [3, 2]
-    first = torch.zeros(n_pred, 1, dtype=torch.bool)
+    first = torch.zeros(n_pred, 1, dtype=torch.bool, device=obs.device)
     first[0] = True
     prey_abs = pos + prey
     # herd: predator 0 chases, the others cut the prey off from the centre of the arena
@@ -141,15 +141,17 @@ def _assignments(me: torch.Tensor, mate: torch.Tensor, learner: torch.Tensor, lm
     def pick(l1: torch.Tensor, l2: torch.Tensor) -> torch.Tensor:
         return torch.where(first, l1, l2)
 
-    by_index = pick(torch.full(shape, 1), torch.full(shape, 2))
-    rotated = pick(torch.full(shape, 2), torch.full(shape, 0))
+    device = first.device
+    by_index = pick(torch.full(shape, 1, device=device), torch.full(shape, 2, device=device))
+    rotated = pick(torch.full(shape, 2, device=device), torch.full(shape, 0, device=device))
     g1 = d1.argmin(-1)
     g2 = d2.scatter(-1, g1[..., None], math.inf).argmin(-1)
     order = lm[..., 0].argsort(-1)
     left_right = pick(order[..., 0], order[..., 2])
     # leave the learner its nearest landmark; split the other two to minimise the team's distance
     skip = (lm - learner[..., None, :]).norm(dim=-1).argmin(-1, keepdim=True)
-    rest = torch.arange(3).expand(*shape, 3)[(torch.arange(3) != skip)].view(*shape, 2)
+    three = torch.arange(3, device=device)
+    rest = three.expand(*shape, 3)[(three != skip)].view(*shape, 2)
     r0, r1 = rest[..., 0], rest[..., 1]
     keep = d1.gather(-1, r0[..., None]) + d2.gather(-1, r1[..., None]) <= d1.gather(-1, r1[..., None]) + d2.gather(-1, r0[..., None])
     keep = keep.squeeze(-1)
@@ -162,7 +164,7 @@ def assignment(obs: torch.Tensor, params: Params) -> torch.Tensor:
     pos = obs[..., 2:4]
     lm = pos[..., None, :] + obs[..., 4:10].unflatten(-1, (3, 2))
     learner, mate = pos + obs[..., 10:12], pos + obs[..., 12:14]
-    first = torch.zeros(obs.shape[:-1], dtype=torch.bool)
+    first = torch.zeros(obs.shape[:-1], dtype=torch.bool, device=obs.device)
     first[..., 0] = True
     choice = _assignments(pos, mate, learner, lm, first)  # [K, *B, n_opp]
     chosen = choice.gather(0, params["rule"][None, ..., None].expand(1, *choice.shape[1:])).squeeze(0)

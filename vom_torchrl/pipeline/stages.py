@@ -210,7 +210,7 @@ def greedy_rollout(run_dir: Path, episodes: int, seed_offset: int) -> tuple[Tens
         rollout = env.rollout(get_task(config.task).episode_length, setup.policy, break_when_any_done=False)
     env.close(raise_if_closed=False)
     torch.set_num_threads(config.threads)
-    return rollout, config.seed
+    return rollout.cpu(), config.seed  # k-means, the IICR and the figures read it on the CPU
 
 
 def identify(run_dir: Path, episodes: int, pool_size: int) -> Identification:

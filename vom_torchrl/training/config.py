@@ -54,6 +54,9 @@ class TrainConfig:
     wandb: bool = False
     wandb_project: str = "vom-torchrl"
     threads: int = 1
+    # where VMAS, the networks and the replays live: cpu (the default) | cuda | cuda:N (vmas only;
+    # mpe2 steps numpy on the CPU). The opponent models are trained on the CPU either way.
+    device: str = "cpu"
     progress: bool = True
 
     #: the values each numeric key may take (checked as the recipe is read, see config.check_values)

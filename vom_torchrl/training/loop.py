@@ -27,7 +27,7 @@ from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
 from vom_torchrl.config import check_values, import_modules
-from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
+from vom_torchrl.envs.make_env import check_backend, check_device, make_env, resolve_pool
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write_text, folder_lock, remove_stale_temp_files
 from vom_torchrl.keys import OPPONENT_ID, REWARD
@@ -81,6 +81,7 @@ def check_config(config: TrainConfig) -> None:
     """Refuse a config that cannot run, before anything is built."""
     get_task(config.task)
     check_backend(config.backend)
+    check_device(config.device, config.backend)
     check_values(config)  # a config built in code has not been through load_config
     if config.frames_per_batch % config.num_envs:
         raise VomError(f"frames_per_batch ({config.frames_per_batch}) must be a multiple of num_envs ({config.num_envs})")
@@ -97,7 +98,7 @@ def check_config(config: TrainConfig) -> None:
 def make_eval_env(config: TrainConfig, pool: OpponentPool) -> EnvBase:
     """``eval_episodes`` sub-environments with the pool's members spread evenly over them."""
     return make_env(pool.task, config.backend, config.eval_episodes, pool, seed=config.seed,
-                    opponent_id=[i % len(pool) for i in range(config.eval_episodes)])
+                    opponent_id=[i % len(pool) for i in range(config.eval_episodes)], device=config.device)
 
 
 def run_dir_of(config: TrainConfig) -> Path:
@@ -108,14 +109,17 @@ def run_dir_of(config: TrainConfig) -> Path:
 def learner_setup(config: TrainConfig, pool: OpponentPool | None = None, context: Context | None = None) -> Setup:
     """A learner against the pool (resolved here unless given; it carries its task), conditioned on
     its variant's context (built here unless given, right after seeding torch with
-    ``config.seed``), trained by ``config.learner``."""
+    ``config.seed``), trained by ``config.learner``; networks, envs and replays on ``config.device``."""
     pool = pool if pool is not None else resolve_pool(config.task, config.pool)
     spec = pool.task
-    if context is None:
-        torch.manual_seed(config.seed)  # before the variant: it may build networks of its own
-        context = get_variant(config).context(pool, config)
-    policy, learner = get_learner(config.learner)(config, spec, context)
-    env = make_env(spec, config.backend, config.num_envs, pool, seed=config.seed)
+    # torch's default-device context: every network a variant or learner builds (a user's too) is
+    # made where it will run, with no .to() that could leave an optimiser holding stale tensors
+    with torch.device(config.device):
+        if context is None:
+            torch.manual_seed(config.seed)  # before the variant: it may build networks of its own
+            context = get_variant(config).context(pool, config)
+        policy, learner = get_learner(config.learner)(config, spec, context)
+    env = make_env(spec, config.backend, config.num_envs, pool, seed=config.seed, device=config.device)
     eval_env = make_eval_env(config, pool)
     for built in (env, eval_env):
         for transform in context.env_transforms():
@@ -154,7 +158,8 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     if not variant.learns:
         return play_only(config, pool)
     torch.manual_seed(config.seed)  # the context may build networks of its own
-    context = variant.context(pool, config)
+    with torch.device(config.device):  # as in learner_setup
+        context = variant.context(pool, config)
     return run(config, lambda built: learner_setup(built, pool, context), resume)
 
 

@@ -83,12 +83,12 @@ def transition_learner(config: TrainConfig, loss: LossModule, groups: list[Optim
     """
     relabel = context.relabel if context is not None else None
     if relabel is None:
-        replay = make_transition_replay(config.replay_capacity, config.batch_size)
+        replay = make_transition_replay(config.replay_capacity, config.batch_size, config.device)
         needed = config.batch_size
     else:
         length = get_task(config.task).episode_length
         replay = make_episode_replay(config.replay_capacity - config.replay_capacity % config.num_envs,
-                                     config.num_envs, length, max(1, config.batch_size // length))
+                                     config.num_envs, length, max(1, config.batch_size // length), config.device)
         needed = max(replay.num_envs, replay.num_sequences) * length  # a whole episode in every column
 
     def ready(frames: int) -> bool:

@@ -112,22 +112,24 @@ def team_setup(config: TrainConfig) -> Setup:
     obs_dim = spec.opponent_obs_dim
     action_dim = MOVE_ACTIONS + (THESIS_SYMBOLS if team.speaks_code else 0)
     torch.manual_seed(config.seed)
-    actor = _team_actor(config, team, obs_dim, config.seed)
-    critic = TensorDictModule(
-        CentralCritic(len(team.agents), obs_dim, action_dim, config.depth, config.width),
-        in_keys=[(TEAM, "observation"), (TEAM, "action")], out_keys=[(TEAM, "state_action_value")],
-    )
-    policy: TensorDictModuleBase = actor
-    if team.partner:  # the prey runs from the predators, in the partner group
-        prey = fleeing_prey()
-        prey = TensorDictModule(prey.module, in_keys=[(PARTNER, "observation")], out_keys=[(PARTNER, "action")])
-        policy = TensorDictSequential(actor, prey)
+    with torch.device(config.device):  # the networks where they run, as the learner's are
+        actor = _team_actor(config, team, obs_dim, config.seed)
+        critic = TensorDictModule(
+            CentralCritic(len(team.agents), obs_dim, action_dim, config.depth, config.width),
+            in_keys=[(TEAM, "observation"), (TEAM, "action")], out_keys=[(TEAM, "state_action_value")],
+        )
+        policy: TensorDictModuleBase = actor
+        if team.partner:  # the prey runs from the predators, in the partner group
+            prey = fleeing_prey()
+            prey = TensorDictModule(prey.module, in_keys=[(PARTNER, "observation")], out_keys=[(PARTNER, "action")])
+            policy = TensorDictSequential(actor, prey)
+        learner = td3_learner(config, actor, critic, action=(TEAM, "action"), logits=(TEAM, "logits"),
+                              state_action_value=(TEAM, "state_action_value"), reward=(TEAM, "reward"))
 
     def env(num_envs: int):
-        return multi_agent_env(spec.name, config.backend, num_envs, config.seed, "vector", groups)
+        return multi_agent_env(spec.name, config.backend, num_envs, config.seed, "vector", groups,
+                               device=config.device)
 
-    learner = td3_learner(config, actor, critic, action=(TEAM, "action"), logits=(TEAM, "logits"),
-                          state_action_value=(TEAM, "state_action_value"), reward=(TEAM, "reward"))
     return Setup(env(config.num_envs), env(config.eval_episodes), policy, [learner],
                  reward_key=(TEAM, "reward"), id_key=None)
 
@@ -135,7 +137,7 @@ def team_setup(config: TrainConfig) -> Setup:
 def member_params(run_dir: Path, task: str, seed: int) -> dict[str, torch.Tensor]:
     """The kept agents' actor weights from a finished run, in the pool's layout (no member dim)."""
     team = get_team(task)
-    loss = torch.load(run_dir / CHECKPOINT, weights_only=True)["learners"][POLICY]["loss"]
+    loss = torch.load(run_dir / CHECKPOINT, weights_only=True, map_location="cpu")["learners"][POLICY]["loss"]
     prefix = "actor_network_params.module.0.module."
     params = {}
     for kind, short in (("weights", "w"), ("biases", "b")):

@@ -22,7 +22,6 @@ def reference_returns(config: Any) -> dict[str, float]:
         return {}
     env = make_eval_env(config, pool)
     seed = config.seed + EVAL_SEED_OFFSET
-    return {
-        "centroid listener": evaluate(env, centroid_listener(), spec.episode_length, seed)["eval/return_mean"],
-        "decoding listener": evaluate(env, decoding_listener(pool), spec.episode_length, seed)["eval/return_mean"],
-    }
+    listeners = {"centroid listener": centroid_listener(), "decoding listener": decoding_listener(pool)}
+    return {name: evaluate(env, listener.to(config.device), spec.episode_length, seed)["eval/return_mean"]
+            for name, listener in listeners.items()}

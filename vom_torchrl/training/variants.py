@@ -298,13 +298,15 @@ class Inference(Variant):
         def warm_start_data():
             torch.manual_seed(config.seed + WARM_START_SEED_OFFSET)  # the random learner and the warm-start updates
             return random_learner_episodes(config.task, config.backend, pool, settings.warm_start_episodes,
-                                           config.num_envs, data_transforms, seed=config.seed + WARM_START_SEED_OFFSET)
+                                           config.num_envs, data_transforms, seed=config.seed + WARM_START_SEED_OFFSET,
+                                           device=config.device)
 
         def auxiliaries() -> list[Learner]:
             warm_frames = settings.warm_start_episodes * spec.episode_length
             replay = make_episode_replay(warm_frames + config.replay_capacity - config.replay_capacity % config.num_envs,
                                          config.num_envs, spec.episode_length,
-                                         settings.batch_episodes or max(1, config.batch_size // spec.episode_length))
+                                         settings.batch_episodes or max(1, config.batch_size // spec.episode_length),
+                                         config.device)
 
             def ready(frames: int) -> bool:  # every sub-environment has stored at least one whole sequence
                 return len(replay) >= max(replay.num_envs * replay.seq_len, replay.num_sequences * replay.seq_len)
