@@ -1,6 +1,7 @@
-"""The update's fast paths compute what the general paths compute: the stacked critics against
-vmap over functional copies, the actor's own parameters without a swap, one foreach lerp against
-TorchRL's ``SoftUpdate``."""
+"""The update's fast paths compute what the general paths compute: the stacked critics (alone and
+behind context modules) against vmap over functional copies, the actor's own parameters without
+a swap, one foreach lerp against TorchRL's ``SoftUpdate``, the TD(0) target from tensors against
+the value estimator's."""
 
 from __future__ import annotations
 
@@ -103,3 +104,33 @@ def test_a_critic_with_parameters_in_front_is_vmapped() -> None:
     critic = TensorDictSequential(learned, make_critic(6, 5, (CONTEXT,), 4, depth=3, width=16))
     loss = GumbelTD3Loss(make_actor(6, [3, 2], depth=3, width=16), critic)
     assert loss._stacked_critic is None
+
+
+@pytest.mark.parametrize("terminated", [False, True])
+def test_the_td0_target_from_tensors_equals_the_estimators(terminated: bool, monkeypatch: pytest.MonkeyPatch) -> None:
+    """TD(0) is computed from the tensors; the value estimator's own ``value_estimate`` on a
+    TensorDict gives the same target, critic loss and gradients."""
+    from torchrl.objectives.value import TD0Estimator
+
+    batch = _batch().update({
+        ("next", "agent", "observation"): torch.randn(7, 1, 6),
+        ("next", "agent", "reward"): torch.randn(7, 1, 1),
+        ("next", "done"): torch.full((7, 1), terminated),
+        ("next", "terminated"): torch.tensor([[terminated], [False], [True], [False], [False], [True], [False]]),
+    })
+    results = []
+    for general in (False, True):
+        loss = _loss().make_value_estimator(gamma=0.9)
+        if general:  # not exactly TD0Estimator: the TensorDict path
+            monkeypatch.setattr(loss, "_value_estimator", type("Sub", (TD0Estimator,), {})(
+                gamma=0.9, value_network=None))
+            loss._forward_value_estimator_keys()
+        torch.manual_seed(3)
+        value, info = loss.value_loss(batch.clone())
+        value.backward()
+        results.append((value, info["target_value"], [p.grad.clone() for p in loss.qvalue_network_params.values(True, True)]))
+    (fast, fast_target, fast_grads), (slow, slow_target, slow_grads) = results
+    torch.testing.assert_close(fast, slow)
+    torch.testing.assert_close(fast_target, slow_target)
+    for a, b in zip(fast_grads, slow_grads):
+        torch.testing.assert_close(a, b)

@@ -96,6 +96,9 @@ CASES: list[tuple[str, list[str], str]] = [
     ("damaged model manifest", ["train", "variant=tom", "opponent_model={inputs}/model.safetensors"],
      "opponent model manifest"),
     # the main job's own keys
+    ("unknown device", ["train", "device=tpu"], "unknown device 'tpu'; use cpu, cuda or cuda:N"),
+    ("mpe2 on a GPU", ["train", "backend=mpe2", "device=cuda"], "device 'cuda' needs backend vmas"),
+    ("a GPU this machine lacks", ["run", "train.device=cuda:7", "out={tmp}/pipe"], "device 'cuda:7': "),
     ("held-out fraction", ["run", "held_out_fraction=1.5"], "held_out_fraction must be in [0, 1), got 1.5"),
     ("dataset episodes", ["run", "dataset_episodes=0"], "dataset_episodes must be at least 1, got 0"),
     ("model kind", ["run", "opponent_model.kind=xyz"], "opponent_model.kind: unknown opponent model kind 'xyz'"),

@@ -19,6 +19,7 @@ from tensordict.utils import NestedKey, unravel_key
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from torchrl.objectives.common import LossModule
 from torchrl.objectives.utils import ValueEstimators, _cache_values, _vmap_func, dispatch_value_estimator, distance_loss
+from torchrl.objectives.value import TD0Estimator
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import ACTION, LOGITS, REWARD
@@ -266,24 +267,22 @@ class GumbelTD3Loss(LossModule):
 
     def value_loss(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         """Twin critics regressed on ``r + gamma * min_i Q'_i(o', a' ~ mu'(o'))`` (eq. 4.6-4.7)."""
-        tensordict = tensordict.clone(False)
         reward = tensordict.get(("next", self.tensor_keys.reward))
         if self.normalize_rewards:
             reward = (reward - reward.mean()) / (reward.std() + REWARD_NORM_EPS)
-            tensordict.set(("next", self.tensor_keys.reward), reward)
+        flags = {}
         for key in (self.tensor_keys.done, self.tensor_keys.terminated):
             flag = tensordict.get(("next", key))
             while flag.ndim < reward.ndim:
                 flag = flag.unsqueeze(-2)
-            tensordict.set(("next", key), flag.expand(reward.shape))
+            flags[key] = flag.expand(reward.shape)
         with torch.no_grad():
             next_td = step_mdp(tensordict, keep_other=True)
             target_actor = self.target_actor_network_params if self.delay_actor else self.actor_network_params
             next_td = next_td.update(self._act(next_td, target_actor))
             target_critics = self.target_qvalue_network_params if self.delay_qvalue else self.qvalue_network_params
-            next_value = self._critics(next_td, target_critics).min(0).values
-            tensordict.set(("next", self.tensor_keys.state_action_value), next_value.unsqueeze(-1))
-            target = self.value_estimator.value_estimate(tensordict).squeeze(-1)
+            next_value = self._critics(next_td, target_critics).min(0).values.unsqueeze(-1)
+            target = self._target(tensordict, reward, flags, next_value).squeeze(-1)
         current = self._critics(tensordict, self.qvalue_network_params)
         loss = distance_loss(current, target.expand_as(current), loss_function=self.loss_function)
         return loss.sum(0).mean(), {
@@ -291,6 +290,23 @@ class GumbelTD3Loss(LossModule):
             "pred_value": current.detach(),
             "target_value": target.detach(),
         }
+
+    def _target(self, tensordict: TensorDictBase, reward: torch.Tensor, flags: dict[NestedKey, torch.Tensor],
+                next_value: torch.Tensor) -> torch.Tensor:
+        """The value estimator's target from the (normalised) reward, the flags broadcast to it and
+        the next state's value. TD(0), the default, is computed here from the tensors, as TorchRL's
+        ``td0_return_estimate`` computes it; any other estimator reads them from a TensorDict."""
+        estimator = self.value_estimator
+        if (type(estimator) is TD0Estimator and not estimator.average_rewards
+                and tensordict.get(estimator.tensor_keys.steps_to_next_obs, None) is None):
+            terminated = flags[self.tensor_keys.terminated]
+            return reward + estimator.gamma.to(reward.device) * (~terminated).int() * next_value
+        td = tensordict.clone(False)
+        td.set(("next", self.tensor_keys.reward), reward)
+        for key, flag in flags.items():
+            td.set(("next", key), flag)
+        td.set(("next", self.tensor_keys.state_action_value), next_value)
+        return estimator.value_estimate(td)
 
     @dispatch
     def forward(self, tensordict: TensorDictBase) -> TensorDictBase:
