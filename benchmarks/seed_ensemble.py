@@ -81,12 +81,7 @@ class StackedTD3:
         self.target_critics = StackedMLP(2 * members, obs_dim + act, 1, config.depth, config.width).requires_grad_(False)
         self.target_actor.load_state_dict(self.actor.state_dict())
         self.target_critics.load_state_dict(self.critics.state_dict())
-        self.actor_params = list(self.actor.parameters())
-        self.critic_params = list(self.critics.parameters())
-        self.sources = self.actor_params + self.critic_params
-        self.targets = list(self.target_actor.parameters()) + list(self.target_critics.parameters())
-        self.opt_actor = torch.optim.Adam(self.actor_params, lr=config.lr_actor, fused=True)
-        self.opt_critic = torch.optim.Adam(self.critic_params, lr=config.lr_critic, fused=True)
+        BareTD3.optimise(self, config)
 
     def _twin(self, net: StackedMLP, x: torch.Tensor) -> torch.Tensor:
         """Both critics of every member: ``[2, K, batch, 1]`` for ``x`` of ``[K, batch, in]``."""

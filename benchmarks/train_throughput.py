@@ -188,6 +188,11 @@ class BareTD3:
         self.critics = nn.ModuleList(mlp(obs_dim + sum(heads), 1, config.depth, config.width) for _ in range(2))
         self.target_actor = copy.deepcopy(self.actor).requires_grad_(False)
         self.target_critics = copy.deepcopy(self.critics).requires_grad_(False)
+        self.optimise(config)
+
+    def optimise(self, config: TrainConfig) -> None:
+        """The parameter lists, the (target, source) pairs and the two fused Adams, from ``actor``,
+        ``critics`` and their targets (shared with the stacked update of ``seed_ensemble.py``)."""
         self.actor_params = list(self.actor.parameters())
         self.critic_params = list(self.critics.parameters())
         self.sources = self.actor_params + self.critic_params
