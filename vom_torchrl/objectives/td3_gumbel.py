@@ -337,7 +337,10 @@ def _stacked_critic(network: TensorDictModuleBase) -> tuple[list[TensorDictModul
     """How :meth:`GumbelTD3Loss._critics` may run ``network`` under stacked parameters without
     vmap: ``(front, key, last)``, where ``front`` are parameter-free modules to run first, ``last``
     wraps a module with ``forward_stacked`` and ``key`` is where its parameters sit in the loss's
-    stacked critic parameters. None for any other critic, which is vmapped."""
+    stacked critic parameters. None for any other critic, which is vmapped. The front modules run
+    once for both critics, so they must be deterministic (the variants' context modules copy an
+    entry): a front module that samples would give both critics one sample, where vmap gives each
+    its own."""
     front: list[TensorDictModuleBase] = []
     key: tuple[str, ...] = ("module",)
     last = network
