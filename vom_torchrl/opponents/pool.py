@@ -91,7 +91,7 @@ class OpponentPool:
         actions of the task's shape: parameters of the wrong shape, dtype or values are refused
         here in one line, not at the first environment step from inside torch."""
         task, members = self.task, len(self)
-        device = next(iter(self.params.values())).device
+        device = self.device
         probes = torch.cat([torch.zeros(1, task.opponent_obs_dim, device=device), torch.eye(task.opponent_obs_dim, device=device)])
         obs = probes[:, None].expand(-1, task.n_opponents, -1).repeat(members, 1, 1)
         ids = torch.arange(members, device=device).repeat_interleave(len(probes))
@@ -135,9 +135,9 @@ class OpponentPool:
     def to(self, device: str | torch.device) -> OpponentPool:
         """This pool acting on ``device`` (itself when it is there already): the same members,
         name and manifest, so its digest is unchanged."""
-        if self.device == torch.device(device):
-            return self
         moved = {k: v.to(device) for k, v in self.params.items()}
+        if all(moved[k] is v for k, v in self.params.items()):  # ``cuda`` names the ``cuda:0`` they are on
+            return self
         return OpponentPool(self.task.name, self.kind, moved, self.members, self.command, self.name, self.report)
 
     def check_ids(self, ids: torch.Tensor) -> None:

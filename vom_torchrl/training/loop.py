@@ -112,12 +112,8 @@ def learner_setup(config: TrainConfig, pool: OpponentPool | None = None, context
     ``config.seed``), trained by ``config.learner``; networks, envs and replays on ``config.device``."""
     pool = pool if pool is not None else resolve_pool(config.task, config.pool)
     spec = pool.task
-    # torch's default-device context: every network a variant or learner builds (a user's too) is
-    # made where it will run, with no .to() that could leave an optimiser holding stale tensors
-    with torch.device(config.device):
-        if context is None:
-            torch.manual_seed(config.seed)  # before the variant: it may build networks of its own
-            context = get_variant(config).context(pool, config)
+    context = context if context is not None else variant_context(config, pool)
+    with torch.device(config.device):  # as in variant_context
         policy, learner = get_learner(config.learner)(config, spec, context)
     env = make_env(spec, config.backend, config.num_envs, pool, seed=config.seed, device=config.device)
     eval_env = make_eval_env(config, pool)
@@ -125,6 +121,16 @@ def learner_setup(config: TrainConfig, pool: OpponentPool | None = None, context
         for transform in context.env_transforms():
             built.append_transform(transform)
     return Setup(env, eval_env, policy, [learner, *context.auxiliaries()])
+
+
+def variant_context(config: TrainConfig, pool: OpponentPool) -> Context:
+    """The variant's context, built right after seeding torch with ``config.seed`` (it may build
+    networks of its own) and inside torch's default-device context: every network a variant or
+    learner builds, a user's too, is made where it will run, with no ``.to()`` that could leave an
+    optimiser holding stale tensors."""
+    torch.manual_seed(config.seed)
+    with torch.device(config.device):
+        return get_variant(config).context(pool, config)
 
 
 def update_learners(learners: list[Learner], first_update: int, count: int) -> dict[str, float]:
@@ -157,9 +163,7 @@ def train(config: TrainConfig, resume: bool = False) -> TrainResult:
     torch.set_num_threads(config.threads)
     if not variant.learns:
         return play_only(config, pool)
-    torch.manual_seed(config.seed)  # the context may build networks of its own
-    with torch.device(config.device):  # as in learner_setup
-        context = variant.context(pool, config)
+    context = variant_context(config, pool)
     return run(config, lambda built: learner_setup(built, pool, context), resume)
 
 
