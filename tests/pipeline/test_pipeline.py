@@ -147,10 +147,15 @@ def test_the_embedded_default_is_the_shipped_quick_recipe() -> None:
 
     default = pipeline_config()
     assert pipeline_config(QUICK_DEFAULT) == default
-    assert (default.train.total_frames, default.train.depth, default.opponent_model.steps) == (30_000, 3, 600)
-    assert default.train.variant_settings["inference"]["warm_start_episodes"] == 10_000
+    assert (default.train.total_frames, default.train.num_envs, default.train.depth,
+            default.opponent_model.steps) == (160_000, 100, 3, 600)
+    inference = default.train.variant_settings["inference"]
+    assert (inference["warm_start_episodes"], inference["critic_input"]) == (10_000, "embedding")
+    # the results recipe keeps the networks and pins the schedule its README tables were made with
     results = pipeline_config(Path(__file__).parents[2] / "recipes" / "run_results.yaml")
-    assert results.pool == "scripted" and results.train == default.train
+    assert results.pool == "scripted" and results.train.depth == default.train.depth
+    assert (results.train.total_frames, results.train.num_envs) == (30_000, 10)
+    assert results.train.variant_settings["inference"]["critic_input"] == "inference"
 
 
 def test_run_command_bad_input_is_one_line(capsys: pytest.CaptureFixture[str]) -> None:

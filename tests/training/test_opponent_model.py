@@ -207,6 +207,32 @@ def test_inference_actor_input(saved_models, tiny) -> None:
         train(tiny(**inference(actor_input="oracle"), opponent_model=model))
     with pytest.raises(VomError, match="inference.batch_episodes must be at least 1, got 0"):
         train(tiny(**inference(batch_episodes=0), opponent_model=model))
+    from vom_torchrl.training.loop import learner_setup
+
+    learners = learner_setup(tiny(**inference(update_every=3), opponent_model=model)).learners
+    assert [(learner.name, learner.every) for learner in learners] == [("policy", 1), ("inference", 3)]
+    with pytest.raises(VomError, match="inference.update_every must be at least 1, got 0"):
+        train(tiny(**inference(update_every=0), opponent_model=model))
+
+
+@pytest.mark.parametrize("critic_input", ["embedding", "inference"])
+def test_inference_critic_input(critic_input: str, saved_models, tiny) -> None:
+    """The critics read the context ``critic_input`` names, at this step and the next (the TD
+    target), whatever the policy acts on; the actor update keeps its own."""
+    from vom_torchrl.training.loop import learner_setup, train
+
+    config = tiny(**inference(critic_input=critic_input, target_network=False, batch_episodes=2),
+                  opponent_model=str(saved_models["vae"]), total_frames=200)
+    loss = learner_setup(config).learner.loss
+    read, other = ("embedding", "z"), ("inference", "z")
+    if critic_input == "inference":
+        read, other = other, read
+    assert read in loss.qvalue_network.in_keys and other not in loss.qvalue_network.in_keys
+    assert ("embedding", "z") in loss.actor_network.in_keys  # actor_input's default, unchanged
+    assert ("next", *read) in loss.in_keys
+    assert train(config).frames == 200
+    with pytest.raises(VomError, match="critic_input=embedding: the critics read the stored embedding"):
+        train(tiny(**inference(critic_input="embedding", target_network=True), opponent_model=str(saved_models["vae"])))
 
 
 def test_inference_warm_start(saved_models, tiny, tmp_path) -> None:

@@ -70,3 +70,50 @@ def test_discrete_sac_learns_oracle_id_speaker_listener_past_the_centroid_listen
     result = train(config)
     centroid = reference_returns(config)["centroid listener"]
     assert result.final_eval["eval/return_mean"] > centroid + 0.5, (result.final_eval, centroid)
+
+
+class _Recording(torch.nn.Module):
+    """A loss that records the update indices its optimiser group was asked about, and goes
+    non-finite on the call ``bad_call`` (counting from 0)."""
+
+    def __init__(self, bad_call: int | None = None) -> None:
+        super().__init__()
+        self.weight = torch.nn.Parameter(torch.ones(()))
+        self.calls, self.bad_call = 0, bad_call
+
+    def forward(self, batch: TensorDict) -> TensorDict:
+        value = self.weight * (float("nan") if self.calls == self.bad_call else 1.0)
+        self.calls += 1
+        return TensorDict({"loss_x": value}, [])
+
+
+class _Replay:
+    def sample(self) -> TensorDict:
+        return TensorDict({}, [])
+
+
+def _recording_learner(name: str, every: int, bad_call: int | None = None) -> tuple[Learner, list[int]]:
+    loss = _Recording(bad_call)
+    group = OptimiserGroup(name, ("loss_x",), [loss.weight], 1e-3, 1.0)
+    seen: list[int] = []
+    group.due = lambda index: seen.append(index) or True  # the learner's own update numbers
+    return Learner(name, loss, [group], _Replay(), lambda frames: True, every=every), seen
+
+
+def test_a_learner_updates_every_n_of_the_loops_updates() -> None:
+    """``every``: the learner runs at the loop's updates divisible by it (its own numbers are
+    ``index // every``); the loop's non-finite stop names the loop's update, not the learner's."""
+    from vom_torchrl.training.loop import update_learners
+
+    policy, policy_seen = _recording_learner("policy", every=1)
+    aux, aux_seen = _recording_learner("aux", every=3)
+    metrics = update_learners([policy, aux], first_update=5, count=7)  # loop updates 5..11
+    assert policy_seen == list(range(5, 12))
+    assert aux_seen == [2, 3]  # loop updates 6 and 9
+    assert policy.loss.calls == 7 and aux.loss.calls == 2 and "aux/loss_x" in metrics
+    assert update_learners([aux], first_update=10, count=2) == {}  # updates 10, 11: none due
+    bad, _ = _recording_learner("aux", every=4, bad_call=1)
+    with pytest.raises(VomError, match=r"non-finite loss_x of the aux learner \(nan\) at update 8;"):
+        update_learners([bad], first_update=3, count=9)  # due at 4 and 8: the second goes nan
+    with pytest.raises(VomError, match="learner 'aux': every must be at least 1, got 0"):
+        _recording_learner("aux", every=0)

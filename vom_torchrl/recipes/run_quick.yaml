@@ -42,30 +42,35 @@ arms: [random, nom, tom, inference]
 define_arms: {}
 train:                    # TrainConfig keys (recipes/nom.yaml comments them); smaller than the thesis's
   backend: vmas
-  total_frames: 30000
-  num_envs: 10
-  frames_per_batch: 250
-  warmup_frames: 2500
-  updates_per_batch: 125  # half an update per frame
+  # data-rich: frames are cheap and updates are not (docs/performance.md), so 100 sub-environments
+  # collect 2,500 frames per 125 updates (one update per 20 frames): 7,750 updates per run
+  total_frames: 160000
+  num_envs: 100
+  frames_per_batch: 2500
+  warmup_frames: 5000
+  updates_per_batch: 125
   batch_size: 256
-  replay_capacity: 30000
+  replay_capacity: 160000
   depth: 3
   width: 128
   gamma: 0.9              # a short horizon learns the dense distance reward fastest
   lr_actor: 1.0e-3
   lr_critic: 1.0e-3
-  eval_every: 2500
+  eval_every: 10000
   eval_episodes: 60
-  checkpoint_every: 5000
+  checkpoint_every: 40000
   progress: false         # the pipeline's bar counts the frames of every run together
   variant_settings:       # each variant's own keys (training/variants.py: InferenceSettings)
     inference:
       lr: 1.0e-3
       depth: 3            # input layer, LSTM, head (the thesis: 4 layers of 200)
       width: 100
-      target_network: false  # the critics read the context collected with the env (the thesis: psi, psi')
+      target_network: false  # no psi': the critics read the VAE embedding (below)
+      # not the thesis's algorithm 2: the critics read the VAE embedding, as TOM's do (training
+      # only); reading the inference sample they held the agent to ~60% of the NOM -> TOM gap
+      critic_input: embedding
       warm_start_episodes: 10000  # random-learner episodes the inference replay starts with:
-      warm_start_updates: 10000   # the run's own ~1,200 episodes alone are memorised
+      warm_start_updates: 10000   # a short run's own episodes alone are memorised
 
 # stage 4: table 5.4, with every inference arm's final agent
 identification_episodes: 1000

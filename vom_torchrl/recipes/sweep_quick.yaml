@@ -8,7 +8,14 @@ recipe: null              # null: vom run's embedded default (recipes/run_quick.
 overrides:                # pipeline keys every trial sets (the executor keys among them)
   - arms=[tom]
   - seeds=[0]
+  # the quick start's schedule until 2026-12-17, which docs/scale-out.md's figures were measured on
   - train.total_frames=20000
+  - train.num_envs=10
+  - train.frames_per_batch=250
+  - train.warmup_frames=2500
+  - train.replay_capacity=30000
+  - train.eval_every=2500
+  - train.checkpoint_every=5000
 out: runs/sweep_quick
 method: grid              # grid | optuna
 trials: null              # grid: the first N points (null: all); optuna: the study's size

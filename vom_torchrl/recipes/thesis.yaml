@@ -62,6 +62,8 @@ train:
       depth: 4            # table 5.2: 4 layers of 200 (input layer, LSTM, hidden layer, (loc, scale) head)
       width: 200
       target_network: true  # critics read z ~ q_psi on sampled episodes and z' ~ q_psi' (algorithm 2)
+      critic_input: inference  # algorithm 2: the critics read the inference sample
+      update_every: 1     # algorithm 2: the inference network updates with every policy update
       lr: 1.0e-4          # table 5.2
       grad_clip: 0.2
       batch_episodes: null  # batch 100 = 4 whole episodes of 25 steps

@@ -78,6 +78,8 @@ class Learner:
             times, before the first frame of a fresh run.
         prepare: turns a sample (or a given batch) into the loss's input, e.g. recomputes the
             context of sampled episodes with the current networks (``InferenceContext``).
+        every: the learner updates at the loop's updates ``0, every, 2 * every, ...``: an
+            auxiliary whose network need not move as often as the policy's costs that much less.
     """
 
     name: str
@@ -91,9 +93,12 @@ class Learner:
     warm_start_data: Callable[[], Iterable[TensorDictBase]] | None = None
     warm_start_updates: int = 0
     prepare: Callable[[TensorDictBase], TensorDictBase] | None = None
+    every: int = 1
     _owner: dict[str, OptimiserGroup] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        if self.every < 1:
+            raise VomError(f"learner {self.name!r}: every must be at least 1, got {self.every}")
         self._owner = {}
         for group in self.groups:
             for key in group.loss_keys:
@@ -101,6 +106,10 @@ class Learner:
                     raise VomError(f"learner {self.name!r}: {key} belongs to groups {self._owner[key].name!r} "
                                    f"and {group.name!r}")
                 self._owner[key] = group
+
+    def due(self, update_index: int) -> bool:
+        """Whether the loop's update ``update_index`` updates this learner."""
+        return update_index % self.every == 0
 
     @property
     def optimisers(self) -> dict[str, torch.optim.Optimizer]:
@@ -181,9 +190,9 @@ def mean_outputs(stacked: TensorDictBase, prefix: str) -> dict[str, float]:
     return {f"{prefix}/{k}": v.item() for k, v in means.items()}
 
 
-def first_non_finite(stacked: TensorDictBase, first_update: int) -> tuple[str, int, float] | None:
+def first_non_finite(stacked: TensorDictBase, updates: list[int]) -> tuple[str, int, float] | None:
     """The earliest ``loss_*`` term that went non-finite in a batch of updates (``torch.stack`` of
-    their outputs): (term, update, value)."""
+    their outputs, made at the loop's ``updates``): (term, update, value)."""
     terms = sorted(k for k in stacked.keys() if isinstance(k, str) and k.startswith("loss_"))
     bad = torch.stack([~torch.isfinite(stacked.get(k)) for k in terms], -1)  # [updates, terms]
     rows = bad.any(-1).nonzero()
@@ -191,4 +200,4 @@ def first_non_finite(stacked: TensorDictBase, first_update: int) -> tuple[str, i
         return None
     i = int(rows[0, 0])
     term = terms[int(bad[i].nonzero()[0, 0])]
-    return term, first_update + i, stacked.get(term)[i].item()
+    return term, updates[i], stacked.get(term)[i].item()

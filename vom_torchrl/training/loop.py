@@ -134,16 +134,22 @@ def variant_context(config: TrainConfig, pool: OpponentPool) -> Context:
 
 
 def update_learners(learners: list[Learner], first_update: int, count: int) -> dict[str, float]:
-    """``count`` updates of every learner, interleaved (each learner once per update, in order);
-    their mean outputs, read once, or a one-line stop at the first non-finite ``loss_*`` term."""
+    """``count`` of the loop's updates, each stepping every learner due at it, in order (a
+    learner's own updates are numbered ``index // every``, which its optimiser groups read); their
+    mean outputs, read once, or a one-line stop at the first non-finite ``loss_*`` term."""
     outputs: dict[str, list] = {learner.name: [] for learner in learners}
-    for i in range(count):
+    updates: dict[str, list[int]] = {learner.name: [] for learner in learners}
+    for index in range(first_update, first_update + count):
         for learner in learners:
-            outputs[learner.name].append(learner.update(first_update + i))
+            if learner.due(index):
+                outputs[learner.name].append(learner.update(index // learner.every))
+                updates[learner.name].append(index)
     metrics = {}
     for learner in learners:
+        if not outputs[learner.name]:
+            continue
         stacked = torch.stack(outputs[learner.name])  # one stack serves the check and the means
-        bad = first_non_finite(stacked, first_update)
+        bad = first_non_finite(stacked, updates[learner.name])
         if bad is not None:
             raise VomError(f"non-finite {bad[0]} of the {learner.name} learner ({bad[2]}) at update {bad[1]}; "
                            "the last good checkpoint is kept")

@@ -113,12 +113,12 @@ def td3_learner(config: TrainConfig, actor: TensorDictModuleBase, critic: Tensor
 
 def with_context(context: Context, actor: TensorDictModuleBase, critic: TensorDictModuleBase):
     """``(policy, actor, critic)`` with the variant's context computed in front of each: the
-    policy acts on ``context.module``'s context, the actor update may read another one."""
+    policy acts on ``context.module``'s context, the actor update and the critics may read others."""
     if context.module is None:
         return actor, actor, critic
     return (TensorDictSequential(context.module, *actor.module),
             TensorDictSequential(context.actor_module or context.module, *actor.module),
-            TensorDictSequential(context.module, critic))
+            TensorDictSequential(context.critic_module or context.module, critic))
 
 
 @register_learner("gumbel_td3")
@@ -174,7 +174,7 @@ def discrete_sac(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple
         ConcatMLP(obs_dim + context.dim, n, config.depth, config.width),
         in_keys=[OBSERVATION, *context.keys], out_keys=[ACTION_VALUE])
     if context.module is not None:
-        critic = TensorDictSequential(context.module, critic)
+        critic = TensorDictSequential(context.critic_module or context.module, critic)
     loss = DiscreteSACLoss(actor, critic, action_space="one-hot", num_actions=n, loss_function="l2")
     loss.set_keys(action=ACTION, action_value=ACTION_VALUE, value=(LEARNER, "state_value"),
                   reward=REWARD, done=(LEARNER, "done"), terminated=(LEARNER, "terminated"))

@@ -52,6 +52,7 @@ class Context:
     dim: int = 0
     env_transforms: Callable[[], list[Transform]] = list
     actor_module: TensorDictModule | None = None  # the actor update's context, if not ``module``'s
+    critic_module: TensorDictModule | None = None  # the critics' context, if not ``module``'s
     auxiliaries: Callable[[], list[Learner]] = list  # trained beside the policy, one replay each
     # recomputes the critics' context on sampled whole episodes before each policy update; the
     # policy learner then samples episodes instead of transitions (the thesis's psi and psi')
@@ -191,8 +192,9 @@ class Grover(_Embedding):
     model_kind = "grover"
 
 
-#: what the inference variant's actor update reads: the embedding (thesis 4.5) or the inference sample
-ACTOR_INPUTS = {"embedding": ("embedding", "z"), "inference": ("inference", "z")}
+#: what the inference variant's actor update and critics may read: the embedding network's sample of
+#: the opponent's trajectory (training only, as the VAE's dataset is) or the inference sample
+CONTEXT_INPUTS = {"embedding": ("embedding", "z"), "inference": ("inference", "z")}
 
 #: what the inference network may read: the learner's own data only (thesis 4.4)
 INFERENCE_INPUTS = {
@@ -202,7 +204,7 @@ INFERENCE_INPUTS = {
 }
 
 
-ActorInput = Literal["embedding", "inference"]
+ContextInput = Literal["embedding", "inference"]
 
 
 @dataclass
@@ -211,7 +213,10 @@ class InferenceSettings:
     values are the defaults."""
 
     inputs: list[str] = field(default_factory=lambda: ["observation", "action", "reward"])  # figure 5.5's ablation
-    actor_input: ActorInput = "embedding"  # what the actor update reads (thesis 4.5: the embedding)
+    actor_input: ContextInput = "embedding"  # what the actor update reads (thesis 4.5: the embedding)
+    # what the critics read (thesis algorithm 2: the inference sample). ``embedding`` trains actor and
+    # critics exactly as TOM does; the critics exist only in training, so they may read opponent data
+    critic_input: ContextInput = "inference"
     depth: int = 4  # layers, the LSTM and the (loc, scale) head included
     width: int = 200
     # the critics' context: z ~ q_psi recomputed on sampled episodes, z' ~ q_psi' at the next step
@@ -220,12 +225,13 @@ class InferenceSettings:
     lr: float = 1e-4
     grad_clip: float = 0.2
     batch_episodes: int | None = None  # whole episodes per inference update; None: batch_size // T
+    update_every: int = 1  # one inference update per this many policy updates (thesis: every one)
     warm_start_episodes: int = 0  # random-learner episodes the inference replay starts with
     warm_start_updates: int = 0  # inference updates on them before the first frame
 
     limits: ClassVar[dict[str, Interval]] = {
         "depth": Interval(3),  # input layer, LSTM and head
-        **dict.fromkeys(("width", "batch_episodes"), COUNT),
+        **dict.fromkeys(("width", "batch_episodes", "update_every"), COUNT),
         **dict.fromkeys(("warm_start_episodes", "warm_start_updates"), NON_NEGATIVE),
         **dict.fromkeys(("lr", "grad_clip"), POSITIVE),
     }
@@ -258,6 +264,10 @@ class Inference(Variant):
     settings: InferenceSettings
 
     def check(self, config: TrainConfig) -> None:
+        if self.settings.critic_input == "embedding" and self.settings.target_network:
+            raise VomError("variant_settings.inference.critic_input=embedding: the critics read the stored embedding, "
+                           "and target_network (psi') recomputes an inference context they would not read; "
+                           "set target_network=false")
         if self.settings.warm_start_episodes % config.num_envs:
             raise VomError(f"variant_settings.inference.warm_start_episodes ({self.settings.warm_start_episodes}) must "
                            f"be a multiple of num_envs ({config.num_envs})")
@@ -316,12 +326,13 @@ class Inference(Variant):
             target = ForeachSoftUpdate(loss, tau=config.tau) if settings.target_network else None
             return [Learner("inference", loss, [group], replay, ready, target_updater=target, monitor=_collected_kl,
                             keys=[*loss.in_keys, "is_init"], warm_start_data=warm_start_data if warm_frames else None,
-                            warm_start_updates=settings.warm_start_updates)]
+                            warm_start_updates=settings.warm_start_updates, every=settings.update_every)]
 
         return Context(
             EmbeddingContext(in_key=("inference", "z")), (CONTEXT,), z_dim,
             env_transforms=lambda: [*data_transforms(), OpponentEmbedding(network, prefix="inference")],
-            actor_module=EmbeddingContext(in_key=ACTOR_INPUTS[settings.actor_input]),
+            actor_module=EmbeddingContext(in_key=CONTEXT_INPUTS[settings.actor_input]),
+            critic_module=EmbeddingContext(in_key=CONTEXT_INPUTS[settings.critic_input]),
             auxiliaries=auxiliaries,
             relabel=InferenceContext(loss) if settings.target_network else None,
         )
