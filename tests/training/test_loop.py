@@ -44,8 +44,9 @@ def test_recipes_build_on_nom_by_changing_the_wiring() -> None:
 
     def inference() -> dict:
         return {"variant": "inference", "variant_settings": {"inference": {
-            "inputs": ["observation", "action", "reward"], "actor_input": "embedding", "depth": 4, "width": 200,
-            "target_network": True, "lr": 1e-4, "grad_clip": 0.2, "batch_episodes": None, **warm}}}
+            "inputs": ["observation", "action", "reward"], "actor_input": "embedding", "critic_input": "inference",
+            "depth": 4, "width": 200, "target_network": True, "lr": 1e-4, "grad_clip": 0.2, "batch_episodes": None,
+            "update_every": 1, **warm}}}
 
     expected = {
         "oracle_id.yaml": {"variant": "oracle_id"},
