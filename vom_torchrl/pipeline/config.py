@@ -3,8 +3,8 @@
 The embedded default is the README's quick start: speaker-listener against the three cyclic-code
 speakers (``cyclic3``), small networks and a data-rich schedule (many frames, few updates), so that
 the whole pipeline (dataset, VAE, random / NOM / TOM / inference over three seeds, evaluation,
-report) finishes in under 10 minutes on 2 cores. ``recipes/run_quick.yaml`` spells it out; ``recipes/run_results.yaml`` plays
-the five-member pools with Grover's baseline added.
+report) finishes in under 10 minutes on 2 cores. ``recipes/run_quick.yaml`` spells it out;
+``recipes/run_results.yaml`` plays the five-member pools with Grover's baseline added.
 """
 
 from __future__ import annotations
