@@ -138,6 +138,8 @@ def test_a_user_defined_arm(tmp_path: Path) -> None:
     assert arm_config(config, "inference_o").variant_settings["inference"]["inputs"] == ["observation"]
     # the arm's settings merge over the shared ones: the warm start of `train` stays
     assert arm_config(config, "inference_o").variant_settings["inference"]["warm_start_episodes"] == 4
+    critics = arm_config(config, "inference_vae_critics").variant_settings["inference"]
+    assert (critics["critic_input"], critics["target_network"]) == ("embedding", False)
 
 
 def test_the_embedded_default_is_the_shipped_quick_recipe() -> None:

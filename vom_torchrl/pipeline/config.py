@@ -34,6 +34,9 @@ ARMS: dict[str, dict[str, Any]] = {
     # the inference replay started with random-learner episodes (not the thesis's protocol)
     "inference_warm": {"variant": "inference", "variant_settings": {"inference": {
         "warm_start_episodes": 10_000, "warm_start_updates": 10_000}}},
+    # the critics read the VAE embedding, as TOM's do (training only; not the thesis's algorithm 2)
+    "inference_vae_critics": {"variant": "inference", "variant_settings": {"inference": {
+        "critic_input": "embedding", "target_network": False}}},
     # the ablation of figure 5.5: what the inference network reads
     "inference_oa": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["observation", "action"]}}},
     "inference_o": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["observation"]}}},

@@ -36,7 +36,8 @@ opponent_model:
   width: 100
 
 # stage 3: the arms. Each is `train` below changed by its keys in pipeline/config.py:ARMS
-# (random, nom, oracle_id, tom, grover, inference, inference_oa, inference_o, inference_ar);
+# (random, nom, oracle_id, tom, grover, inference, inference_warm, inference_vae_critics,
+# inference_oa, inference_o, inference_ar);
 # `define_arms` adds arms or changes them, e.g. define_arms: {tom_slow: {variant: tom, lr_actor: 1.0e-4}}
 arms: [random, nom, tom, inference]
 define_arms: {}
