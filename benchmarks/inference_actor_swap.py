@@ -14,7 +14,8 @@ the inference arm's *policy training* is what falls short. It also prints, step 
 the inference mean lies nearest the true opponent's centre of last-step VAE embeddings, and the
 mean reward at a few steps.
 
-Example (a ``vom run`` folder with a ``tom`` and an ``inference`` arm of seed 0)::
+Example (a ``vom run`` folder with a ``tom`` and an ``inference`` arm of seed 0), from the folder
+``vom run`` ran in, since a run's config names its opponent model relative to it::
 
     python benchmarks/inference_actor_swap.py --inference runs/speaker_listener/arms/inference-s0 \\
         --actor runs/speaker_listener/arms/tom-s0 \\
