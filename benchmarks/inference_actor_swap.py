@@ -29,15 +29,14 @@ from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from vom_torchrl.config import load_config
 from vom_torchrl.keys import REWARD
+from vom_torchrl.pipeline.stages import play_greedy
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.checkpoint import load_checkpoint, run_identity
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.evaluate import reseed
-from vom_torchrl.training.loop import CHECKPOINT, EVAL_SEED_OFFSET, restore
+from vom_torchrl.training.loop import CHECKPOINT, restore
 from vom_torchrl.training.policy_learners import POLICY
 
 #: the actor's entries in the policy loss's state dict
@@ -51,13 +50,6 @@ def actor_state(run_dir: Path) -> dict[str, torch.Tensor]:
     config = load_config(TrainConfig(), run_dir / "config.yaml")
     state = load_checkpoint(run_dir / CHECKPOINT, run_identity(config))
     return {k: v for k, v in state["learners"][POLICY]["loss"].items() if k.startswith(ACTOR_PREFIX)}
-
-
-def play(setup, config: TrainConfig) -> TensorDictBase:
-    env = setup.eval_env
-    reseed(env, config.seed + EVAL_SEED_OFFSET + SEED_OFFSET)
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        return env.rollout(get_task(config.task).episode_length, setup.policy, break_when_any_done=False)
 
 
 def per_step_reward(rollout: TensorDictBase) -> torch.Tensor:
@@ -100,12 +92,12 @@ def main(argv: list[str] | None = None) -> None:
     for run_dir in args.baselines:
         baseline_config, baseline = restore(run_dir, eval_episodes=args.episodes)
         baseline.env.close(raise_if_closed=False)
-        row(f"{run_dir}, as trained", play(baseline, baseline_config))
-    own = play(setup, config)
+        row(f"{run_dir}, as trained", play_greedy(baseline_config, baseline, SEED_OFFSET))
+    own = play_greedy(config, setup, SEED_OFFSET)
     row(f"{args.inference}, its own actor", own)
     shares = identified_per_step(own)
     setup.learner.loss.load_state_dict(actor_state(args.actor), strict=False)
-    row(f"{args.inference}, the actor of {args.actor}", play(setup, config))
+    row(f"{args.inference}, the actor of {args.actor}", play_greedy(config, setup, SEED_OFFSET))
     print("inference mean nearest the true opponent's centre, by step: " + " ".join(f"{s:.2f}" for s in shares.tolist()))
 
 

@@ -17,7 +17,7 @@ import json
 import logging
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import torch
 from tensordict import TensorDictBase
@@ -38,6 +38,9 @@ from vom_torchrl.training.variants import Variant
 from vom_torchrl.training.opponent_model import (
     OpponentModelConfig, embed_last_step, load_opponent_model, save_opponent_model, train_opponent_model,
 )
+
+if TYPE_CHECKING:
+    from vom_torchrl.training.loop import Setup
 
 DATASET = "dataset"
 
@@ -196,19 +199,26 @@ class Identification:
     labels: torch.Tensor  # [N] the opponent ids
 
 
-def greedy_rollout(run_dir: Path, episodes: int, seed_offset: int) -> tuple[TensorDictBase, int]:
-    """``[episodes, T]`` greedy episodes of the trained agent in ``run_dir``, opponents spread evenly,
-    its envs seeded apart from the evaluation curve's by ``seed_offset``; with the run's seed."""
+def play_greedy(config: TrainConfig, setup: Setup, seed_offset: int) -> TensorDictBase:
+    """One greedy episode per sub-environment of ``setup``'s evaluation env (opponents spread
+    evenly), seeded apart from the evaluation curve's by ``seed_offset``: ``[episodes, T]``."""
     from vom_torchrl.training.evaluate import reseed
-    from vom_torchrl.training.loop import EVAL_SEED_OFFSET, restore
+    from vom_torchrl.training.loop import EVAL_SEED_OFFSET
+
+    reseed(setup.eval_env, config.seed + EVAL_SEED_OFFSET + seed_offset)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        return setup.eval_env.rollout(get_task(config.task).episode_length, setup.policy, break_when_any_done=False)
+
+
+def greedy_rollout(run_dir: Path, episodes: int, seed_offset: int) -> tuple[TensorDictBase, int]:
+    """``[episodes, T]`` greedy episodes of the trained agent in ``run_dir`` (:func:`play_greedy`),
+    with the run's seed."""
+    from vom_torchrl.training.loop import restore
 
     config, setup = restore(run_dir, eval_episodes=episodes)
     setup.env.close(raise_if_closed=False)
-    env = setup.eval_env
-    reseed(env, config.seed + EVAL_SEED_OFFSET + seed_offset)
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(get_task(config.task).episode_length, setup.policy, break_when_any_done=False)
-    env.close(raise_if_closed=False)
+    rollout = play_greedy(config, setup, seed_offset)
+    setup.eval_env.close(raise_if_closed=False)
     torch.set_num_threads(config.threads)
     return rollout.cpu(), config.seed  # k-means, the IICR and the figures read it on the CPU
 
