@@ -30,13 +30,10 @@ from pathlib import Path
 import torch
 from tensordict import TensorDictBase
 
-from vom_torchrl.config import load_config
 from vom_torchrl.keys import REWARD
 from vom_torchrl.pipeline.stages import play_greedy
 from vom_torchrl.tasks import get_task
-from vom_torchrl.training.checkpoint import load_checkpoint, run_identity
-from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.loop import CHECKPOINT, restore
+from vom_torchrl.training.loop import restore, trained_state
 from vom_torchrl.training.policy_learners import POLICY
 
 #: the actor's entries in the policy loss's state dict
@@ -47,9 +44,8 @@ SEED_OFFSET = 3
 
 def actor_state(run_dir: Path) -> dict[str, torch.Tensor]:
     """The actor's weights of a run's last checkpoint."""
-    config = load_config(TrainConfig(), run_dir / "config.yaml")
-    state = load_checkpoint(run_dir / CHECKPOINT, run_identity(config))
-    return {k: v for k, v in state["learners"][POLICY]["loss"].items() if k.startswith(ACTOR_PREFIX)}
+    policy = trained_state(run_dir)["learners"][POLICY]["loss"]
+    return {k: v for k, v in policy.items() if k.startswith(ACTOR_PREFIX)}
 
 
 def per_step_reward(rollout: TensorDictBase) -> torch.Tensor:

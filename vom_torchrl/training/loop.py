@@ -137,19 +137,18 @@ def update_learners(learners: list[Learner], first_update: int, count: int) -> d
     """``count`` of the loop's updates, each stepping every learner due at it, in order (a
     learner's own updates are numbered ``index // every``, which its optimiser groups read); their
     mean outputs, read once, or a one-line stop at the first non-finite ``loss_*`` term."""
+    indices = range(first_update, first_update + count)
     outputs: dict[str, list] = {learner.name: [] for learner in learners}
-    updates: dict[str, list[int]] = {learner.name: [] for learner in learners}
-    for index in range(first_update, first_update + count):
+    for index in indices:
         for learner in learners:
             if learner.due(index):
                 outputs[learner.name].append(learner.update(index // learner.every))
-                updates[learner.name].append(index)
     metrics = {}
     for learner in learners:
         if not outputs[learner.name]:
             continue
         stacked = torch.stack(outputs[learner.name])  # one stack serves the check and the means
-        bad = first_non_finite(stacked, updates[learner.name])
+        bad = first_non_finite(stacked, [index for index in indices if learner.due(index)])
         if bad is not None:
             raise VomError(f"non-finite {bad[0]} of the {learner.name} learner ({bad[2]}) at update {bad[1]}; "
                            "the last good checkpoint is kept")
@@ -214,12 +213,20 @@ def restore(run_dir: str | Path, **changes) -> tuple[TrainConfig, Setup]:
     run_dir = Path(run_dir)
     if not (run_dir / CHECKPOINT).is_file():
         raise VomError(f"no {CHECKPOINT} in {run_dir}: is it a run folder of a learning variant?")
-    trained = load_config(TrainConfig(), run_dir / "config.yaml")
-    state = load_checkpoint(run_dir / CHECKPOINT, run_identity(trained))  # the run as trained, not as replayed
+    state = trained_state(run_dir)
     config = load_config(TrainConfig(), run_dir / "config.yaml", [f"{k}={v}" for k, v in changes.items()])
     setup = learner_setup(config)
     load_learned(setup, state, run_dir / CHECKPOINT)
     return config, setup
+
+
+def trained_state(run_dir: Path) -> dict:
+    """A run's last checkpoint, checked against the run as trained (its ``config.yaml``), not as
+    it is replayed."""
+    from vom_torchrl.config import load_config
+
+    trained = load_config(TrainConfig(), run_dir / "config.yaml")
+    return load_checkpoint(run_dir / CHECKPOINT, run_identity(trained))
 
 
 def load_learned(setup: Setup, state: dict, path: Path) -> None:
