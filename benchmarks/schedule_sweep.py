@@ -1,12 +1,13 @@
 """The data-rich schedule sweep of the speed issue: write its sweep file, then read its trials back.
 
 Updates per frame {1/2, 1/8, 1/50, 1/100} x batch {100, 256, 1024} x sub-environments {10, 100},
-for every arm given, on the quick default's networks, each cell run for about the same wall clock:
-its frame budget is ``budget / (seconds per frame + updates per frame x seconds per update)``,
-from the costs measured by ``benchmarks/train_throughput.py`` (the options below). Every run logs
-``timers/wall_clock_s`` and ``timers/eval_s`` beside its evaluations, so ``report`` reads each
-cell's greedy return at the same *training* wall clock (evaluation left out) and plots return
-against it; the costs only decide how many frames a cell gets, not what it is compared at.
+for every arm given, on the quick default's networks, each cell run for the same wall clock: it
+stops at ``train.time_limit_s`` seconds of training (evaluation left out) and is evaluated there.
+Its frame budget, an upper bound that also spaces its evaluations, is ``margin x budget / (seconds
+per frame + updates per frame x seconds per update)``, from the costs measured by
+``benchmarks/train_throughput.py`` (the options below). Every run logs ``timers/wall_clock_s``
+and ``timers/eval_s`` beside its evaluations, so ``report`` reads each cell's greedy return where
+its training wall clock first reaches the budget and plots return against training wall clock.
 
     python benchmarks/schedule_sweep.py write --task speaker_listener --arms nom tom inference \
         --out runs/schedule/speaker_listener.yaml
@@ -35,7 +36,7 @@ BATCHES = (100, 256, 1024)
 ENVS = (10, 100)
 
 
-def cell(frames_per_update: int, batch: int, envs: int, args: argparse.Namespace) -> dict[str, int]:
+def cell(frames_per_update: int, batch: int, envs: int, args: argparse.Namespace) -> dict[str, float]:
     """The ``train.*`` keys of one cell: a batch of whole env steps holding a whole number of updates."""
     steps = math.lcm(envs, frames_per_update) // envs  # env steps per batch
     frames_per_batch = max(envs * steps, 250 if envs == 10 else 2500)
@@ -46,7 +47,8 @@ def cell(frames_per_update: int, batch: int, envs: int, args: argparse.Namespace
     total = max(frames_per_batch * 4, total - total % frames_per_batch)
     return {"train.num_envs": envs, "train.frames_per_batch": frames_per_batch,
             "train.updates_per_batch": frames_per_batch // frames_per_update, "train.batch_size": batch,
-            "train.total_frames": total, "train.replay_capacity": min(total, 1_000_000),
+            "train.total_frames": total, "train.time_limit_s": args.budget,
+            "train.replay_capacity": min(total, 1_000_000),
             "train.warmup_frames": min(2_500, total // 10),
             "train.eval_every": max(frames_per_batch, total // 12 - (total // 12) % frames_per_batch),
             "train.checkpoint_every": max(frames_per_batch, total // 4 - (total // 4) % frames_per_batch)}
@@ -65,8 +67,10 @@ def write(args: argparse.Namespace) -> None:
 
 
 def report(args: argparse.Namespace) -> None:
-    """Each (arm, cell): the last greedy return at or before ``budget`` training seconds, the
-    mean over seeds; the table, best first per arm, and return against training wall clock."""
+    """Each (arm, cell): the greedy return of the first evaluation at or past ``budget`` training
+    seconds (a run stopped by its time limit is evaluated there; one that ran out of frames first,
+    its last), the mean over seeds; the table, best first per arm, and return against training
+    wall clock."""
     folder = Path(args.sweep)
     rows = [r for r in csv.DictReader((folder / "trials.csv").open()) if r["status"] == "ok"]
     table, curves = [], {}
@@ -80,12 +84,12 @@ def report(args: argparse.Namespace) -> None:
             spent = dict(zip(*metric_series(metrics, "timers/eval_s")))
             seconds = [clock.get(f, 0.0) - spent.get(f, 0.0) for f in frames]
             curves.setdefault((arm, row["schedule"]), []).append((seconds, values))
-            within = [v for s, v in zip(seconds, values) if s <= args.budget]
-            returns.append(within[-1] if within else math.nan)
-            ends.append(seconds[-1])
-        table.append((arm, row["schedule"], sum(returns) / len(returns), min(ends)))
+            reading = next((i for i, s in enumerate(seconds) if s >= args.budget), len(seconds) - 1)
+            returns.append(values[reading])
+            ends.append(seconds[reading])
+        table.append((arm, row["schedule"], sum(returns) / len(returns), max(ends)))
     print(f"| arm | schedule (updates per frame, batch, sub-envs) | greedy return at {args.budget:.0f} training s "
-          "| training s run |")
+          "| training s at that return |")
     print("|---|---|---:|---:|")
     for arm, schedule, value, end in sorted(table, key=lambda t: (t[0], -t[2])):
         print(f"| {arm} | {schedule} | {value:.2f} | {end:.0f} |")

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -124,6 +125,39 @@ def test_killed_run_resumes_to_the_same_parameters(tiny, tmp_path: Path) -> None
     assert untimed(reference.run_dir) == untimed(resumed.run_dir)
 
 
+class _Clock:
+    """A stand-in for ``time`` in the loop: each reading is one second later, so a time limit
+    stops after a number of batches that does not depend on the machine."""
+
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def perf_counter(self) -> float:
+        self.now += 1.0
+        return self.now
+
+
+def test_time_limit_ends_the_run_on_an_evaluation_and_a_longer_one_resumes_it(
+        tiny, monkeypatch: pytest.MonkeyPatch) -> None:
+    from vom_torchrl.pipeline.stages import train_job
+    from vom_torchrl.training import loop
+    from vom_torchrl.training.checkpoint import run_identity
+
+    monkeypatch.setattr(loop, "time", _Clock())
+    config = tiny(variant="oracle_id", total_frames=2_000, time_limit_s=40.0, eval_every=1_000)
+    stopped = train(config)
+    assert 0 < stopped.frames < config.total_frames and stopped.frames % config.frames_per_batch == 0
+    assert stopped.wall_clock_s - stopped.eval_s >= config.time_limit_s
+    frames, returns = metric_series(stopped.run_dir / "metrics.csv", "eval/return_mean")
+    assert frames[-1] == stopped.frames and stopped.final_eval["eval/return_mean"] == pytest.approx(returns[-1])
+    assert train_job(config)["frames"] == stopped.frames  # finished: the pipeline does not resume it
+    state = load_checkpoint(stopped.run_dir / CHECKPOINT, run_identity(config))
+    assert state["frames"] == stopped.frames
+
+    longer = train_job(replace(config, time_limit_s=80.0))  # a grown budget resumes the run
+    assert stopped.frames < longer["frames"] < config.total_frames
+
+
 def test_resume_refuses_another_run(tiny, tmp_path: Path) -> None:
     train(tiny(total_frames=200))
     with pytest.raises(VomError, match="task='speaker_listener' \\(this run: 'spread'\\)"):
@@ -223,6 +257,7 @@ def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tiny, monkeypatch: 
     [
         (dict(batch_size=5000), "batch_size 5000 is larger than the replay holds"),
         (dict(updates_per_batch=0), "updates_per_batch must be at least 1, got 0"),
+        (dict(time_limit_s=0.0), "time_limit_s must be"),
         (dict(frames_per_batch=45), "must be a multiple of num_envs"),
         (dict(checkpoint_every=120), "must be a multiple of frames_per_batch"),
         (dict(variant="lola"), "unknown variant 'lola'"),

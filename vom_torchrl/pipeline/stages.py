@@ -152,12 +152,12 @@ class Job:
 
 def train_job(config: TrainConfig) -> dict:
     """One arm x seed (a step): resumed if a checkpoint is there, skipped if finished."""
-    from vom_torchrl.training.loop import CHECKPOINT, read_result, train
+    from vom_torchrl.training.loop import CHECKPOINT, read_result, spent_budget, train
 
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # a storage notice per replay would drown the bar
 
     done = read_result(config.run_dir)
-    if done is not None and done["frames"] >= config.total_frames:
+    if done is not None and spent_budget(done, config):
         return done
     train(config, resume=(Path(config.run_dir) / CHECKPOINT).is_file())
     return read_result(config.run_dir)

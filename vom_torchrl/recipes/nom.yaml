@@ -13,6 +13,7 @@ seed: 0
 # collection: a batch of frames_per_batch frames over num_envs sub-environments
 num_envs: 10
 total_frames: 150000
+time_limit_s: null        # or seconds of training (evaluation left out): the run ends at the first batch past it
 frames_per_batch: 250
 warmup_frames: 2500       # uniformly random actions before the first update
 

@@ -18,8 +18,8 @@ FORMAT_VERSION = 4  # 4: the pool by digest; 3: the whole run identity, the infe
 #: keys that say where a run lives and how it reports, not what it learns or measures: a resumed
 #: run (or a pipeline reusing a run folder) may change them
 REPORTING_KEYS = ("run_dir", "progress", "wandb", "wandb_project", "threads", "imports", "checkpoint_every")
-#: the budget: a run may be resumed to train for longer
-BUDGET_KEY = "total_frames"
+#: the budgets: a run may be resumed to train for longer
+BUDGET_KEYS = ("total_frames", "time_limit_s")
 #: keys a resumed run may change, applied to the restored run (the learning rates and clipping to
 #: its restored optimisers: a run stopped by a NaN resumes at a lower rate); a pipeline reusing a
 #: finished run still counts them as another experiment
@@ -36,7 +36,7 @@ def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
     the same path does not; without ``digest`` the pool keeps its name and the model is left out,
     for a caller (the pipeline) that places the files itself and checks them by digest.
     """
-    identity = {k: v for k, v in asdict(config).items() if k not in REPORTING_KEYS and k != BUDGET_KEY}
+    identity = {k: v for k, v in asdict(config).items() if k not in REPORTING_KEYS and k not in BUDGET_KEYS}
     if "variant_settings" in identity:  # only this run's variant's settings touch it, key by key
         settings = identity.pop("variant_settings").get(identity["variant"], {})
         identity.update({f"variant_settings.{k}": v for k, v in settings.items()})

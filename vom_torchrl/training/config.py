@@ -28,6 +28,11 @@ class TrainConfig:
     # collection: one batch is frames_per_batch frames over num_envs sub-environments
     num_envs: int = 10
     total_frames: int = 150_000
+    # a second budget, in seconds of training wall clock (every sitting, evaluation left out): the
+    # run ends at the first batch that reaches it, evaluated once more. For schedule sweeps, which
+    # compare schedules at equal wall clock; the frames it reaches depend on the machine, so such a
+    # run is not reproducible frame for frame
+    time_limit_s: float | None = None
     frames_per_batch: int = 250
     warmup_frames: int = 2_500
     # updates: updates_per_batch gradient steps after every batch (thesis: batch 100)
@@ -65,6 +70,6 @@ class TrainConfig:
                          "replay_capacity", "actor_update_every", "depth", "width", "eval_every",
                          "eval_episodes", "checkpoint_every", "threads"), COUNT),
         **dict.fromkeys(("seed", "warmup_frames", "logit_regularization"), NON_NEGATIVE),
-        **dict.fromkeys(("lr_actor", "lr_critic", "grad_clip"), POSITIVE),
+        **dict.fromkeys(("lr_actor", "lr_critic", "grad_clip", "time_limit_s"), POSITIVE),
         **dict.fromkeys(("gamma", "tau"), UNIT),
     }

@@ -4,7 +4,8 @@ Determinism across kills: the loop runs in *segments* of ``checkpoint_every`` fr
 starts by reseeding torch, the simulator and the opponent schedule from ``(seed, segment)`` and by
 building a fresh collector, and ends by writing a checkpoint. A resumed run therefore replays
 exactly what the uninterrupted run would have done from the same segment on: same seed, same
-machine, same numbers, and at most one segment of work is lost to a kill.
+machine, same numbers, and at most one segment of work is lost to a kill. A run with a
+``time_limit_s`` is the exception: the batch it stops at depends on how fast the machine is.
 """
 
 from __future__ import annotations
@@ -54,6 +55,7 @@ class TrainResult:
     updates: int
     final_eval: dict[str, float]
     wall_clock_s: float
+    eval_s: float = 0.0  # of which greedy evaluation
 
 
 @dataclass
@@ -197,7 +199,7 @@ def play_only(config: TrainConfig, pool: OpponentPool) -> TrainResult:
 def _finish(result: TrainResult) -> TrainResult:
     """Mark a run finished: ``result.json`` appears only once its last evaluation is in."""
     summary = {"frames": result.frames, "updates": result.updates, "wall_clock_s": result.wall_clock_s,
-               "final_eval": result.final_eval}
+               "eval_s": result.eval_s, "final_eval": result.final_eval}
     atomic_write_text(result.run_dir / RESULT, json.dumps(summary, indent=2) + "\n")
     return result
 
@@ -244,6 +246,13 @@ def read_result(run_dir: str | Path) -> dict | None:
     """A finished run's summary (``result.json``), or None while it is unfinished."""
     path = Path(run_dir) / RESULT
     return json.loads(path.read_text()) if path.is_file() else None
+
+
+def spent_budget(result: dict, config: TrainConfig) -> bool:
+    """Whether a finished run's summary has used up ``config``'s budgets (a grown one resumes it)."""
+    training_s = result["wall_clock_s"] - result.get("eval_s", 0.0)
+    return result["frames"] >= config.total_frames or (
+        config.time_limit_s is not None and training_s >= config.time_limit_s)
 
 
 def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool = False) -> TrainResult:
@@ -300,6 +309,13 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
         return returns
 
     started, start_frames = time.perf_counter(), frames
+
+    def wall_clock_s() -> float:
+        return elapsed_before + time.perf_counter() - started
+
+    def out_of_time() -> bool:
+        return config.time_limit_s is not None and wall_clock_s() - eval_s >= config.time_limit_s
+
     last_eval: dict[str, float] = {}
     if frames == 0:
         warm = {k: v for learner in learners for k, v in learner.warm_start().items()}
@@ -308,7 +324,7 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
     bar = tqdm(total=config.total_frames, initial=frames, unit="frame", disable=not config.progress,
                desc=f"{config.variant} on {spec.name}")
     try:
-        while frames < config.total_frames:
+        while frames < config.total_frames and not out_of_time():
             segment = frames // config.checkpoint_every
             segment_frames = min(config.checkpoint_every, config.total_frames - frames)
             torch.set_num_threads(config.threads)  # closing a batched env may have changed it
@@ -335,30 +351,31 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
                     updates += config.updates_per_batch
                     metrics["timers/updates_per_second"] = config.updates_per_batch / (time.perf_counter() - tick)
                 metrics["timers/frames_per_second"] = (frames - start_frames) / (time.perf_counter() - started)
-                if frames // config.eval_every > (frames - batch.numel()) // config.eval_every:
+                stopping = out_of_time()  # and evaluated now, so that the run ends on its return
+                if stopping or frames // config.eval_every > (frames - batch.numel()) // config.eval_every:
                     last_eval = greedy_eval()
                     metrics.update(last_eval)
                 # the run's wall clock so far (every sitting) and its evaluations' share: a return
                 # curve against wall clock compares schedules (docs/performance.md)
-                metrics["timers/wall_clock_s"] = elapsed_before + time.perf_counter() - started
+                metrics["timers/wall_clock_s"] = wall_clock_s()
                 metrics["timers/eval_s"] = eval_s
                 logger.log(frames, metrics)
                 bar.update(batch.numel())
                 bar.set_postfix(eval_return=f"{last_eval.get('eval/return_mean', math.nan):.2f}", updates=updates)
-                if frames >= segment_end:
+                if frames >= segment_end or stopping:
                     break
             collector.shutdown(close_env=False)
             save_checkpoint(checkpoint_path, {
                 "identity": identity, "frames": frames, "updates": updates,
-                "wall_clock_s": elapsed_before + time.perf_counter() - started, "eval_s": eval_s,
+                "wall_clock_s": wall_clock_s(), "eval_s": eval_s,
                 "learners": {learner.name: learner.state_dict() for learner in learners},
             })
     finally:
         bar.close()
         logger.close()
         env.close(raise_if_closed=False)
-    if not last_eval:
+    if not last_eval:  # a run resumed after its last batch
         last_eval = greedy_eval()
     eval_env.close(raise_if_closed=False)
     torch.set_num_threads(config.threads)  # closing a SerialEnv resets torch's thread count
-    return _finish(TrainResult(run_dir, frames, updates, last_eval, elapsed_before + time.perf_counter() - started))
+    return _finish(TrainResult(run_dir, frames, updates, last_eval, wall_clock_s(), eval_s))
