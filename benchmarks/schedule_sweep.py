@@ -100,6 +100,11 @@ def report(args: argparse.Namespace) -> None:
         for i, (_, schedule, _, _) in enumerate(best):
             for j, (seconds, values) in enumerate(curves[(arm, schedule)]):
                 ax.plot(seconds, values, color=f"C{i}", linewidth=1.5, label=schedule if j == 0 else None)
+        # the first evaluations (before any learning) would squash the curves being compared
+        late = [v for _, schedule, _, _ in best for seconds, values in curves[(arm, schedule)]
+                for s, v in zip(seconds, values) if s >= args.budget / 10]
+        if late:
+            ax.set_ylim(min(late) - 1, max(late) + 1)
         ax.axvline(args.budget, color="0.5", linestyle="--", linewidth=1)
         ax.set(title=f"{arm}: the {len(best)} best schedules", xlabel="training wall clock (s)",
                ylabel="greedy episode return")
