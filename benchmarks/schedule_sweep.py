@@ -1,7 +1,8 @@
 """The data-rich schedule sweep of the speed issue: write its sweep file, then read its trials back.
 
 Updates per frame {1/2, 1/8, 1/50, 1/100} x batch {100, 256, 1024} x sub-environments {10, 100},
-for every arm given, on the quick default's networks, each cell run for the same wall clock: it
+and beside them the quick default's own schedule (read from ``recipes/run_quick.yaml``, so the
+default is measured against the grid at the same budget), for every arm given, on the quick default's networks, each cell run for the same wall clock: it
 stops at ``train.time_limit_s`` seconds of training (evaluation left out) and is evaluated there.
 Its frame budget, an upper bound that also spaces its evaluations, is ``margin x budget / (seconds
 per frame + updates per frame x seconds per update)``, from the costs measured by
@@ -13,6 +14,10 @@ its training wall clock first reaches the budget and plots return against traini
         --out runs/schedule/speaker_listener.yaml
     vom sweep runs/schedule/speaker_listener.yaml            # resumable, hours on 2 cores
     python benchmarks/schedule_sweep.py report runs/schedule/speaker_listener --budget 150
+
+``--schedules`` keeps some cells only (e.g. the quick default's, to add it to a sweep written
+without it: a sweep folder holds one space, so that is a second folder, and ``report`` reads
+several folders as one table).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import argparse
 import csv
 import json
 import math
+import sys
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -29,7 +35,11 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from omegaconf import OmegaConf  # noqa: E402
+
 from vom_torchrl.training.logger import metric_series  # noqa: E402
+
+QUICK_RECIPE = Path(__file__).resolve().parents[1] / "vom_torchrl" / "recipes" / "run_quick.yaml"
 
 RATIOS = {"1/2": 2, "1/8": 8, "1/50": 50, "1/100": 100}  # frames per update
 BATCHES = (100, 256, 1024)
@@ -54,16 +64,34 @@ def cell(frames_per_update: int, batch: int, envs: int, args: argparse.Namespace
             "train.checkpoint_every": max(frames_per_batch, total // 4 - (total // 4) % frames_per_batch)}
 
 
+def quick_default() -> tuple[int, int, int]:
+    """(frames per update, batch, sub-environments) of the quick default, from its recipe."""
+    train = OmegaConf.load(QUICK_RECIPE).train
+    return train.frames_per_batch // train.updates_per_batch, train.batch_size, train.num_envs
+
+
+def schedules(args: argparse.Namespace) -> dict[str, dict[str, float]]:
+    """Every cell by its label: the grid, then the quick default's; ``--schedules`` keeps some."""
+    cells = {f"{ratio} b{batch} n{envs}": (fpu, batch, envs)
+             for ratio, fpu in RATIOS.items() for batch in BATCHES for envs in ENVS}
+    fpu, batch, envs = quick_default()
+    cells.setdefault(f"1/{fpu} b{batch} n{envs}", (fpu, batch, envs))
+    unknown = sorted(set(args.schedules or ()) - set(cells))
+    if unknown:
+        print(f"unknown schedules {unknown}: the cells are {sorted(cells)}", file=sys.stderr)
+        raise SystemExit(2)
+    return {label: cell(*cells[label], args) for label in cells if not args.schedules or label in args.schedules}
+
+
 def write(args: argparse.Namespace) -> None:
-    schedules = {f"{ratio} b{batch} n{envs}": cell(fpu, batch, envs, args)
-                 for ratio, fpu in RATIOS.items() for batch in BATCHES for envs in ENVS}
+    schedules_ = schedules(args)
     sweep = {"recipe": None, "overrides": [f"task={args.task}", f"seeds={json.dumps(args.seeds)}"],
              "out": str(Path(args.out).with_suffix("")), "method": "grid", "parallel_trials": 2,
              "objective_arm": None, "share_stages": True,
-             "space": {"arms": [[arm] for arm in args.arms], "schedule": schedules}}
+             "space": {"arms": [[arm] for arm in args.arms], "schedule": schedules_}}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(sweep, indent=1))  # JSON is YAML
-    print(f"wrote {args.out}: {len(args.arms) * len(schedules)} trials of about {args.budget:.0f} s each")
+    print(f"wrote {args.out}: {len(args.arms) * len(schedules_)} trials of about {args.budget:.0f} s each")
 
 
 def report(args: argparse.Namespace) -> None:
@@ -71,10 +99,10 @@ def report(args: argparse.Namespace) -> None:
     seconds (a run stopped by its time limit is evaluated there; one that ran out of frames first,
     its last), the mean over seeds; the table, best first per arm, and return against training
     wall clock."""
-    folder = Path(args.sweep)
-    rows = [r for r in csv.DictReader((folder / "trials.csv").open()) if r["status"] == "ok"]
+    rows = [(Path(folder), r) for folder in args.sweeps
+            for r in csv.DictReader((Path(folder) / "trials.csv").open()) if r["status"] == "ok"]
     table, curves = [], {}
-    for row in rows:
+    for folder, row in rows:
         arm = json.loads(row["arms"])[0]
         returns, ends = [], []
         for run in sorted((folder / "trials" / row["id"] / "arms").glob(f"{arm}-s*")):
@@ -128,9 +156,10 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     # at 10 and 100 sub-environments, update-only updates/s at batch 100, 256, 1024
     w.add_argument("--frames-per-second", type=float, nargs=2, default=[2_100.0, 15_000.0])
     w.add_argument("--updates-per-second", type=float, nargs=3, default=[230.0, 185.0, 70.0])
+    w.add_argument("--schedules", nargs="+", help="only these cells, by label (e.g. '1/20 b256 n100')")
     w.add_argument("--out", default="runs/schedule/speaker_listener.yaml")
     r = sub.add_parser("report", help="the table and figure of a finished (or partial) sweep")
-    r.add_argument("sweep", help="the sweep's folder (its out)")
+    r.add_argument("sweeps", nargs="+", help="the sweeps' folders (their out), read as one table")
     r.add_argument("--budget", type=float, default=150.0)
     r.add_argument("--top", type=int, default=4, help="schedules per arm in the figure")
     r.add_argument("--figure", default="docs/figures/schedule_sweep.png")
