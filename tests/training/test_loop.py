@@ -158,6 +158,21 @@ def test_time_limit_ends_the_run_on_an_evaluation_and_a_longer_one_resumes_it(
     assert stopped.frames < longer["frames"] < config.total_frames
 
 
+def test_a_time_limit_spent_before_the_first_batch_still_ends_on_a_checkpoint(
+        tiny, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A warm start (the inference network's) may spend the whole limit; the run still collects
+    one batch, so the stages after it (identification) find a checkpoint and an evaluation."""
+    from vom_torchrl.training import loop
+
+    monkeypatch.setattr(loop, "time", _Clock())
+    config = tiny(variant="oracle_id", total_frames=2_000, time_limit_s=1.0)
+    stopped = train(config)
+    assert stopped.frames == config.frames_per_batch
+    assert (stopped.run_dir / CHECKPOINT).is_file()
+    frames, _ = metric_series(stopped.run_dir / "metrics.csv", "eval/return_mean")
+    assert frames[-1] == stopped.frames
+
+
 def test_resume_refuses_another_run(tiny, tmp_path: Path) -> None:
     train(tiny(total_frames=200))
     with pytest.raises(VomError, match="task='speaker_listener' \\(this run: 'spread'\\)"):

@@ -324,7 +324,9 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
     bar = tqdm(total=config.total_frames, initial=frames, unit="frame", disable=not config.progress,
                desc=f"{config.variant} on {spec.name}")
     try:
-        while frames < config.total_frames and not out_of_time():
+        # a run collects one batch at least, so that it ends on a checkpoint and an evaluation
+        # even when its warm start alone spent the time limit (an inference network's can)
+        while frames < config.total_frames and (frames == 0 or not out_of_time()):
             segment = frames // config.checkpoint_every
             segment_frames = min(config.checkpoint_every, config.total_frames - frames)
             torch.set_num_threads(config.threads)  # closing a batched env may have changed it
