@@ -97,8 +97,8 @@ def write(args: argparse.Namespace) -> None:
 def report(args: argparse.Namespace) -> None:
     """Each (arm, cell): the greedy return of the first evaluation at or past ``budget`` training
     seconds (a run stopped by its time limit is evaluated there; one that ran out of frames first,
-    its last), the mean over seeds; the table, best first per arm, and return against training
-    wall clock."""
+    its last), the mean over seeds: a table with a row per schedule and a column per arm, and
+    return against training wall clock."""
     rows = [(Path(folder), r) for folder in args.sweeps
             for r in csv.DictReader((Path(folder) / "trials.csv").open()) if r["status"] == "ok"]
     table, curves = [], {}
@@ -116,11 +116,25 @@ def report(args: argparse.Namespace) -> None:
             returns.append(values[reading])
             ends.append(seconds[reading])
         table.append((arm, row["schedule"], sum(returns) / len(returns), max(ends)))
-    print(f"| arm | schedule (updates per frame, batch, sub-envs) | greedy return at {args.budget:.0f} training s "
-          "| training s at that return |")
-    print("|---|---|---:|---:|")
-    for arm, schedule, value, end in sorted(table, key=lambda t: (t[0], -t[2])):
-        print(f"| {arm} | {schedule} | {value:.2f} | {end:.0f} |")
+    arms = list(dict.fromkeys(arm for arm, *_ in table))  # the sweep's order
+    order = list(dict.fromkeys(schedule for _, schedule, *_ in table))  # the grid's, then the extra cells
+    cells = {(arm, schedule): (value, end) for arm, schedule, value, end in table}
+    best = {arm: max(v for (a, _), (v, _) in cells.items() if a == arm) for arm in arms}
+    print(f"Greedy return at {args.budget:.0f} training s (mean over seeds; best per arm in bold; "
+          f"* read later, at the training s given, the run's first evaluation after its budget; "
+          "- no finished trial)\n")
+    print("| updates per frame, batch, sub-envs | " + " | ".join(arms) + " |")
+    print("|---|" + "---:|" * len(arms))
+    for schedule in order:
+        row = []
+        for arm in arms:
+            if (arm, schedule) not in cells:
+                row.append("-")
+                continue
+            value, end = cells[(arm, schedule)]
+            text = f"**{value:.2f}**" if value == best[arm] else f"{value:.2f}"
+            row.append(text + (f" *{end:.0f} s" if end > args.budget * 1.05 else ""))
+        print(f"| {schedule} | " + " | ".join(row) + " |")
     fig, axes = plt.subplots(1, len({a for a, _ in curves}), figsize=(6 * len({a for a, _ in curves}), 4),
                              squeeze=False)
     for ax, arm in zip(axes[0], sorted({a for a, _ in curves})):
