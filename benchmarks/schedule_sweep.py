@@ -33,11 +33,10 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+import matplotlib.pyplot as plt
+from omegaconf import OmegaConf
 
-from omegaconf import OmegaConf  # noqa: E402
-
-from vom_torchrl.training.logger import metric_series  # noqa: E402
+from vom_torchrl.training.logger import metric_series
 
 QUICK_RECIPE = Path(__file__).resolve().parents[1] / "vom_torchrl" / "recipes" / "run_quick.yaml"
 
