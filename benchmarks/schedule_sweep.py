@@ -2,10 +2,11 @@
 
 Updates per frame {1/2, 1/8, 1/50, 1/100} x batch {100, 256, 1024} x sub-environments {10, 100},
 and beside them the quick default's own schedule (read from ``recipes/run_quick.yaml``, so the
-default is measured against the grid at the same budget), for every arm given, on the quick default's networks, each cell run for the same wall clock: it
-stops at ``train.time_limit_s`` seconds of training (evaluation left out) and is evaluated there.
-Its frame budget, an upper bound that also spaces its evaluations, is ``margin x budget / (seconds
-per frame + updates per frame x seconds per update)``, from the costs measured by
+default is measured against the grid at the same budget), for every arm given, on the quick
+default's networks, each cell run for the same wall clock: it stops at ``train.time_limit_s``
+seconds of training (evaluation left out) and is evaluated there. Its frame budget, an upper
+bound that also spaces its evaluations, is ``margin x budget / (seconds per frame + updates per
+frame x seconds per update)``, from the costs measured by
 ``benchmarks/train_throughput.py`` (the options below). Every run logs ``timers/wall_clock_s``
 and ``timers/eval_s`` beside its evaluations, so ``report`` reads each cell's greedy return where
 its training wall clock first reaches the budget and plots return against training wall clock.
@@ -69,7 +70,7 @@ def quick_default() -> tuple[int, int, int]:
     return train.frames_per_batch // train.updates_per_batch, train.batch_size, train.num_envs
 
 
-def schedules(args: argparse.Namespace) -> dict[str, dict[str, float]]:
+def schedule_cells(args: argparse.Namespace) -> dict[str, dict[str, float]]:
     """Every cell by its label: the grid, then the quick default's; ``--schedules`` keeps some."""
     cells = {f"{ratio} b{batch} n{envs}": (fpu, batch, envs)
              for ratio, fpu in RATIOS.items() for batch in BATCHES for envs in ENVS}
@@ -83,14 +84,14 @@ def schedules(args: argparse.Namespace) -> dict[str, dict[str, float]]:
 
 
 def write(args: argparse.Namespace) -> None:
-    schedules_ = schedules(args)
+    cells = schedule_cells(args)
     sweep = {"recipe": None, "overrides": [f"task={args.task}", f"seeds={json.dumps(args.seeds)}"],
              "out": str(Path(args.out).with_suffix("")), "method": "grid", "parallel_trials": 2,
              "objective_arm": None, "share_stages": True,
-             "space": {"arms": [[arm] for arm in args.arms], "schedule": schedules_}}
+             "space": {"arms": [[arm] for arm in args.arms], "schedule": cells}}
     Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     Path(args.out).write_text(json.dumps(sweep, indent=1))  # JSON is YAML
-    print(f"wrote {args.out}: {len(args.arms) * len(schedules_)} trials of about {args.budget:.0f} s each")
+    print(f"wrote {args.out}: {len(args.arms) * len(cells)} trials of about {args.budget:.0f} s each")
 
 
 def report(args: argparse.Namespace) -> None:
