@@ -135,20 +135,20 @@ def report(args: argparse.Namespace) -> None:
             text = f"**{value:.2f}**" if value == best[arm] else f"{value:.2f}"
             row.append(text + (f" *{end:.0f} s" if end > args.budget * 1.05 else ""))
         print(f"| {schedule} | " + " | ".join(row) + " |")
-    fig, axes = plt.subplots(1, len({a for a, _ in curves}), figsize=(6 * len({a for a, _ in curves}), 4),
-                             squeeze=False)
-    for ax, arm in zip(axes[0], sorted({a for a, _ in curves})):
-        best = sorted((t for t in table if t[0] == arm), key=lambda t: -t[2])[:args.top]
-        for i, (_, schedule, _, _) in enumerate(best):
+    panels = sorted(arms)
+    fig, axes = plt.subplots(1, len(panels), figsize=(6 * len(panels), 4), squeeze=False)
+    for ax, arm in zip(axes[0], panels):
+        top = sorted((t for t in table if t[0] == arm), key=lambda t: -t[2])[:args.top]
+        for i, (_, schedule, _, _) in enumerate(top):
             for j, (seconds, values) in enumerate(curves[(arm, schedule)]):
                 ax.plot(seconds, values, color=f"C{i}", linewidth=1.5, label=schedule if j == 0 else None)
         # the first evaluations (before any learning) would squash the curves being compared
-        late = [v for _, schedule, _, _ in best for seconds, values in curves[(arm, schedule)]
+        late = [v for _, schedule, _, _ in top for seconds, values in curves[(arm, schedule)]
                 for s, v in zip(seconds, values) if s >= args.budget / 10]
         if late:
             ax.set_ylim(min(late) - 1, max(late) + 1)
         ax.axvline(args.budget, color="0.5", linestyle="--", linewidth=1)
-        ax.set(title=f"{arm}: the {len(best)} best schedules", xlabel="training wall clock (s)",
+        ax.set(title=f"{arm}: the {len(top)} best schedules", xlabel="training wall clock (s)",
                ylabel="greedy episode return")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
