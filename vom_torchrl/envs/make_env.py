@@ -62,8 +62,7 @@ def group_map(task: TaskSpec) -> dict[str, list[str]]:
 
 def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]], device: torch.device) -> EnvBase:
     try:
-        from torchrl.envs.libs.vmas import VmasEnv
-
+        from vom_torchrl.envs.vmas_env import VmasEnv
         from vom_torchrl.envs.vmas_scenarios import make_scenario
     except ImportError as err:
         raise VomError(f"the vmas backend needs the optional extra: pip install 'vom-torchrl[vmas]' ({err})") from None
