@@ -18,11 +18,15 @@ machinery. For each task and backend it runs, in one process:
   normalisation of eq. 5.1, the min of the twin targets, ``gamma * (1 - terminated)``, the actor
   loss ``-Q1 + 1e-3 * mean(logits ** 2)``, fused Adam (as the library's), gradient-norm clipping
   and Polyak averaging. It starts from the library's weights and runs as many updates on the same batches, converted to
-  plain tensors beforehand. The two take turns, update by update, so that other load on the
-  machine slows both alike. Before timing, both losses are computed on the first batch from the
+  plain tensors beforehand. Before timing, both losses are computed on the first batch from the
   same seed and must agree, which checks that the two updates do the same maths.
+* **compiled**: update-only again, for a second learner restored from the same checkpoint with
+  ``compile: true`` (its loss's forward through ``torch.compile``), on its own copies of the same
+  batches. Its first update runs eagerly and its second compiles, both inside the untimed warm-up.
 
-The ratios (library / bare) say what fraction of the bare update rate the library keeps.
+The three take turns, update by update, so that other load on the machine slows them alike. The
+ratios (library / bare) say what fraction of the bare update rate the library keeps, eager and
+compiled.
 
 Threads: everything is meant to run at ``--threads``, but TorchRL's ``SerialEnv.close`` (the
 mpe2 backend) sets torch's thread count back up to the pool size, and the Collector closes its
@@ -45,7 +49,7 @@ import sys
 import tempfile
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, NamedTuple
 
@@ -91,6 +95,7 @@ class Row:
     loop: LoopRates | None = None
     update_only_ups: float = math.nan
     bare_ups: float = math.nan
+    compiled_ups: float = math.nan
     error: str | None = None
 
 
@@ -283,13 +288,14 @@ def interleaved_updates_per_second(steps: Sequence[Callable[[Any, int], object]]
 
 
 def measure(task: str, backend: str, size: str, args: argparse.Namespace) -> Row:
-    """The loop, then the loop's update alone and the bare update, taking turns."""
+    """The loop, then the loop's update alone, the bare update and the compiled update, taking turns."""
     with tempfile.TemporaryDirectory() as tmp:
         config = loop_config(task, backend, size, args, Path(tmp) / "run")
         print(f"{task} {backend} {size}: loop, {config.total_frames} frames", file=sys.stderr)
         train(config)
         loop = loop_rates(Path(config.run_dir) / "metrics.csv", config, torch.get_num_threads())
         learner, replay = restore(config)
+        compiled, _ = restore(replace(config, compile=True))  # the same weights, optimisers and replay
     # Closing a SerialEnv (mpe2) sets torch's threads back towards the pool size; the Collector
     # closes its env after its last batch, train() and restore() close theirs. Undo that here.
     torch.set_num_threads(args.threads)
@@ -299,12 +305,17 @@ def measure(task: str, backend: str, size: str, args: argparse.Namespace) -> Row
     with torch.device(config.device):  # beside the library's networks, on its device
         bare = BareTD3(spec.learner_obs_dim, spec.learner_action_heads, config)
     bare.load_library_weights(learner)
-    check_agreement(learner, bare, batches[0], args.seed)
-    print(f"{task} {backend} {size}: {args.updates} updates, library and bare taking turns", file=sys.stderr)
-    update_only, bare_ups = interleaved_updates_per_second(
-        [lambda b, i: learner.update(i, b), lambda b, i: bare.update(b)], [batches, [plain(b) for b in batches]],
+    check_agreement(learner, bare, batches[0].clone(), args.seed)  # a copy: the loss writes its td_error in
+    print(f"{task} {backend} {size}: {args.updates} updates, library, bare and compiled taking turns "
+          f"(the compilation in the {args.warmup_updates} untimed)", file=sys.stderr)
+    # The warm-up reuses the timed batches, and a batch the loss has written its td_error in has one
+    # key more, which the compiled loss's guards would recompile for inside the timed updates: it
+    # gets a shallow copy of each (tens of microseconds, against an update's tens of milliseconds).
+    update_only, bare_ups, compiled_ups = interleaved_updates_per_second(
+        [lambda b, i: learner.update(i, b), lambda b, i: bare.update(b), lambda b, i: compiled.update(i, b.clone(False))],
+        [batches, [plain(b) for b in batches], [b.clone() for b in batches]],
         args.warmup_updates, torch.cuda.synchronize if torch.device(config.device).type == "cuda" else lambda: None)
-    return Row(task, backend, size, loop, update_only, bare_ups)
+    return Row(task, backend, size, loop, update_only, bare_ups, compiled_ups)
 
 
 def guarded(task: str, backend: str, size: str, args: argparse.Namespace) -> Row:
@@ -322,19 +333,19 @@ def markdown_table(rows: Sequence[Row]) -> str:
     """The rows as a GitHub markdown table."""
     header = [
         "task", "backend", "networks, batch", "loop frames/s", "loop frames/s w/o updates", "loop updates/s",
-        "update-only updates/s", "bare-PyTorch updates/s", "update-only / bare", "loop / bare",
-        "torch threads after loop",
+        "update-only updates/s", "bare-PyTorch updates/s", "compiled updates/s", "update-only / bare",
+        "loop / bare", "compiled / bare", "torch threads after loop",
     ]
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * 8) + "|"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * 10) + "|"]
     for row in rows:
         if row.error or row.loop is None:
-            cells = [f"error: {row.error}".replace("|", "\\|")] + ["-"] * 7
+            cells = [f"error: {row.error}".replace("|", "\\|")] + ["-"] * 9
         else:
             cells = [
                 f"{row.loop.fps:,.0f}", f"{row.loop.collect_fps:,.0f}", f"{row.loop.ups:,.0f}",
-                f"{row.update_only_ups:,.0f}", f"{row.bare_ups:,.0f}",
+                f"{row.update_only_ups:,.0f}", f"{row.bare_ups:,.0f}", f"{row.compiled_ups:,.0f}",
                 f"{row.update_only_ups / row.bare_ups:.2f}", f"{row.loop.ups / row.bare_ups:.2f}",
-                str(row.loop.threads_after),
+                f"{row.compiled_ups / row.bare_ups:.2f}", str(row.loop.threads_after),
             ]
         depth, width, batch = SIZES[row.size]
         lines.append("| " + " | ".join([row.task, row.backend, f"{row.size}: {depth}x{width}, {batch}", *cells]) + " |")
@@ -347,8 +358,8 @@ def machine_line(args: argparse.Namespace) -> str:
         f"torchrl {torchrl.__version__}, torch threads {args.threads}. Loop: {args.total_frames} frames "
         f"({args.warmup_frames} warmup) over {args.num_envs} envs, {args.updates_per_batch} updates per "
         f"{args.frames_per_batch} frames, one greedy eval of {args.eval_episodes} episodes at frame 0. "
-        f"Update-only and bare: {args.updates} updates each, taking turns, after {args.warmup_updates} "
-        f"untimed. Device: {args.device} (VMAS cells)."
+        f"Update-only, bare and compiled: {args.updates} updates each, taking turns, after "
+        f"{args.warmup_updates} untimed (the compilation among them). Device: {args.device} (VMAS cells)."
     )
 
 
@@ -363,8 +374,9 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--updates-per-batch", type=int, default=250)
     parser.add_argument("--num-envs", type=int, default=10)
     parser.add_argument("--eval-episodes", type=int, default=10, help="episodes of the loop's greedy eval")
-    parser.add_argument("--updates", type=int, default=500, help="timed updates of update-only and bare each")
-    parser.add_argument("--warmup-updates", type=int, default=20, help="untimed updates before each timed run")
+    parser.add_argument("--updates", type=int, default=500, help="timed updates of each contender")
+    parser.add_argument("--warmup-updates", type=int, default=20,
+                        help="untimed updates before the timed ones (at least 2: the compiled loss compiles at its second)")
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="where VMAS and the networks run: cpu | cuda (mpe2: cpu)")
@@ -373,6 +385,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     if args.warmup_updates > args.updates:
         parser.error("--warmup-updates may not exceed --updates (warm-up reuses the timed batches)")
+    if args.warmup_updates < 2:
+        parser.error("--warmup-updates must be at least 2: the compiled loss compiles at its second update, untimed")
     return args
 
 
@@ -388,14 +402,15 @@ def main(argv: Sequence[str] | None = None) -> None:
 
 
 def summary_line(rows: list[Row]) -> str:
-    """``summary: update/bare=R loop/bare=L`` for the thesis-size speaker-listener VMAS cell (the
-    first measured cell if that one was not asked for), for a script to read."""
+    """``summary: update/bare=R loop/bare=L compiled/bare=C`` for the thesis-size speaker-listener
+    VMAS cell (the first measured cell if that one was not asked for), for a script to read."""
     cells = [r for r in rows if r.error is None and r.loop is not None]
     wanted = ("speaker_listener", "vmas", "thesis")
     cell = next((r for r in cells if (r.task, r.backend, r.size) == wanted), cells[0] if cells else None)
     if cell is None:
-        return "summary: update/bare=nan loop/bare=nan"
-    return f"summary: update/bare={cell.update_only_ups / cell.bare_ups:.2f} loop/bare={cell.loop.ups / cell.bare_ups:.2f}"
+        return "summary: update/bare=nan loop/bare=nan compiled/bare=nan"
+    return (f"summary: update/bare={cell.update_only_ups / cell.bare_ups:.2f} loop/bare={cell.loop.ups / cell.bare_ups:.2f} "
+            f"compiled/bare={cell.compiled_ups / cell.bare_ups:.2f}")
 
 
 if __name__ == "__main__":

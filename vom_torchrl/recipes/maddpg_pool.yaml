@@ -28,4 +28,5 @@ eval_every: 50000
 eval_episodes: 100
 checkpoint_every: 250000  # a checkpoint holds the replay: few, large ones
 threads: 1
+compile: false            # the policy's loss through torch.compile: 10-20% slower on the 2-core CPU measured
 progress: false

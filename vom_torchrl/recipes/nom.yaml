@@ -42,4 +42,5 @@ checkpoint_every: 10000   # frames; a killed run resumes from here with `vom tra
 run_dir: null             # default runs/TASK-VARIANT-BACKEND-sSEED
 wandb: false              # offline wandb run in run_dir (needs the wandb extra)
 threads: 1
+compile: false            # the policy's loss through torch.compile: 10-20% slower on the 2-core CPU measured
 progress: true

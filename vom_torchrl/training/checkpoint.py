@@ -15,9 +15,10 @@ from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write
 
 FORMAT_VERSION = 4  # 4: the pool by digest; 3: the whole run identity, the inference target network
-#: keys that say where a run lives and how it reports, not what it learns or measures: a resumed
-#: run (or a pipeline reusing a run folder) may change them
-REPORTING_KEYS = ("run_dir", "progress", "wandb", "wandb_project", "threads", "imports", "checkpoint_every")
+#: keys that say where a run lives, how it reports and how fast it goes (threads, compile), not what
+#: it learns or measures: a resumed run (or a pipeline reusing a run folder) may change them
+REPORTING_KEYS = ("run_dir", "progress", "wandb", "wandb_project", "threads", "compile", "imports",
+                  "checkpoint_every")
 #: the budgets: a run may be resumed to train for longer
 BUDGET_KEYS = ("total_frames", "time_limit_s")
 #: keys a resumed run may change, applied to the restored run (the learning rates and clipping to

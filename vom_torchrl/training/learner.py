@@ -80,6 +80,9 @@ class Learner:
             context of sampled episodes with the current networks (``InferenceContext``).
         every: the learner updates at the loop's updates ``0, every, 2 * every, ...``: an
             auxiliary whose network need not move as often as the policy's costs that much less.
+        compute_loss: what :meth:`update` calls to compute the loss: ``loss`` itself when None, or
+            a compiled forward of it (:mod:`vom_torchrl.training.compile`); ``loss`` stays the
+            module whose weights a checkpoint saves.
     """
 
     name: str
@@ -94,11 +97,14 @@ class Learner:
     warm_start_updates: int = 0
     prepare: Callable[[TensorDictBase], TensorDictBase] | None = None
     every: int = 1
+    compute_loss: Callable[[TensorDictBase], TensorDictBase] | None = None
     _owner: dict[str, OptimiserGroup] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.every < 1:
             raise VomError(f"learner {self.name!r}: every must be at least 1, got {self.every}")
+        if self.compute_loss is None:
+            self.compute_loss = self.loss
         self._owner = {}
         for group in self.groups:
             for key in group.loss_keys:
@@ -131,7 +137,7 @@ class Learner:
         """One gradient step on ``batch`` (default: a sample of the replay); returns the loss's
         detached scalar outputs."""
         batch = self.replay.sample() if batch is None else batch
-        out = self.loss(self.prepare(batch) if self.prepare is not None else batch)
+        out = self.compute_loss(self.prepare(batch) if self.prepare is not None else batch)
         terms = self.check_terms(out)
         for group in self.groups:
             group.optimiser.zero_grad()

@@ -38,6 +38,7 @@ from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.objectives import ForeachSoftUpdate, GumbelTD3Loss
 from vom_torchrl.registry import Registry
 from vom_torchrl.tasks import TaskSpec, get_task
+from vom_torchrl.training.compile import loss_function
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.learner import Learner, OptimiserGroup
 from vom_torchrl.training.variants import Context
@@ -76,7 +77,8 @@ def actor_critic_groups(config: TrainConfig, loss: LossModule) -> list[Optimiser
 
 def transition_learner(config: TrainConfig, loss: LossModule, groups: list[OptimiserGroup],
                        context: Context | None = None) -> Learner:
-    """A policy learner on uniformly sampled transitions, ready once warm-up is over.
+    """A policy learner on uniformly sampled transitions, ready once warm-up is over, computing its
+    loss compiled when ``config.compile`` says so.
 
     With a context that relabels (``context.relabel``) it samples whole episodes instead,
     ``batch_size // T`` of them, which the relabelling turns into transitions for the loss.
@@ -96,7 +98,7 @@ def transition_learner(config: TrainConfig, loss: LossModule, groups: list[Optim
 
     keys = {*loss.in_keys, ("next", "done"), ("next", "terminated"), *(relabel.in_keys if relabel else ())}
     return Learner(POLICY, loss, groups, replay, ready, target_updater=ForeachSoftUpdate(loss, tau=config.tau),
-                   keys=sorted(keys, key=str), prepare=relabel)
+                   keys=sorted(keys, key=str), prepare=relabel, compute_loss=loss_function(loss, config.compile))
 
 
 def td3_learner(config: TrainConfig, actor: TensorDictModuleBase, critic: TensorDictModuleBase,
