@@ -15,7 +15,6 @@ CONFIGS = [
     ("mpe2", 1, "none"),
     ("mpe2", 3, "vector"),
     ("mpe2", 3, "serial"),
-    ("mpe2", 2, "parallel"),
     ("vmas", 1, "serial"),
     ("vmas", 3, "serial"),
 ]
@@ -28,6 +27,13 @@ def test_check_env_specs(task: str, backend: str, num_envs: int, batching: str) 
         check_env_specs(env, seed=1)
     finally:
         env.close()
+
+
+@pytest.mark.slow  # worker processes: seconds to start
+def test_check_env_specs_in_worker_processes() -> None:
+    """``batching=parallel`` on one task: its workers build the env of the serial path, whose specs
+    the test above checks on every task."""
+    test_check_env_specs("speaker_listener", "mpe2", 2, "parallel")
 
 
 @pytest.mark.parametrize("backend", ["mpe2", "vmas"])

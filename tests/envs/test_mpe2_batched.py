@@ -63,6 +63,7 @@ def test_specs_and_layout_are_serial_envs(task: str) -> None:
         assert env_new.batch_locked == env_old.batch_locked
 
 
+@pytest.mark.slow
 def test_rollouts_match_step_for_step(task: str) -> None:
     """Two whole episodes and part of a third: every key equal, auto-resets and opponent draws included."""
     new, old = both(task)
@@ -74,6 +75,7 @@ def test_rollouts_match_step_for_step(task: str) -> None:
     assert_same(rollout(new, 30, seed=3), rollout(old, 30, seed=3))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", ["speaker_listener", "predator_prey"])
 def test_partial_resets_match(task: str) -> None:
     """A ``_reset`` mask restarts only its sub-envs; the others' episodes go on, so later

@@ -67,6 +67,7 @@ def test_triplet_checks_its_layout() -> None:
         triplet(_episodes([0, 1]))
 
 
+@pytest.mark.slow
 def test_vae_and_triplet_separate_two_speakers_in_seconds() -> None:
     encoder, vae, triplet = _model()
     train, held_out = _episodes([0, 1] * 32, seed=0), _episodes([0, 1] * 16, seed=1)

@@ -162,6 +162,7 @@ def test_needs_a_value_estimator() -> None:
         GumbelTD3Loss(actor, critic)(_data())
 
 
+@pytest.mark.slow
 def test_learns_a_contextual_bandit_in_seconds() -> None:
     """Three states (one-hot), the right action is the state's index; one-step episodes."""
     torch.manual_seed(0)

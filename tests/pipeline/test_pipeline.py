@@ -15,6 +15,9 @@ from vom_torchrl.pipeline.run import arm_config, plan, run_pipeline
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.variants import get_variant
 
+#: integration checks: the tiny pipeline, run once for the package; `pytest -m "not slow"` leaves them out
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("pipeline")]
+
 
 def test_report_has_every_table_and_figure(finished: Path) -> None:
     report = (finished / "report.md").read_text()

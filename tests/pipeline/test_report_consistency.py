@@ -21,6 +21,9 @@ from tensordict import TensorDict
 from tests.pipeline.conftest import tiny_pipeline
 from vom_torchrl.pipeline.stages import iicr_against_agent, iicr_from_rollout, identification_from_rollout, identify
 
+#: integration checks: the tiny pipeline, run once for the package; `pytest -m "not slow"` leaves them out
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("pipeline")]
+
 ARMS = {"random": "random", "nom": "nom", "tom": "tom", "grover": "grover", "inference": "inference",
         "inference_ar": "inference"}
 SEEDS = (0, 1)

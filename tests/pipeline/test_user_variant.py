@@ -13,6 +13,9 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.run import run_pipeline
 from vom_torchrl.training.variants import VARIANTS
 
+#: integration checks: a user's variant through `vom run`; `pytest -m "not slow"` leaves them out
+pytestmark = pytest.mark.slow
+
 MODULE = textwrap.dedent('''
     """A lab's own variant: the opponent id, scaled, as the context (a stand-in for a new model)."""
     from vom_torchrl.modules.context import CONTEXT, OpponentIdOneHot

@@ -16,8 +16,12 @@ from pathlib import Path
 
 import pytest
 
+#: integration checks: real `vom` processes, killed and resumed; `pytest -m "not slow"` leaves them out
+pytestmark = pytest.mark.slow
+
+#: two arms of one seed: two workers to kill, and a run long enough to be killed in mid-training
 RECIPE = textwrap.dedent("""
-    seeds: [0, 1]
+    seeds: [0]
     jobs: 2
     progress: false
     dataset_episodes: 4
@@ -27,17 +31,17 @@ RECIPE = textwrap.dedent("""
     opponent_model: {steps: 2, width: 16, z_dim: 4, log_every: 1}
     train:
       num_envs: 2
-      total_frames: 4000
+      total_frames: 2000
       frames_per_batch: 50
       warmup_frames: 100
       updates_per_batch: 4
       batch_size: 32
-      replay_capacity: 4000
+      replay_capacity: 2000
       depth: 2
       width: 32
-      eval_every: 200
+      eval_every: 500
       eval_episodes: 6
-      checkpoint_every: 200
+      checkpoint_every: 500
 """)
 
 
@@ -75,16 +79,19 @@ def uninterrupted(tmp_path_factory: pytest.TempPathFactory) -> dict:
     return _numbers(folder / "run")
 
 
-def _start_and_kill(tmp_path: Path, sig: int) -> tuple[int, list[int]]:
-    """Start the pipeline, wait until both workers have logged training rows, send ``sig``."""
+def _start_and_kill(tmp_path: Path, sig: int) -> tuple[int, list[int], str]:
+    """Start the pipeline, wait until both workers have logged training rows in this attempt (a
+    resumed attempt first rewrites the rows of the last), send ``sig``."""
+    started_at = time.time()
     proc = subprocess.Popen(_command(tmp_path), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    arms = [tmp_path / "run" / "arms" / name / "metrics.csv" for name in ("nom-s0", "nom-s1", "oracle_id-s0")]
+    arms = [tmp_path / "run" / "arms" / name / "metrics.csv" for name in ("nom-s0", "oracle_id-s0")]
+
+    def logging(metrics: Path) -> bool:
+        return metrics.exists() and metrics.stat().st_mtime > started_at and len(metrics.read_text().splitlines()) > 20
+
     deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and proc.poll() is None:
-        started = [a for a in arms if a.exists() and len(a.read_text().splitlines()) > 20]
-        if len(started) >= 2:
-            break
-        time.sleep(0.2)
+    while time.monotonic() < deadline and proc.poll() is None and not all(logging(a) for a in arms):
+        time.sleep(0.1)
     assert proc.poll() is None, f"the pipeline ended before it could be killed: {proc.stderr.read()}"
     workers = [c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]
     assert len(workers) >= 2, _children(proc.pid)
@@ -102,14 +109,16 @@ def _rows_unique(path: Path) -> bool:
     return len(keys) == len(set(keys))
 
 
-@pytest.mark.slow
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="reads /proc; the parent-death watch is Linux's")
-@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGKILL])
-def test_a_killed_pipeline_leaves_no_worker_and_resumes(sig: int, tmp_path: Path, uninterrupted: dict) -> None:
-    code, workers, err = _start_and_kill(tmp_path, sig)
-    assert not [w for w in workers if _alive(w)], "workers outlived the pipeline"
-    if sig == signal.SIGTERM:
-        assert code == 130 and err.strip().count("\n") == 0 and "interrupted" in err and "Traceback" not in err
+def test_a_killed_pipeline_leaves_no_worker_and_resumes(tmp_path: Path, uninterrupted: dict) -> None:
+    """SIGTERM, then SIGKILL of the resumed attempt: each time no worker outlives the pipeline
+    (SIGTERM ends it with one line and code 130; SIGKILL leaves the workers to the parent-death
+    watch), and a third attempt ends with the numbers of an uninterrupted run."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        code, workers, err = _start_and_kill(tmp_path, sig)
+        assert not [w for w in workers if _alive(w)], f"workers outlived the pipeline ({sig.name})"
+        if sig == signal.SIGTERM:
+            assert code == 130 and err.strip().count("\n") == 0 and "interrupted" in err and "Traceback" not in err
     again = subprocess.run(_command(tmp_path), capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stderr
     for metrics in (tmp_path / "run" / "arms").glob("*/metrics.csv"):
@@ -118,7 +127,6 @@ def test_a_killed_pipeline_leaves_no_worker_and_resumes(sig: int, tmp_path: Path
     assert _numbers(tmp_path / "run") == uninterrupted
 
 
-@pytest.mark.slow
 def test_a_second_writer_is_refused_while_the_first_trains(tmp_path: Path) -> None:
     run_dir = tmp_path / "train"
     command = [sys.executable, "-m", "vom_torchrl.cli", "train", "num_envs=2", "frames_per_batch=50",

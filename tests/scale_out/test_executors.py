@@ -18,6 +18,9 @@ from vom_torchrl.pipeline.executors import ExecutorSettings, SlurmSettings, make
 from vom_torchrl.pipeline.run import run_pipeline
 from vom_torchrl.pipeline.steps import Step, StepFailed, StepOutcome, check_graph
 
+#: integration checks: pipelines on every engine; `pytest -m "not slow"` leaves them out
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("scale_out")]
+
 ENGINES = ["local", "ray", "slurm"]
 
 

@@ -17,6 +17,9 @@ from vom_torchrl.sweep.config import SweepConfig, sweep_config
 from vom_torchrl.sweep.run import _ask_optuna, run_sweep
 from vom_torchrl.sweep.space import Space, trial_id
 
+#: integration checks: sweeps on every engine; `pytest -m "not slow"` leaves them out
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("scale_out")]
+
 SPACE = {"train.lr_actor": [1.0e-3, 3.0e-4],
          "schedule": {"slow": {"train.updates_per_batch": 2}, "fast": {"train.updates_per_batch": 4, "train.batch_size": 16}}}
 
@@ -116,8 +119,10 @@ def test_a_finished_sweep_runs_no_trial_again(local_sweep: Path) -> None:
     assert result.stat().st_mtime_ns == written and (local_sweep / "trials.csv").read_text() == table
 
 
-@pytest.mark.parametrize("engine", ["ray", "slurm"], indirect=True)
-def test_the_sweep_on_every_engine_gives_the_local_numbers(engine: str, local_sweep: Path, tmp_path: Path) -> None:
+# Ray only: a sweep hands its graph to the executor as a pipeline does, and
+# tests/scale_out/test_executors.py runs that graph on every engine (SLURM's included)
+@pytest.mark.parametrize("engine", ["ray"], indirect=True)
+def test_the_sweep_on_a_cluster_engine_gives_the_local_numbers(engine: str, local_sweep: Path, tmp_path: Path) -> None:
     run_sweep(sweep_config(_sweep_file(tmp_path), [f"executor={engine}", "slurm.cluster=local"]))
     mine = [(r["id"], r["objective"]) for r in _rows(tmp_path / "sweep")]
     assert mine == [(r["id"], r["objective"]) for r in _rows(local_sweep)]

@@ -18,6 +18,9 @@ from vom_torchrl.training.evaluate import evaluate
 from vom_torchrl.training.loop import learner_setup, train
 from tests.training.test_opponent_model import inference
 
+#: integration checks: a training run per variant; `pytest -m "not slow"` leaves them out
+pytestmark = pytest.mark.slow
+
 
 @pytest.mark.parametrize(
     ("device", "backend", "cuda", "message"),

@@ -99,17 +99,18 @@ def test_updates_lower_the_critic_error_on_a_fixed_batch() -> None:
 
 @pytest.mark.slow
 def test_oracle_id_learner_beats_the_random_learner_over_three_seeds(tmp_path) -> None:
-    """A data-rich schedule (50 sub-environments, 1,800 updates over 10k frames) takes the oracle-id
-    listener far past the random learner on ``cyclic3`` for every seed (measured margins 18-22,
-    seeds 0-2): a loop that updated nothing, or the wrong sign, would not."""
+    """A data-rich schedule (50 sub-environments, 1,000 updates over 6k frames) takes the oracle-id
+    listener far past the random learner on ``cyclic3`` for every seed (measured margins 13.7,
+    22.7 and 17.3 for seeds 0-2; 18.2, 22.6 and 17.8 at 10k frames): a loop that updated nothing,
+    or the wrong sign, would not."""
     from vom_torchrl.training.loop import train
 
     margins = []
     for seed in range(3):
-        config = TrainConfig(variant="oracle_id", pool="cyclic3", seed=seed, num_envs=50, total_frames=10_000,
+        config = TrainConfig(variant="oracle_id", pool="cyclic3", seed=seed, num_envs=50, total_frames=6_000,
                              frames_per_batch=500, warmup_frames=1_000, updates_per_batch=100, batch_size=128,
                              replay_capacity=10_000, depth=2, width=64, gamma=0.9, lr_actor=1e-3, lr_critic=1e-3,
-                             eval_every=10_000, eval_episodes=60, checkpoint_every=10_000, progress=False,
+                             eval_every=6_000, eval_episodes=60, checkpoint_every=6_000, progress=False,
                              run_dir=str(tmp_path / f"oracle-{seed}"))
         learned = train(config).final_eval["eval/return_mean"]
         floor = train(replace(config, variant="random", run_dir=str(tmp_path / f"random-{seed}")))

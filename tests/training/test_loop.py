@@ -23,6 +23,9 @@ from vom_torchrl.training.logger import metric_series, read_metrics
 from vom_torchrl.training.loop import CHECKPOINT, train
 from tests.training.conftest import TINY
 
+#: integration checks: training runs, killed, resumed and replayed; `pytest -m "not slow"` leaves them out
+pytestmark = pytest.mark.slow
+
 RECIPES = Path(__file__).parents[2] / "recipes"
 
 

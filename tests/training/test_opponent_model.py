@@ -9,12 +9,14 @@ import pytest
 from vom_torchrl.errors import VomError
 from vom_torchrl.training.opponent_model import OpponentModelConfig, train_opponent_model
 
+#: integration checks: opponent models and the variants that read them, trained; `pytest -m "not slow"` leaves them out
+pytestmark = pytest.mark.slow
+
 
 #: the share by which training must lower the held-out IICR below the untrained encoder's
 VAE_DROP, GROVER_DROP = 0.30, 0.20
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("seed", [0, 1, 2])
 def test_vae_separates_five_speakers_for_every_seed(dataset, seed: int) -> None:
     """A relative drop from the untrained encoder, not a threshold that an untrained encoder (or

@@ -27,6 +27,7 @@ def test_unknown_learner_and_two_heads_are_refused(tiny) -> None:
         learner_setup(tiny(task="double_speaker_listener", learner="discrete_sac"))
 
 
+@pytest.mark.slow
 def test_discrete_sac_has_an_optimiser_per_term_and_resumes_exactly(tiny, tmp_path) -> None:
     """Actor, critics and temperature each step their own terms; a resumed run ends where a straight one does."""
     setup = learner_setup(tiny(learner="discrete_sac", variant="oracle_id", pool="cyclic3"))
@@ -61,11 +62,13 @@ def test_a_term_in_two_groups_is_refused() -> None:
 @pytest.mark.slow
 def test_discrete_sac_learns_oracle_id_speaker_listener_past_the_centroid_listener(tmp_path) -> None:
     """The registry's second learner is a real one: told the speaker's id, TorchRL's discrete SAC
-    reads the three ``cyclic3`` codes and beats the best listener that cannot (about a minute)."""
+    reads the three ``cyclic3`` codes and beats the best listener that cannot. At learning rates of
+    3e-3, 50k frames end at -11.13 against the centroid listener's -12.94 (60k at -9.92; at 1e-3,
+    60k frames end at -13.10, and 100k were needed)."""
     config = TrainConfig(variant="oracle_id", pool="cyclic3", learner="discrete_sac", num_envs=100,
-                         total_frames=100_000, frames_per_batch=2_500, warmup_frames=2_500, updates_per_batch=125,
-                         batch_size=256, replay_capacity=100_000, depth=3, width=128, gamma=0.9, lr_actor=1e-3,
-                         lr_critic=1e-3, eval_every=50_000, eval_episodes=60, checkpoint_every=100_000,
+                         total_frames=50_000, frames_per_batch=2_500, warmup_frames=2_500, updates_per_batch=125,
+                         batch_size=256, replay_capacity=100_000, depth=3, width=128, gamma=0.9, lr_actor=3e-3,
+                         lr_critic=3e-3, eval_every=50_000, eval_episodes=60, checkpoint_every=50_000,
                          progress=False, run_dir=str(tmp_path / "sac"))
     result = train(config)
     centroid = reference_returns(config)["centroid listener"]

@@ -51,6 +51,7 @@ def test_pool_members_act_as_the_trained_team(task: str, tiny_team) -> None:
                        expected[TEAM, "action"][:, team.kept])
 
 
+@pytest.mark.slow
 def test_pretrain_pool_judges_and_writes_only_accepted_pools(tiny_team, tmp_path: Path) -> None:
     """A tiny budget trains nothing competent: the verdict says so and no pool file appears."""
     verdict = pretrain_pool(tiny_team("spread"), [0, 1], tmp_path / "runs", tmp_path / "pools")
@@ -66,6 +67,7 @@ def test_pretrain_pool_judges_and_writes_only_accepted_pools(tiny_team, tmp_path
     assert again["members"] == verdict["members"]
 
 
+@pytest.mark.slow
 def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     """The manifest carries the acceptance table, the agreement and each member's frames and wall clock."""
     from vom_torchrl.training import pretrain_pool as module
