@@ -86,11 +86,11 @@ def _start_and_kill(tmp_path: Path, sig: int) -> tuple[int, list[int], str]:
     proc = subprocess.Popen(_command(tmp_path), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     arms = [tmp_path / "run" / "arms" / name / "metrics.csv" for name in ("nom-s0", "oracle_id-s0")]
 
-    def logging(metrics: Path) -> bool:
+    def logged_in_this_attempt(metrics: Path) -> bool:
         return metrics.exists() and metrics.stat().st_mtime > started_at and len(metrics.read_text().splitlines()) > 20
 
     deadline = time.monotonic() + 240
-    while time.monotonic() < deadline and proc.poll() is None and not all(logging(a) for a in arms):
+    while time.monotonic() < deadline and proc.poll() is None and not all(logged_in_this_attempt(a) for a in arms):
         time.sleep(0.1)
     assert proc.poll() is None, f"the pipeline ended before it could be killed: {proc.stderr.read()}"
     workers = [c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]
