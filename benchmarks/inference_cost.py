@@ -26,6 +26,7 @@ Example::
 from __future__ import annotations
 
 import argparse
+import itertools
 import logging
 import sys
 import tempfile
@@ -43,16 +44,16 @@ from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.pipeline.stages import dataset_stage
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.learner import Learner
 from vom_torchrl.training.loop import Setup, learner_setup
 from vom_torchrl.training.opponent_model import OpponentModelConfig, save_opponent_model, train_opponent_model
 
 
-def train_config(recipe: Path, task: str, model: Path) -> TrainConfig:
-    """The recipe's train section for ``task`` against its pool, reading ``model`` as the VAE."""
+def train_config(recipe: Path, task: str) -> TrainConfig:
+    """The recipe's train section for ``task``, against the recipe's pool where it names one."""
     loaded = OmegaConf.load(recipe)
-    keys = OmegaConf.to_container(loaded.train)
-    return TrainConfig(**{**keys, "task": task, "pool": loaded.get("pool", "scripted"), "opponent_model": str(model),
-                          "progress": False})
+    pool = {"pool": loaded.pool} if "pool" in loaded else {}
+    return TrainConfig(**{**OmegaConf.to_container(loaded.train), **pool, "task": task, "progress": False})
 
 
 def small_vae(folder: Path, config: TrainConfig) -> Path:
@@ -85,6 +86,12 @@ def stepper(setup: Setup) -> Callable[[], object]:
             _, state["td"] = env.step_and_maybe_reset(td)
 
     return step
+
+
+def updating(learner: Learner) -> Callable[[], object]:
+    """One update of ``learner`` on a sample of its replay, numbered on from the last."""
+    numbers = itertools.count()
+    return lambda: learner.update(next(numbers))
 
 
 def interleaved_ms(calls: Sequence[Callable[[], object]], rounds: int, warmup: int) -> list[float]:
@@ -134,7 +141,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     logging.getLogger("torchrl").setLevel(logging.WARNING)
 
     with tempfile.TemporaryDirectory() as tmp:
-        base = train_config(args.recipe, args.task, Path(tmp) / "vae.safetensors")
+        base = train_config(args.recipe, args.task)
         base = replace(base, opponent_model=str(small_vae(Path(tmp), base)))
         print(f"{args.task}: NOM and inference setups, replays filled with random play", file=sys.stderr)
         spec = get_task(args.task)
@@ -143,41 +150,38 @@ def main(argv: Sequence[str] | None = None) -> None:
         inference = filled(learner_setup(replace(base, variant="inference", run_dir=f"{tmp}/inference")), fill)
         torch.set_num_threads(args.threads)
         policy, aux = inference.learners
-        relabel = policy.prepare
         network = aux.loss.inference_network
         width = next(m for m in network.modules() if isinstance(m, torch.nn.LSTM)).hidden_size
         episodes = policy.replay.num_sequences
-        counter = {"nom": 0, "policy": 0, "aux": 0}
-
-        def update(name: str, learner) -> Callable[[], object]:
-            def call() -> None:
-                learner.update(counter[name])
-                counter[name] += 1
-            return call
-
-        names = ["NOM policy update", "inference policy update (relabel included)", "relabel alone",
-                 "inference network update", "NOM collection step", "inference collection step",
-                 f"raw LSTM({width}) relabel pass [{episodes}, {spec.episode_length + 1}]",
-                 f"raw LSTM({width}) KL pass + backward [{episodes}, {spec.episode_length}]",
-                 f"raw LSTM({width}) collection step [{base.num_envs}, 1]"]
-        calls = [update("nom", nom.learner), update("policy", policy), lambda: relabel(policy.replay.sample()),
-                 update("aux", aux), stepper(nom), stepper(inference),
-                 *raw_lstm_calls(width, episodes, spec.episode_length, base.num_envs)]
+        updates = args.run_frames // base.frames_per_batch * base.updates_per_batch
+        steps = args.run_frames // base.num_envs
+        lstm_relabel, lstm_kl, lstm_step = raw_lstm_calls(width, episodes, spec.episode_length, base.num_envs)
+        # (piece, call, calls per run): the relabel runs two passes (psi and psi') per update
+        pieces = [
+            ("NOM policy update", updating(nom.learner), updates),
+            ("inference policy update (relabel included)", updating(policy), updates),
+            ("relabel alone", lambda: policy.prepare(policy.replay.sample()), updates),
+            ("inference network update", updating(aux), updates),
+            ("NOM collection step", stepper(nom), steps),
+            ("inference collection step", stepper(inference), steps),
+            (f"raw LSTM({width}) relabel pass [{episodes}, {spec.episode_length + 1}]", lstm_relabel, 2 * updates),
+            (f"raw LSTM({width}) KL pass + backward [{episodes}, {spec.episode_length}]", lstm_kl, updates),
+            (f"raw LSTM({width}) collection step [{base.num_envs}, 1]", lstm_step, steps),
+        ]
         print(f"{args.rounds} calls each, taking turns, after {args.warmup} untimed", file=sys.stderr)
-        ms = interleaved_ms(calls, args.rounds, args.warmup)
+        ms = dict(zip((name for name, _, _ in pieces), interleaved_ms([call for _, call, _ in pieces], args.rounds,
+                                                                     args.warmup)))
         for setup in (nom, inference):
             setup.env.close(raise_if_closed=False)
             setup.eval_env.close(raise_if_closed=False)
 
-    updates = args.run_frames // base.frames_per_batch * base.updates_per_batch
-    steps = args.run_frames // base.num_envs
-    per_run = [updates, updates, updates, updates, steps, steps, 2 * updates, updates, steps]
     print("| piece | ms per call | calls per run | s per run |")
     print("|---|---:|---:|---:|")
-    for name, value, count in zip(names, ms, per_run):
-        print(f"| {name} | {value:.2f} | {count:,} | {value * count / 1000:,.0f} |")
-    nom_s = (ms[0] * updates + ms[4] * steps) / 1000
-    inference_s = ((ms[1] + ms[3]) * updates + ms[5] * steps) / 1000
+    for name, _, count in pieces:
+        print(f"| {name} | {ms[name]:.2f} | {count:,} | {ms[name] * count / 1000:,.0f} |")
+    nom_s = (ms["NOM policy update"] * updates + ms["NOM collection step"] * steps) / 1000
+    inference_s = ((ms["inference policy update (relabel included)"] + ms["inference network update"]) * updates
+                   + ms["inference collection step"] * steps) / 1000
     print()
     print(f"Recipe {args.recipe} ({args.task}, {base.num_envs} sub-environments, {base.updates_per_batch} updates "
           f"per {base.frames_per_batch} frames, batch {base.batch_size}), torch threads {args.threads}; a "
