@@ -119,11 +119,10 @@ def test_a_finished_sweep_runs_no_trial_again(local_sweep: Path) -> None:
     assert result.stat().st_mtime_ns == written and (local_sweep / "trials.csv").read_text() == table
 
 
-# Ray only: a sweep hands its graph to the executor as a pipeline does, and
-# tests/scale_out/test_executors.py runs that graph on every engine (SLURM's included)
-@pytest.mark.parametrize("engine", ["ray"], indirect=True)
-def test_the_sweep_on_a_cluster_engine_gives_the_local_numbers(engine: str, local_sweep: Path, tmp_path: Path) -> None:
-    run_sweep(sweep_config(_sweep_file(tmp_path), [f"executor={engine}", "slurm.cluster=local"]))
+def test_the_sweep_on_ray_gives_the_local_numbers(ray_cluster: None, local_sweep: Path, tmp_path: Path) -> None:
+    """Ray only: a sweep hands its graph to the executor as a pipeline does, and
+    tests/scale_out/test_executors.py runs that graph on every engine (SLURM's included)."""
+    run_sweep(sweep_config(_sweep_file(tmp_path), ["executor=ray"]))
     mine = [(r["id"], r["objective"]) for r in _rows(tmp_path / "sweep")]
     assert mine == [(r["id"], r["objective"]) for r in _rows(local_sweep)]
 
