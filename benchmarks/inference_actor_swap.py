@@ -83,7 +83,8 @@ def main(argv: list[str] | None = None) -> None:
 
     def row(label: str, rollout: TensorDictBase) -> None:
         reward = per_step_reward(rollout)
-        print(f"| {label} | {reward.sum(1).mean():.2f} | " + " | ".join(f"{reward[:, t].mean():.3f}" for t in steps) + " |")
+        print(f"| {label} | {reward.sum(1).mean():.2f} | "
+              + " | ".join(f"{reward[:, t].mean():.3f}" for t in steps) + " |")
 
     for run_dir in args.baselines:
         baseline_config, baseline = restore(run_dir, eval_episodes=args.episodes)
@@ -94,7 +95,8 @@ def main(argv: list[str] | None = None) -> None:
     shares = identified_per_step(own)
     setup.learner.loss.load_state_dict(actor_state(args.actor), strict=False)
     row(f"{args.inference}, the actor of {args.actor}", play_greedy(config, setup, SEED_OFFSET))
-    print("inference mean nearest the true opponent's centre, by step: " + " ".join(f"{s:.2f}" for s in shares.tolist()))
+    print("inference mean nearest the true opponent's centre, by step: "
+          + " ".join(f"{s:.2f}" for s in shares.tolist()))
 
 
 if __name__ == "__main__":

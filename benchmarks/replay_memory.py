@@ -102,7 +102,8 @@ def measure(variant: str, args: argparse.Namespace, folder: Path) -> list[Row]:
 
 
 def markdown_table(rows: Sequence[Row]) -> str:
-    lines = ["| variant | learner | capacity (frames) | bytes/frame | allocated at capacity (GiB) | resident, filled (GiB) |",
+    lines = ["| variant | learner | capacity (frames) | bytes/frame | allocated at capacity (GiB) "
+             "| resident, filled (GiB) |",
              "|---|---|---:|---:|---:|---:|"]
     for r in rows:
         lines.append(f"| {r.variant} | {r.learner} | {r.capacity:,} | {r.bytes_per_frame:,.0f} | "

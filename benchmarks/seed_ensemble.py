@@ -78,7 +78,8 @@ class StackedTD3:
         self.actor = StackedMLP(members, obs_dim, act, config.depth, config.width)
         self.critics = StackedMLP(2 * members, obs_dim + act, 1, config.depth, config.width)
         self.target_actor = StackedMLP(members, obs_dim, act, config.depth, config.width).requires_grad_(False)
-        self.target_critics = StackedMLP(2 * members, obs_dim + act, 1, config.depth, config.width).requires_grad_(False)
+        self.target_critics = StackedMLP(2 * members, obs_dim + act, 1, config.depth,
+                                         config.width).requires_grad_(False)
         self.target_actor.load_state_dict(self.actor.state_dict())
         self.target_critics.load_state_dict(self.critics.state_dict())
         BareTD3.optimise(self, config)
@@ -95,7 +96,8 @@ class StackedTD3:
         # the actor's term reads critic 1 of each member; its gradient goes to the actor only
         q_actor = self.critics(torch.cat([batch.obs, action], -1).repeat(2, 1, 1))[: self.k]
         loss_actor = (-q_actor.mean((1, 2)) + config.logit_regularization * logits.pow(2).mean((1, 2))).sum()
-        reward = (batch.reward - batch.reward.mean(1, keepdim=True)) / (batch.reward.std(1, keepdim=True) + REWARD_NORM_EPS)
+        reward = ((batch.reward - batch.reward.mean(1, keepdim=True))
+                  / (batch.reward.std(1, keepdim=True) + REWARD_NORM_EPS))
         with torch.no_grad():
             next_action = stacked_gumbel_one_hot(self.target_actor(batch.next_obs), self.heads)
             next_value = self._twin(self.target_critics, torch.cat([batch.next_obs, next_action], -1)).min(0).values

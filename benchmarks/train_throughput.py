@@ -5,7 +5,8 @@ measures what one ``GumbelTD3Loss`` update costs and how much of it is TensorDic
 machinery. For each task and backend it runs, in one process:
 
 * **loop**: :func:`vom_torchrl.training.loop.train` at each of ``--sizes`` (``thesis``: 4 linear
-  layers of 200 units, batch 100; ``quick``: the quick default's 3 x 128, batch 256) for a short run in a temporary directory. Its ``metrics.csv`` gives the
+  layers of 200 units, batch 100; ``quick``: the quick default's 3 x 128, batch 256) for a short run in a temporary
+  directory. Its ``metrics.csv`` gives the
   frames/s of the whole loop (the greedy evaluation at frame 0 included; the one checkpoint,
   written after the last batch, not) and the updates/s of the update phases (replay sampling
   included). Frames/s without the update phases is the collection side: env, policy, replay
@@ -312,7 +313,8 @@ def measure(task: str, backend: str, size: str, args: argparse.Namespace) -> Row
     # key more, which the compiled loss's guards would recompile for inside the timed updates: it
     # gets a shallow copy of each (tens of microseconds, against an update's tens of milliseconds).
     update_only, bare_ups, compiled_ups = interleaved_updates_per_second(
-        [lambda b, i: learner.update(i, b), lambda b, i: bare.update(b), lambda b, i: compiled.update(i, b.clone(False))],
+        [lambda b, i: learner.update(i, b), lambda b, i: bare.update(b),
+         lambda b, i: compiled.update(i, b.clone(False))],
         [batches, [plain(b) for b in batches], [b.clone() for b in batches]],
         args.warmup_updates, torch.cuda.synchronize if torch.device(config.device).type == "cuda" else lambda: None)
     return Row(task, backend, size, loop, update_only, bare_ups, compiled_ups)
@@ -376,7 +378,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--eval-episodes", type=int, default=10, help="episodes of the loop's greedy eval")
     parser.add_argument("--updates", type=int, default=500, help="timed updates of each contender")
     parser.add_argument("--warmup-updates", type=int, default=20,
-                        help="untimed updates before the timed ones (at least 2: the compiled loss compiles at its second)")
+                        help="untimed updates before the timed ones "
+                             "(at least 2: the compiled loss compiles at its second)")
     parser.add_argument("--threads", type=int, default=1, help="torch.set_num_threads")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="cpu", help="where VMAS and the networks run: cpu | cuda (mpe2: cpu)")
@@ -394,7 +397,8 @@ def main(argv: Sequence[str] | None = None) -> None:
     args = parse_args(argv)
     torch.set_num_threads(args.threads)
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # its INFO lines go to stdout, under the table
-    rows = [guarded(task, backend, size, args) for task in args.tasks for backend in args.backends for size in args.sizes]
+    rows = [guarded(task, backend, size, args)
+            for task in args.tasks for backend in args.backends for size in args.sizes]
     print(markdown_table(rows))
     print()
     print(machine_line(args))
@@ -409,7 +413,8 @@ def summary_line(rows: list[Row]) -> str:
     cell = next((r for r in cells if (r.task, r.backend, r.size) == wanted), cells[0] if cells else None)
     if cell is None:
         return "summary: update/bare=nan loop/bare=nan compiled/bare=nan"
-    return (f"summary: update/bare={cell.update_only_ups / cell.bare_ups:.2f} loop/bare={cell.loop.ups / cell.bare_ups:.2f} "
+    return (f"summary: update/bare={cell.update_only_ups / cell.bare_ups:.2f} "
+            f"loop/bare={cell.loop.ups / cell.bare_ups:.2f} "
             f"compiled/bare={cell.compiled_ups / cell.bare_ups:.2f}")
 
 

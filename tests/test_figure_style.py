@@ -41,7 +41,8 @@ def test_return_curves_style(tmp_path: Path, caught: list) -> None:
     (fig,) = caught
     (ax,) = fig.axes
     assert tuple(fig.get_size_inches()) == (7, 4.2) and _png_size(out) == (840, 504)  # dpi 120
-    assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_title()) == ("environment frames", "greedy episode return", "Figure 5.4")
+    assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_title()) == ("environment frames", "greedy episode return",
+                                                                   "Figure 5.4")
     tom, nom, centroid, decoding = ax.get_lines()
     assert (tom.get_label(), nom.get_label()) == ("tom (3 seeds)", "nom")
     assert tom.get_linewidth() == 1.8 and nom.get_linewidth() == 1.8 and tom.get_linestyle() == "-"
@@ -95,7 +96,8 @@ def test_embeddings_style(tmp_path: Path, caught: list) -> None:
     (fig,) = caught
     (ax,) = fig.axes
     assert tuple(fig.get_size_inches()) == (5, 4.5) and _png_size(out) == (600, 540)
-    assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_title()) == ("principal component 1", "principal component 2", "Figure 5.2")
+    assert (ax.get_xlabel(), ax.get_ylabel(), ax.get_title()) == ("principal component 1", "principal component 2",
+                                                                   "Figure 5.2")
     assert [c.get_label() for c in ax.collections] == ["opponent 0", "opponent 1", "opponent 2"]
     assert all(c.get_sizes()[0] == 10 and c.get_alpha() == 0.7 for c in ax.collections)
     assert ax.get_legend().get_texts()[0].get_fontsize() == 8

@@ -8,13 +8,13 @@ from pathlib import Path
 PACKAGE = Path(__file__).parents[1] / "vom_torchrl"
 #: docs/design.md's table: the floor of every top-level module or sub-package
 FLOORS = {
-    "errors": 0, "io": 0, "config": 0, "keys": 0, "registry": 0,
+    "errors": 0, "io": 0, "config": 0, "keys": 0, "registry": 0, "provenance": 0,
     "tasks": 1,
     "opponents": 2,
     "envs": 3, "modules": 3, "objectives": 3, "data": 3, "evaluation": 3,
     "training": 4,
-    "pipeline": 5, "tour": 5,
-    "sweep": 6, "cli": 6,
+    "pipeline": 5, "tour": 5, "results": 5,
+    "sweep": 6, "cli": 6, "crossplay": 6, "eval": 6,
 }
 
 

@@ -20,7 +20,8 @@ from vom_torchrl.evaluation.curves import (
     plot_embeddings,
     plot_return_curves,
 )
-from vom_torchrl.evaluation.metrics import identification_accuracy, iicr, pca_2d
+from vom_torchrl.errors import VomError
+from vom_torchrl.evaluation.metrics import gap, gap_is_open, identification_accuracy, iicr, pca_2d, true_id_accuracy
 
 #: a unit direction off the axes, so that an L1 (or any non-Euclidean) distance changes the numbers
 DIRECTION = torch.tensor([0.6, 0.8], dtype=torch.float64)
@@ -70,6 +71,29 @@ def test_identification_accuracy_on_unbalanced_clusters() -> None:
     # the answer does not depend on which cluster k-means calls 0: permute the episodes
     order = torch.randperm(9, generator=torch.Generator().manual_seed(0))
     assert identification_accuracy(embeddings[order], inferred[order], 3, seed=5) == pytest.approx(6 / 9)
+
+
+def test_true_id_accuracy_matches_clusters_to_members_one_to_one() -> None:
+    """Nine episodes of three members, in clusters named 2, 0, 1 for members 0, 1, 2. Member 0's
+    episodes land 3 in cluster 2 and 1 in cluster 0; member 1's 2 in cluster 0; member 2's 1 in
+    cluster 0 and 2 in cluster 1. The best one-to-one match is 2->0, 0->1, 1->2: 3 + 2 + 2 = 7 of 9.
+    Cluster 0 alone holds 4 episodes, but it can name one member only."""
+    clusters = torch.tensor([2, 2, 2, 0, 0, 0, 0, 1, 1])
+    labels = torch.tensor([0, 0, 0, 0, 1, 1, 2, 2, 2])
+    assert true_id_accuracy(clusters, labels, 3) == pytest.approx(7 / 9)
+    # renaming the clusters does not change it
+    assert true_id_accuracy((clusters + 1) % 3, labels, 3) == pytest.approx(7 / 9)
+    with pytest.raises(VomError, match="true-id accuracy"):
+        true_id_accuracy(clusters[:3], labels, 3)
+
+
+def test_gap_and_its_two_standard_errors_by_hand() -> None:
+    """(−6 ± 0.6) − (−10 ± 0.8) = 4 ± 1.0 (the errors add in quadrature); open only beyond 2 s.e."""
+    difference = gap((-10.0, 0.8), (-6.0, 0.6))
+    assert difference == pytest.approx((4.0, 1.0))
+    assert gap_is_open(difference)
+    assert not gap_is_open(gap((-10.0, 0.8), (-9.2, 0.6)))
+    assert not gap_is_open((5.0, 0.0))  # one seed: the error is unknown
 
 
 def test_mean_and_two_standard_errors_by_hand() -> None:

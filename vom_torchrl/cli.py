@@ -12,7 +12,8 @@ from vom_torchrl.errors import VomError
 def _cmd_tasks(args: argparse.Namespace) -> None:
     from vom_torchrl.tasks import TASKS
 
-    print("| task | learner | opponents | learner obs | learner action heads | opponent obs | opponent action heads | steps |")
+    print("| task | learner | opponents | learner obs | learner action heads | opponent obs "
+          "| opponent action heads | steps |")
     print("|---|---|---|---|---|---|---|---|")
     for t in TASKS.values():
         print(
@@ -59,6 +60,28 @@ def _cmd_run(args: argparse.Namespace) -> None:
     print(f"wrote {report}")
     print()
     print(report.read_text().split("## Figures")[0], end="")
+
+
+def _cmd_eval(args: argparse.Namespace) -> None:
+    import json
+
+    from vom_torchrl.config import load_config
+    from vom_torchrl.eval.config import EvalConfig
+    from vom_torchrl.eval.run import evaluate_run, summary
+
+    path = evaluate_run(load_config(EvalConfig(), None, [f"run_dir={args.run_dir}", *args.overrides]))
+    print(f"wrote {path}")
+    print(summary(json.loads(path.read_text())), end="")
+
+
+def _cmd_cross_play(args: argparse.Namespace) -> None:
+    from vom_torchrl.crossplay.config import cross_play_config
+    from vom_torchrl.crossplay.run import run_cross_play
+
+    report = run_cross_play(cross_play_config(args.config, [f"task={args.task}", *args.overrides]))
+    print(f"wrote {report}, {report.with_suffix('.json')} and {report.with_suffix('.png')}")
+    print()
+    print(report.read_text(), end="")
 
 
 def _cmd_sweep(args: argparse.Namespace) -> None:
@@ -154,6 +177,51 @@ def _cmd_pools(args: argparse.Namespace) -> None:
             print(f"  {member['id']}: {member['description']}")
 
 
+def _cmd_results_collect(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from vom_torchrl.results.collect import collect_results
+
+    written = collect_results(Path(args.run_folder), Path(args.dest))
+    print(f"wrote {len(written)} files under {args.dest}")
+
+
+def _cmd_results_table(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from vom_torchrl.results.tables import render
+
+    print(render(Path(args.folder), summary=args.summary, allow_mixed_commits=args.allow_mixed_commits), end="")
+
+
+def _cmd_results_update_docs(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    from vom_torchrl.results.doc_blocks import update_blocks
+
+    for name in args.files:
+        print(f"{name}: {update_blocks(Path(name))} generated blocks rewritten")
+
+
+def _add_results(sub: argparse._SubParsersAction) -> None:
+    results = sub.add_parser("results",
+                             help="committed results: collect a run folder, print its tables, update the docs")
+    actions = results.add_subparsers(dest="results_command", required=True)
+    collect = actions.add_parser("collect", help="copy a finished vom run folder's small outputs (results/RECIPE/TASK)")
+    collect.add_argument("run_folder", help="a finished vom run folder, e.g. runs/thesis/spread")
+    collect.add_argument("dest", help="the results folder, e.g. results/thesis/spread")
+    collect.set_defaults(run=_cmd_results_collect)
+    table = actions.add_parser("table", help="the tables of a results folder (one task, or a recipe's task folders)")
+    table.add_argument("folder", help="e.g. results/thesis or results/thesis/spread")
+    table.add_argument("--summary", action="store_true", help="one row per task (the README's table)")
+    table.add_argument("--allow-mixed-commits", action="store_true",
+                       help="table a task whose runs came from more than one commit (said under the table)")
+    table.set_defaults(run=_cmd_results_table)
+    update = actions.add_parser("update-docs", help="rewrite the generated tables of markdown files from their results")
+    update.add_argument("files", nargs="+", help="e.g. README.md docs/replication.md")
+    update.set_defaults(run=_cmd_results_update_docs)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vom", description="Variational opponent modelling on TorchRL")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -172,6 +240,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--config", help="a pipeline recipe over the embedded quick default (recipes/run_*.yaml)")
     run.add_argument("overrides", nargs="*", help="key=value overrides, e.g. seeds=[0,1] train.total_frames=60000")
     run.set_defaults(run=_cmd_run)
+    evaluate = sub.add_parser("eval", help="play a trained run against a pool, its own or another (eval.json)")
+    evaluate.add_argument("run_dir", help="a vom train run folder, or a vom run arm folder (RUN/arms/ARM-sSEED)")
+    evaluate.add_argument("overrides", nargs="*", help="key=value, e.g. pool=scripted:0,2 episodes=50 switch_prob=0.1")
+    evaluate.set_defaults(run=_cmd_eval)
+    cross = sub.add_parser("cross-play", help="a best response per pool member, played against every member")
+    cross.add_argument("task", help="a task from `vom tasks`")
+    cross.add_argument("--config", help="a recipe over the embedded default (recipes/cross_play.yaml)")
+    cross.add_argument("overrides", nargs="*", help="key=value overrides, e.g. pool=thesis seeds=[0,1,2]")
+    cross.set_defaults(run=_cmd_cross_play)
     sweep = sub.add_parser("sweep", help="a grid or Optuna sweep of vom run over pipeline keys (recipes/sweep_*.yaml)")
     sweep.add_argument("sweep", help="a sweep file, e.g. recipes/sweep_quick.yaml")
     sweep.add_argument("overrides", nargs="*", help="key=value overrides of the sweep file, e.g. out=runs/s1")
@@ -179,7 +256,8 @@ def build_parser() -> argparse.ArgumentParser:
     pretrain = sub.add_parser("pretrain-pool", help="train a MADDPG opponent pool (one team per seed)")
     pretrain.add_argument("task", help="double_speaker_listener, predator_prey or spread")
     pretrain.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    pretrain.add_argument("--config", default=None, help="a recipe over the embedded default (recipes/maddpg_pool.yaml)")
+    pretrain.add_argument("--config", default=None,
+                          help="a recipe over the embedded default (recipes/maddpg_pool.yaml)")
     pretrain.add_argument("--runs", default="runs/pools", help="where the per-seed runs go (resumed if present)")
     pretrain.add_argument("--pool-dir", default=None, help="write the accepted pool here (default: the package)")
     pretrain.add_argument("overrides", nargs="*", help="key=value overrides")
@@ -193,6 +271,7 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--out", help="write the markdown here (e.g. docs/pools.md) instead of printing it")
     report.add_argument("--episodes", type=int, default=200, help="episodes per member for the team returns")
     report.set_defaults(run=_cmd_pool_report)
+    _add_results(sub)
     make = sub.add_parser("make-scripted-pools", help="regenerate the shipped scripted pools")
     make.add_argument("--directory", help="write here instead of the package's pools folder")
     make.set_defaults(run=_cmd_make_scripted_pools)

@@ -93,6 +93,7 @@ NON_NEGATIVE = Interval(0)
 POSITIVE = Interval(0, low_open=True)  # learning rates
 UNIT = Interval(0, 1, low_open=True)  # discounts, soft-update rates: (0, 1]
 FRACTION = Interval(0, 1, high_open=True)  # a share held out: [0, 1)
+PROBABILITY = Interval(0, 1)  # [0, 1]
 
 
 def check_values(config: Any, prefix: str = "") -> None:

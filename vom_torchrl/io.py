@@ -117,7 +117,8 @@ def require_keys(manifest: dict[str, Any], keys: tuple[str, ...], what: str, pat
         raise VomError(f"{what} manifest {path} lacks {', '.join(missing)}")
 
 
-def read_manifest_and_tensors(manifest_path: Path, tensors_path: Path, what: str) -> tuple[Any, dict[str, torch.Tensor]]:
+def read_manifest_and_tensors(manifest_path: Path, tensors_path: Path,
+                              what: str) -> tuple[Any, dict[str, torch.Tensor]]:
     """A JSON manifest and the safetensors file beside it, with one-line errors naming ``what``.
 
     Neither format can carry code, so reading them executes nothing from the files.

@@ -80,7 +80,8 @@ def test_stacked_critics_behind_context_modules_equal_vmap_over_copies(front: in
     from vom_torchrl.modules.context import EmbeddingContext
 
     torch.manual_seed(0)
-    contexts = [EmbeddingContext(in_key=("embedding", "z"))] + [EmbeddingContext(in_key=("embedding", "z"))] * (front - 1)
+    contexts = ([EmbeddingContext(in_key=("embedding", "z"))]
+                + [EmbeddingContext(in_key=("embedding", "z"))] * (front - 1))
     critic = TensorDictSequential(*contexts, make_critic(6, 5, (CONTEXT,), 4, depth=3, width=16))
     loss = GumbelTD3Loss(make_actor(6, [3, 2], (CONTEXT,), 4, depth=3, width=16), critic)
     assert loss._stacked_critic is not None
@@ -128,9 +129,48 @@ def test_the_td0_target_from_tensors_equals_the_estimators(terminated: bool, mon
         torch.manual_seed(3)
         value, info = loss.value_loss(batch.clone())
         value.backward()
-        results.append((value, info["target_value"], [p.grad.clone() for p in loss.qvalue_network_params.values(True, True)]))
+        results.append((value, info["target_value"],
+                        [p.grad.clone() for p in loss.qvalue_network_params.values(True, True)]))
     (fast, fast_target, fast_grads), (slow, slow_target, slow_grads) = results
     torch.testing.assert_close(fast, slow)
     torch.testing.assert_close(fast_target, slow_target)
     for a, b in zip(fast_grads, slow_grads):
         torch.testing.assert_close(a, b)
+
+
+@pytest.mark.parametrize("point", [False, True])
+def test_the_encoders_plain_torch_paths_give_the_modules_numbers_bit_for_bit(point: bool) -> None:
+    """``encode_episodes`` (whole episodes) and ``encode_step`` (one env step from a state, some
+    sub-envs resetting) against the TensorDict modules in recurrent and sequential mode; a
+    sequence with a second episode start inside it takes the modules' own path."""
+    from tensordict import TensorDict
+    from torchrl.modules import set_recurrent_mode
+
+    from vom_torchrl.modules.opponent_model import encode_episodes, encode_step, make_recurrent_encoder
+
+    torch.manual_seed(0)
+    encoder = make_recurrent_encoder([("agent", "observation"), ("agent", "prev_action")], 18, z_dim=4, width=16,
+                                     prefix="enc", depth=4, point=point)
+    b, t = 3, 6
+    is_init = torch.zeros(b, t, 1, dtype=torch.bool)
+    is_init[:, 0] = True
+    episodes = TensorDict({("agent", "observation"): torch.randn(b, t, 1, 13),
+                           ("agent", "prev_action"): torch.randn(b, t, 1, 5), "is_init": is_init}, [b, t])
+    for data in (episodes, episodes.clone().set("is_init", is_init.clone().index_fill_(1, torch.tensor([3]), True))):
+        torch.manual_seed(1)
+        with set_recurrent_mode(True):
+            expected = encoder(data.copy())
+        torch.manual_seed(1)
+        found = encode_episodes(encoder, data)
+        assert set(found.keys(True, True)) == {k for k in encoder.out_keys if k[-1] in ("loc", "scale", "z")}
+        for key in found.keys(True, True):
+            assert torch.equal(found[key], expected[key]), key
+    h, c = torch.randn(b, 1, 16), torch.randn(b, 1, 16)
+    step = episodes[:, 2].clone().set("is_init", torch.tensor([[True], [False], [False]]))
+    torch.manual_seed(2)
+    with set_recurrent_mode(False):
+        expected = encoder(step.clone().set(("enc", "h"), h).set(("enc", "c"), c))
+    torch.manual_seed(2)
+    outputs, h_next, c_next = encode_step(encoder, step, h, c)
+    assert all(torch.equal(value, expected[key]) for key, value in outputs.items())
+    assert torch.equal(h_next, expected["next", "enc", "h"]) and torch.equal(c_next, expected["next", "enc", "c"])

@@ -176,3 +176,48 @@ def test_inference_kl_is_kl_from_inference_to_embedding() -> None:
     assert abs(forward - reverse) > 1e-2
     assert out["kl"].item() == pytest.approx(forward, rel=1e-5)
     assert out["loss_inference"].item() == pytest.approx(forward, rel=1e-5)
+
+
+def test_reconstruction_loss_by_hand() -> None:
+    """LIAM's terms and the one-step ELBO's, recomputed from the encoder's outputs with plain torch:
+    the mean squared error over every opponent entry, the cross-entropy summed over action heads and
+    opponents,
+    and beta times the per-step KL to N(0, I) summed over z."""
+    import torch.nn.functional as F
+
+    from vom_torchrl.modules import ConcatMLP
+    from vom_torchrl.modules.opponent_model import make_recurrent_encoder
+    from vom_torchrl.objectives import ReconstructionLoss
+
+    torch.manual_seed(0)
+    b, t, n_opp, obs, heads = 3, 4, 2, 5, [3, 2]
+    data = TensorDict({
+        ("agent", "observation"): torch.randn(b, t, 1, 6),
+        ("opponent", "observation"): torch.randn(b, t, n_opp, obs),
+        ("opponent", "action"): torch.cat([F.one_hot(torch.randint(0, h, (b, t, n_opp)), h) for h in heads],
+                                          -1).float(),
+        "is_init": torch.zeros(b, t, 1, dtype=torch.bool).index_fill_(1, torch.tensor([0]), True),
+    }, [b, t])
+    for point, beta in ((True, 0.0), (False, 0.5)):
+        encoder = make_recurrent_encoder([("agent", "observation")], 6, z_dim=4, width=8, prefix="local", point=point)
+        observation = ConcatMLP(4, n_opp * obs, 2, 8)
+        action = ConcatMLP(4 + n_opp * obs, n_opp * sum(heads), 2, 8)
+        loss = ReconstructionLoss(encoder, heads, observation, action, action_reads_observation=True,
+                                  observation_weight=2.0, action_weight=0.5, beta=beta)
+        with set_exploration_type(ExplorationType.DETERMINISTIC):  # z is the mean: no sample to redraw
+            out = loss(data)
+            embedded = loss.embed(data)
+        z = embedded.get(("local", "z"))
+        mse = (observation(z) - data["opponent", "observation"].flatten(-2)).pow(2).mean()
+        logits = action(z, data["opponent", "observation"].flatten(-2)).reshape(b, t, n_opp, sum(heads))
+        target = data["opponent", "action"]
+        ce = sum(F.cross_entropy(lg[..., j, :].reshape(-1, h), tg[..., j, :].reshape(-1, h).argmax(-1))
+                 for j in range(n_opp) for lg, tg, h in zip(logits.split(heads, -1), target.split(heads, -1), heads))
+        kl = torch.tensor(0.0)
+        if beta:
+            loc, scale = embedded.get(("local", "loc")), embedded.get(("local", "scale"))
+            kl = (0.5 * (loc.pow(2) + scale.pow(2) - 1 - 2 * scale.log())).sum(-1).mean()
+        assert out["observation_error"] == pytest.approx(mse.item(), rel=1e-5)
+        assert out["action_cross_entropy"] == pytest.approx(ce.item(), rel=1e-5)
+        assert out["kl_prior"] == pytest.approx(kl.item(), rel=1e-5, abs=1e-7)
+        assert out["loss_reconstruction"].item() == pytest.approx((2.0 * mse + 0.5 * ce + beta * kl).item(), rel=1e-5)

@@ -28,7 +28,8 @@ def _episodes(ids: list[int], seed: int = 0) -> TensorDict:
 def _model(width: int = 32):
     torch.manual_seed(0)
     encoder = make_opponent_encoder(SPEC, z_dim=4, width=width)
-    vae = VAELoss(encoder, ObservationDecoder(SPEC, 4, width), ActionDecoder(SPEC, 4, width), SPEC.opponent_action_heads)
+    vae = VAELoss(encoder, ObservationDecoder(SPEC, 4, width), ActionDecoder(SPEC, 4, width),
+                  SPEC.opponent_action_heads)
     return encoder, vae, TripletLoss(encoder)
 
 

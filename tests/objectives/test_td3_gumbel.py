@@ -233,7 +233,8 @@ def test_renamed_keys_reach_the_value_estimator(estimator: str) -> None:
         loss.make_value_estimator(getattr(ValueEstimators, estimator), gamma=GAMMA)
     other.set_keys(reward=("agent", "payoff"), done="finished", terminated="ended")
     expected, got = _seeded(plain, data), _seeded(other, renamed)
-    assert torch.equal(got["loss_qvalue"], expected["loss_qvalue"]) and torch.equal(got["target_value"], expected["target_value"])
+    assert (torch.equal(got["loss_qvalue"], expected["loss_qvalue"])
+            and torch.equal(got["target_value"], expected["target_value"]))
 
 
 def test_the_actor_loss_reads_the_critics_context_from_the_batch() -> None:

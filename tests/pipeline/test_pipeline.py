@@ -102,13 +102,16 @@ def test_bad_input(tmp_path: Path, finished: Path) -> None:
     with pytest.raises(VomError, match="variant_settings for unknown variants 'infrence'"):
         run_pipeline(tiny_pipeline(tmp_path / "f", arms=["typo"], define_arms={
             "typo": {"variant": "nom", "variant_settings": {"infrence": {}}}}))
-    with pytest.raises(VomError, match=r"dataset.safetensors was made with other settings \(pool: 'cyclic3' -> 'scripted'; pool_digest"):
+    with pytest.raises(VomError, match=r"dataset.safetensors was made with other settings "
+                                       r"\(pool: 'cyclic3' -> 'scripted'; pool_digest"):
         run_pipeline(tiny_pipeline(finished, pool="scripted", arms=["nom"], seeds=[5]))
-    with pytest.raises(VomError, match=r"arms/nom-s0 holds a run trained with other settings \(pool: 'cyclic3' -> 'scripted'\)"):
+    with pytest.raises(VomError, match=r"arms/nom-s0 holds a run trained with other settings "
+                                       r"\(pool: 'cyclic3' -> 'scripted'\)"):
         run_pipeline(tiny_pipeline(finished, pool="scripted", arms=["nom"]))
     # a finished arm is reused only if it was trained with the settings asked for now
     faster = replace(tiny_pipeline(finished).train, lr_actor=2e-4)
-    with pytest.raises(VomError, match=r"arms/nom-s0 holds a run trained with other settings \(lr_actor: 0.0001 -> 0.0002\)"):
+    with pytest.raises(VomError, match=r"arms/nom-s0 holds a run trained with other settings "
+                                       r"\(lr_actor: 0.0001 -> 0.0002\)"):
         run_pipeline(tiny_pipeline(finished, arms=["nom"], train=faster))
 
 
@@ -119,12 +122,14 @@ def test_stages_one_and_two_are_reused_only_with_their_settings(finished: Path) 
     from vom_torchrl.pipeline.stages import dataset_settings, refuse_changed_stages
 
     written = (finished / "pipeline.yaml").read_bytes()
-    with pytest.raises(VomError, match=r"dataset.safetensors was made with other settings \(dataset_episodes: 8 -> 9\)"):
+    with pytest.raises(VomError, match=r"dataset.safetensors was made with other settings "
+                                       r"\(dataset_episodes: 8 -> 9\)"):
         run_pipeline(tiny_pipeline(finished, dataset_episodes=9))
     with pytest.raises(VomError, match=r"held_out_fraction: 0.2 -> 0.3"):
         run_pipeline(tiny_pipeline(finished, held_out_fraction=0.3))
     model = replace(tiny_pipeline(finished).opponent_model, steps=21)
-    with pytest.raises(VomError, match=r"models/(vae|grover).safetensors was made with other settings \(opponent_model.steps: 20 -> 21\)"):
+    with pytest.raises(VomError, match=r"models/(vae|grover).safetensors was made with other settings "
+                                       r"\(opponent_model.steps: 20 -> 21\)"):
         run_pipeline(tiny_pipeline(finished, opponent_model=model))
     assert (finished / "pipeline.yaml").read_bytes() == written
     pool = OpponentPool.shipped("speaker_listener", "cyclic3")

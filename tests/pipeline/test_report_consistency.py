@@ -64,19 +64,21 @@ def test_returns_equal_the_arms_final_evaluations(finished: Path, report) -> Non
         assert table[arm]["mean"] == pytest.approx(mean) and table[arm]["two_se"] == pytest.approx(two_se)
         assert f"| {arm} | {variant} | {mean:.2f} ± {two_se:.2f} | {len(SEEDS)} |" in md
     (nom, nom_e), (tom, tom_e) = stats["nom"], stats["tom"]
-    separated = abs(tom - nom) > max(nom_e, tom_e)
+    separated = abs(tom - nom) > math.hypot(nom_e, tom_e)
     for arm, (mean, _) in stats.items():
         share = (mean - nom) / (tom - nom) if separated else None
         assert table[arm]["nom_to_tom_share"] == (None if share is None else pytest.approx(share))
+        assert table[arm]["nom_to_oracle_id_share"] is None  # no oracle_id arm ran
         row = next(line for line in md.splitlines() if line.startswith(f"| {arm} | {ARMS[arm]} |"))
-        assert row.endswith(f"| {'' if share is None else f'{share:.0%}'} |")
+        assert row.endswith(f"| {'' if share is None else f'{share:.0%}'} |  |")
 
 
 def test_iicr_equals_the_models_manifest_and_history(finished: Path, report) -> None:
     results, md = report
     for kind in ("vae", "grover"):
         manifest = json.loads((finished / "models" / f"{kind}.json").read_text())
-        history = [json.loads(line) for line in (finished / "models" / f"{kind}.history.jsonl").read_text().splitlines()]
+        history = [json.loads(line)
+                   for line in (finished / "models" / f"{kind}.history.jsonl").read_text().splitlines()]
         assert history[-1]["step"] == 20  # the last row is the trained model's
         entry = results["iicr"][kind]["held_out"]
         assert entry["per_model"] == [manifest["iicr_held_out"]] == [history[-1]["opponent_model/iicr_held_out"]]
@@ -127,8 +129,11 @@ def test_identification_equals_a_replay_of_each_inference_arm(finished: Path, re
     config = tiny_pipeline(finished)
     for arm in ("inference", "inference_ar"):
         runs = [finished / "arms" / f"{arm}-s{seed}" for seed in SEEDS]
-        accuracies = [identify(run, config.identification_episodes, 3).accuracy for run in runs]
+        found = [identify(run, config.identification_episodes, 3) for run in runs]
+        accuracies, true_ids = [f.accuracy for f in found], [f.true_id_accuracy for f in found]
         entry = results["identification"][arm]
+        assert entry["true_id"]["per_seed"] == true_ids
+        true_mean, true_se = sum(true_ids) / 2, _two_se(true_ids) / 2
         assert entry["per_seed"] == accuracies
         assert all(abs(a * 20 - round(a * 20)) < 1e-9 for a in accuracies)  # a share of 20 episodes
         mean, se = sum(accuracies) / 2, _two_se(accuracies) / 2
@@ -136,8 +141,8 @@ def test_identification_equals_a_replay_of_each_inference_arm(finished: Path, re
         kl = sum(_last(run, "inference/kl") for run in runs) / 2
         fresh = sum(_last(run, "inference/kl_collected") for run in runs) / 2
         assert entry["kl_replay"] == pytest.approx(kl) and entry["kl_fresh"] == pytest.approx(fresh)
-        assert (f"| {arm} | {100 * mean:.1f} ± {100 * se:.1f}% | 2 | 33% | 34.9 ± 2.1% | "
-                f"{kl:.2f} / {fresh:.2f} |") in md
+        assert (f"| {arm} | {100 * mean:.1f} ± {100 * se:.1f}% | {100 * true_mean:.1f} ± {100 * true_se:.1f}% | 2 "
+                f"| 33% | 34.9 ± 2.1% | {kl:.2f} / {fresh:.2f} |") in md
 
 
 def test_header_and_wall_clock_equal_the_config_and_the_runs(finished: Path, report) -> None:
@@ -169,6 +174,9 @@ def test_identification_reads_the_last_step_of_each_episode() -> None:
         ("next", "embedding", "loc"): embedding, ("next", "inference", "loc"): inferred,
     }, [n, t])
     result = identification_from_rollout(rollout, pool_size=3, seed=0)
-    assert result.accuracy == 1.0 and torch.equal(result.labels, ids)
+    assert result.accuracy == 1.0 and result.true_id_accuracy == 1.0 and torch.equal(result.labels, ids)
     rollout["next", "inference", "loc"] = wrong  # read at any other step, it would find none
-    assert identification_from_rollout(rollout, pool_size=3, seed=0).accuracy == 0.0
+    shifted = identification_from_rollout(rollout, pool_size=3, seed=0)
+    # every inference embedding sits in the next member's cluster: no agreement with the clustering,
+    # yet the clusters still name the members one-to-one, and the Hungarian match finds that
+    assert shifted.accuracy == 0.0 and shifted.true_id_accuracy == 1.0

@@ -57,7 +57,8 @@ CASES: list[tuple[str, list[str], str]] = [
     ("unknown learner", ["train", "learner=ppo"], "unknown learner 'ppo'"),
     ("unknown task", ["train", "task=chess"], "unknown task 'chess'"),
     ("unknown key", ["train", "learning_rate=3"], "Key 'learning_rate' not in 'TrainConfig'"),
-    ("wrong type", ["train", "num_envs=many"], "num_envs: Value 'many' of type 'str' could not be converted to Integer"),
+    ("wrong type", ["train", "num_envs=many"],
+     "num_envs: Value 'many' of type 'str' could not be converted to Integer"),
     ("not key=value", ["train", "gamma"], "overrides must look like key=value"),
     # recipes and overrides that do not parse
     ("recipe YAML syntax", ["train", "--config", "{inputs}/syntax.yaml"], "cannot read recipe"),

@@ -21,7 +21,8 @@ from vom_torchrl.sweep.space import Space, trial_id
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("scale_out")]
 
 SPACE = {"train.lr_actor": [1.0e-3, 3.0e-4],
-         "schedule": {"slow": {"train.updates_per_batch": 2}, "fast": {"train.updates_per_batch": 4, "train.batch_size": 16}}}
+         "schedule": {"slow": {"train.updates_per_batch": 2},
+                      "fast": {"train.updates_per_batch": 4, "train.batch_size": 16}}}
 
 
 def test_the_grid_is_the_product_in_order_and_each_point_its_overrides() -> None:

@@ -83,7 +83,8 @@ def test_gradient_clipping_bounds_each_networks_gradient_norm() -> None:
     learner.update(0, batch)
     for opt in learner.optimisers.values():
         grads = [p.grad for p in opt.param_groups[0]["params"] if p.grad is not None]
-        assert torch.linalg.vector_norm(torch.stack([g.norm() for g in grads])) == pytest.approx(config.grad_clip, rel=1e-3)
+        assert torch.linalg.vector_norm(torch.stack([g.norm() for g in grads])) == pytest.approx(config.grad_clip,
+                                                                                                 rel=1e-3)
 
 
 def test_updates_lower_the_critic_error_on_a_fixed_batch() -> None:

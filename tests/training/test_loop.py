@@ -313,7 +313,8 @@ def test_random_variant_trains_nothing_and_draws_flat(tiny) -> None:
     result = train(tiny(variant="random"))
     assert result.updates == 0 and not (result.run_dir / CHECKPOINT).exists()
     frames, values = metric_series(result.run_dir / "metrics.csv", "eval/return_mean")
-    assert frames == [0, 400] and values[0] == values[1] == pytest.approx(result.final_eval["eval/return_mean"], abs=1e-4)
+    assert frames == [0, 400] and values[0] == values[1] == pytest.approx(result.final_eval["eval/return_mean"],
+                                                                          abs=1e-4)
     assert json.loads((result.run_dir / RESULT).read_text())["updates"] == 0
     assert train(tiny(variant="random")).final_eval == result.final_eval  # same seed, same numbers
 
@@ -341,3 +342,14 @@ def test_a_nan_stop_is_recovered_by_resuming_at_a_lower_learning_rate(tiny) -> N
         train(tiny(total_frames=600, lr_critic=1e38, lr_actor=1e38, grad_clip=1e38), resume=True)
     result = train(tiny(total_frames=600), resume=True)
     assert result.frames == 600 and math.isfinite(result.final_eval["eval/return_mean"])
+
+
+def test_a_key_added_since_a_checkpoint_counts_at_its_default() -> None:
+    """A checkpoint written before ``switch_prob`` existed resumes under its default, and only then."""
+    from vom_torchrl.training.checkpoint import TRAIN_DEFAULTS, identity_changes
+
+    now = {"lr_actor": 1e-4, "switch_prob": 0.0}
+    assert identity_changes({"lr_actor": 1e-4}, now, TRAIN_DEFAULTS) == {}
+    assert identity_changes({"lr_actor": 1e-4}, {**now, "switch_prob": 0.1}, TRAIN_DEFAULTS) == {
+        "switch_prob": (0.0, 0.1)}
+    assert identity_changes({"lr_actor": 1e-4}, now) == {"switch_prob": (None, 0.0)}  # no defaults given

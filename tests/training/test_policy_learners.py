@@ -23,7 +23,8 @@ def test_both_learners_are_registered_and_a_duplicate_is_refused() -> None:
 def test_unknown_learner_and_two_heads_are_refused(tiny) -> None:
     with pytest.raises(VomError, match="unknown learner 'ppo'; known learners: gumbel_td3, discrete_sac"):
         train(tiny(learner="ppo"))
-    with pytest.raises(VomError, match="discrete_sac acts with one categorical head; double_speaker_listener has heads"):
+    with pytest.raises(VomError, match="discrete_sac acts with one categorical head; "
+                                       "double_speaker_listener has heads"):
         learner_setup(tiny(task="double_speaker_listener", learner="discrete_sac"))
 
 

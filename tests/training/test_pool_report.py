@@ -97,6 +97,7 @@ def test_shipped_learned_pools_were_accepted_and_differ(task: str) -> None:
     assert pool.name == "maddpg" and len(pool) == 5
     report = pool.report
     assert report["acceptance"]["accepted"] and report["agreement"]["distinct"]
-    assert all(m["frames"] > 0 and m["wall_clock_s"] > 0 and m["command"].startswith("vom pretrain-pool") for m in pool.members)
+    assert all(m["frames"] > 0 and m["wall_clock_s"] > 0 and m["command"].startswith("vom pretrain-pool")
+               for m in pool.members)
     if task == "double_speaker_listener":  # the members speak the thesis's overlapping codes
         assert torch.equal(pool.params["code"], torch.tensor(OVERLAPPING_CODES))

@@ -39,7 +39,8 @@ def test_pool_members_act_as_the_trained_team(task: str, tiny_team) -> None:
     pool = OpponentPool(task, kind, {k: v[None] for k, v in params.items()}, members, "test")
 
     setup = team_setup(config)
-    setup.learner.loss.load_state_dict(torch.load(result.run_dir / "checkpoint.pt", weights_only=True)["learners"]["policy"]["loss"])
+    setup.learner.loss.load_state_dict(torch.load(result.run_dir / "checkpoint.pt",
+                                                  weights_only=True)["learners"]["policy"]["loss"])
     env = make_env(task, "vmas", num_envs=3, pool=pool, seed=1)
     obs = env.rollout(10)["opponent", "observation"].flatten(0, 1)  # [N, n_opp, obs]
     team = get_team(task)
@@ -68,7 +69,8 @@ def test_pretrain_pool_judges_and_writes_only_accepted_pools(tiny_team, tmp_path
 
 
 @pytest.mark.slow
-def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path,
+                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     """The manifest carries the acceptance table, the agreement and each member's frames and wall clock."""
     from vom_torchrl.training import pretrain_pool as module
 
@@ -81,10 +83,12 @@ def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path, 
     verdict = pretrain_pool(config, [3, 4], tmp_path / "runs", tmp_path / "pools")
     assert verdict["written"], verdict["agreement"]
     pool = OpponentPool.load(tmp_path / "pools" / "predator_prey" / "maddpg.json", task="predator_prey")
-    assert pool.report["acceptance"]["accepted"] and pool.report["agreement"]["matrix"] == verdict["agreement"]["matrix"]
+    assert (pool.report["acceptance"]["accepted"]
+            and pool.report["agreement"]["matrix"] == verdict["agreement"]["matrix"])
     assert [m["seed"] for m in pool.members] == [3, 4]
     assert all(m["frames"] == 200 and m["wall_clock_s"] > 0 for m in pool.members)
-    assert pool.command.startswith("vom pretrain-pool predator_prey --seeds 3 4 ") and "total_frames=200" in pool.command
+    assert (pool.command.startswith("vom pretrain-pool predator_prey --seeds 3 4 ")
+            and "total_frames=200" in pool.command)
 
 
 def test_acceptance_of_the_scripted_pool_against_random() -> None:
@@ -108,5 +112,6 @@ def test_the_embedded_default_is_the_shipped_recipe() -> None:
 
     assert (Path(__file__).parents[2] / "recipes").resolve() == RECIPES.resolve()
     default = pool_config()
-    assert (default.variant, default.lr_actor, default.batch_size, default.updates_per_batch) == ("maddpg", 1e-2, 1024, 25)
+    assert (default.variant, default.lr_actor, default.batch_size,
+            default.updates_per_batch) == ("maddpg", 1e-2, 1024, 25)
     assert pool_config(POOL_RECIPE) == default

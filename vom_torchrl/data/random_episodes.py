@@ -61,7 +61,8 @@ def random_learner_episodes(
                 rollout = env.rollout(length, policy, break_when_any_done=False)
             # rollout index j * num_envs + e becomes the j-th episode of column e
             yield rollout.apply(
-                lambda x: x.reshape(k, num_envs, length, *x.shape[2:]).transpose(0, 1).reshape(num_envs, k * length, *x.shape[2:]),
+                lambda x: x.reshape(k, num_envs, length, *x.shape[2:]).transpose(0, 1).reshape(num_envs, k * length,
+                                                                                                 *x.shape[2:]),
                 batch_size=[num_envs, k * length],
             )
     finally:

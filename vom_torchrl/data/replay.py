@@ -243,3 +243,26 @@ def make_episode_replay(capacity: int, num_envs: int, seq_len: int, batch_size: 
 def make_transition_replay(capacity: int, batch_size: int, device: str | torch.device = "cpu") -> TransitionReplay:
     """A replay of ``capacity`` frames on ``device`` that samples ``batch_size`` transitions uniformly."""
     return TransitionReplay(capacity=capacity, batch_size=batch_size, device=device)
+
+
+class SharedReplay:
+    """Samples another learner's replay and stores nothing: that learner stores every batch and
+    checkpoints the storage, so an auxiliary trained on the same data costs no second copy."""
+
+    def __init__(self, owner: EpisodeReplay | TransitionReplay) -> None:
+        self.owner = owner
+
+    def __len__(self) -> int:
+        return len(self.owner)
+
+    def extend(self, data: object) -> None:
+        """Nothing: the owner stored ``data`` already."""
+
+    def sample(self) -> object:
+        return self.owner.sample()
+
+    def state_dict(self) -> dict:
+        return {}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Nothing: the owner's checkpoint holds the storage."""

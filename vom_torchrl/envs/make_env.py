@@ -108,6 +108,7 @@ def make_env(
     opponent_id: int | Sequence[int] | None = None,
     opponent_probs: Sequence[float] | None = None,
     device: str | torch.device = "cpu",
+    switch_prob: float = 0.0,
 ) -> TransformedEnv:
     """The learner's view of ``task``: only the learner acts; an opponent is drawn per episode.
 
@@ -123,6 +124,8 @@ def make_env(
             sub-env), or ``"none"`` for one unbatched env (``num_envs`` must be 1; batch size ``[]``).
         opponent_id: always play this pool member, or one member per sub-environment.
         opponent_probs: draw members with these probabilities.
+        switch_prob: each sub-environment redraws its member at every step with this
+            probability (:class:`OpponentSampling`); 0 keeps one member per episode.
         device: where the env steps and its tensors live: ``cpu``, or ``cuda`` for VMAS (the
             pool's members then act on the GPU too).
 
@@ -143,7 +146,8 @@ def make_env(
         raise VomError(f"batching='none' builds one unbatched env, but num_envs={num_envs}")
     device = check_device(str(device), backend)
     opponents = resolve_pool(spec.name, pool).to(device)
-    sampling = OpponentSampling(opponents, opponent_id=opponent_id, probs=opponent_probs, seed=seed)
+    sampling = OpponentSampling(opponents, opponent_id=opponent_id, probs=opponent_probs, seed=seed,
+                                switch_prob=switch_prob)
     return multi_agent_env(spec.name, backend, num_envs, seed, batching, group_map(spec), [sampling], device)
 
 

@@ -13,9 +13,8 @@ from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from torchrl.data import Composite, Unbounded
 from torchrl.envs.transforms import Transform
-from torchrl.modules import set_recurrent_mode
 
-from vom_torchrl.modules.opponent_model import data_in_keys, encoder_sizes
+from vom_torchrl.modules.opponent_model import data_in_keys, encode_step, encoder_sizes
 
 
 class OpponentEmbedding(Transform):
@@ -36,17 +35,15 @@ class OpponentEmbedding(Transform):
         self.z_dim, self.width = encoder_sizes(encoder)  # the encoder says, not the caller
 
     def _embed(self, target: TensorDictBase, state: TensorDictBase | None) -> TensorDictBase:
-        x = target.select(*self.inputs, "is_init")
-        for name in ("h", "c"):
-            key = (self.prefix, name)
-            value = state.get(key, None) if state is not None else None
-            x.set(key, value if value is not None else torch.zeros(*target.batch_size, 1, self.width, device=self._device()))
-        with torch.no_grad(), set_recurrent_mode(False):
-            out = self.encoder(x)
+        h, c = (state.get((self.prefix, name), None) if state is not None else None for name in ("h", "c"))
+        if h is None or c is None:
+            h = c = torch.zeros(*target.batch_size, 1, self.width, device=self._device())
+        with torch.no_grad():
+            outputs, h, c = encode_step(self.encoder, target, h, c)
         for key in self.outputs:
-            target.set(key, out.get(key))
-        for name in ("h", "c"):
-            target.set((self.prefix, name), out.get(("next", self.prefix, name)))
+            target.set(key, outputs[key])
+        target.set((self.prefix, "h"), h)
+        target.set((self.prefix, "c"), c)
         return target
 
     def _device(self) -> torch.device:

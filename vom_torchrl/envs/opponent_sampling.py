@@ -40,6 +40,9 @@ class OpponentSampling(Transform):
         probs: draw members with these probabilities instead of uniformly.
         seed: seed of the transform's own generator, so that the opponent schedule is
             reproducible and independent of the policy's randomness.
+        switch_prob: at every step, each sub-environment redraws its member with this probability
+            (uniformly, or by ``probs``), so that the opponent may change mid-episode; 0 (the
+            default) keeps one member per episode and draws nothing.
         observation_key, opponent_action_key, opponent_id_key, action_key: the entries read (the
             opponents' observations, the learner's action) and written (the opponents' action, the
             id), as in TorchRL's transforms; the defaults are those of ``vom_torchrl.keys``.
@@ -58,6 +61,7 @@ class OpponentSampling(Transform):
         opponent_id: int | Sequence[int] | None = None,
         probs: Sequence[float] | None = None,
         seed: int = 0,
+        switch_prob: float = 0.0,
         *,
         observation_key: NestedKey = OPPONENT_OBSERVATION,
         opponent_action_key: NestedKey = OPPONENT_ACTION,
@@ -76,6 +80,9 @@ class OpponentSampling(Transform):
         if self.opponent_id is not None:
             pool.check_ids(self.opponent_id)
         self.probs = None if probs is None else _check_probs(probs, len(pool))
+        if not 0.0 <= switch_prob <= 1.0:
+            raise VomError(f"switch_prob must be in [0, 1], got {switch_prob}")
+        self.switch_prob = float(switch_prob)
         self.generator = torch.Generator().manual_seed(seed)
 
     def seed(self, seed: int) -> None:
@@ -92,12 +99,21 @@ class OpponentSampling(Transform):
                     f"{self.opponent_id.numel()} fixed opponent ids given for a batch of {list(batch_shape)} sub-envs"
                 )
             return self.opponent_id.expand(batch_shape).reshape(shape).clone()
-        n = shape.numel()
+        return self._draw(shape.numel()).view(shape)
+
+    def _draw(self, n: int) -> torch.Tensor:
+        """``n`` members drawn uniformly, or by ``probs``, from the schedule's generator."""
         if self.probs is None:
-            ids = torch.randint(len(self.pool), (n,), generator=self.generator, device=self.generator.device)
-        else:
-            ids = torch.multinomial(self.probs, n, replacement=True, generator=self.generator)
-        return ids.view(shape)
+            return torch.randint(len(self.pool), (n,), generator=self.generator, device=self.generator.device)
+        return torch.multinomial(self.probs, n, replacement=True, generator=self.generator)
+
+    def _switched(self, ids: torch.Tensor) -> torch.Tensor:
+        """``ids`` with each entry redrawn with probability ``switch_prob`` (the member that plays
+        from this step on)."""
+        flat = ids.detach().to("cpu").reshape(-1)
+        switch = torch.rand(flat.shape, generator=self.generator) < self.switch_prob
+        redrawn = self._draw(flat.numel())
+        return torch.where(switch, redrawn, flat).view(ids.shape)
 
     def _play(self, tensordict: TensorDictBase, ids: torch.Tensor) -> None:
         obs = tensordict.get(self.observation_key)
@@ -113,7 +129,8 @@ class OpponentSampling(Transform):
         return tensordict_reset
 
     def _step(self, tensordict: TensorDictBase, next_tensordict: TensorDictBase) -> TensorDictBase:
-        self._play(next_tensordict, tensordict.get(self.opponent_id_key))
+        ids = tensordict.get(self.opponent_id_key)
+        self._play(next_tensordict, self._switched(ids) if self.switch_prob > 0 else ids)
         return next_tensordict
 
     def _inv_call(self, tensordict: TensorDictBase) -> TensorDictBase:
@@ -156,6 +173,7 @@ class OpponentSampling(Transform):
 
 def _check_probs(probs: Sequence[float], size: int) -> torch.Tensor:
     p = torch.as_tensor(probs, dtype=torch.float64, device="cpu")
-    if p.shape != (size,) or (p < 0).any() or not torch.isclose(p.sum(), torch.ones((), dtype=torch.float64, device="cpu")):
+    if (p.shape != (size,) or (p < 0).any()
+            or not torch.isclose(p.sum(), torch.ones((), dtype=torch.float64, device="cpu"))):
         raise VomError(f"opponent probs must be {size} non-negative numbers summing to 1, got {list(probs)}")
     return p.float()

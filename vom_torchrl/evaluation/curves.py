@@ -76,3 +76,24 @@ def plot_embeddings(points: torch.Tensor, labels: torch.Tensor, path: str | Path
     out = atomic_write(path, lambda p: fig.savefig(p, dpi=120, format="png"))
     plt.close(fig)
     return out
+
+
+def plot_matrix(mean: torch.Tensor, two_se: torch.Tensor, path: str | Path, title: str = "",
+                rows: str = "best response to member", cols: str = "plays member") -> Path:
+    """An ``[R, C]`` heat map with each cell's mean ± 2 s.e. written in it (a cross-play matrix)."""
+    fig, ax = plt.subplots(figsize=(1.2 * mean.shape[1] + 2, 1.0 * mean.shape[0] + 1.5))
+    image = ax.imshow(mean.numpy(), cmap="viridis")
+    for i in range(mean.shape[0]):
+        for j in range(mean.shape[1]):
+            ax.text(j, i, f"{mean[i, j]:.1f}\n±{two_se[i, j]:.1f}", ha="center", va="center", fontsize=7,
+                    color="white")
+    ax.set_xticks(range(mean.shape[1]))
+    ax.set_yticks(range(mean.shape[0]))
+    ax.set_xlabel(cols)
+    ax.set_ylabel(rows)
+    ax.set_title(title)
+    fig.colorbar(image, ax=ax, label="greedy return")
+    fig.tight_layout()
+    out = atomic_write(path, lambda p: fig.savefig(p, dpi=120, format="png"))
+    plt.close(fig)
+    return out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import torch
 
 from vom_torchrl.errors import VomError
@@ -16,7 +18,8 @@ def iicr(embeddings: torch.Tensor, labels: torch.Tensor) -> float:
     embeddings.
     """
     if embeddings.ndim != 2 or labels.shape != embeddings.shape[:1]:
-        raise VomError(f"iicr wants embeddings [N, d] and labels [N], got {list(embeddings.shape)} and {list(labels.shape)}")
+        raise VomError("iicr wants embeddings [N, d] and labels [N], "
+                       f"got {list(embeddings.shape)} and {list(labels.shape)}")
     groups = [embeddings[labels == a] for a in labels.unique()]
     if len(groups) < 2:
         raise VomError("iicr needs embeddings of at least two agents")
@@ -31,8 +34,21 @@ def identification_accuracy(embeddings: torch.Tensor, inferred: torch.Tensor, po
     """Table 5.4: the share of inference embeddings that fall in the k-means cluster of the true one.
 
     k-means with ``k = pool_size`` is fitted on the embedding network's embeddings (one per episode);
-    episode ``i`` counts when its inference embedding is assigned the cluster of its embedding.
+    episode ``i`` counts when its inference embedding is assigned the cluster of its embedding. This
+    is agreement with a clustering, not with the opponent's id: :func:`true_id_accuracy` is that.
     """
+    return cluster_agreement(*kmeans_clusters(embeddings, inferred, pool_size, seed))
+
+
+def cluster_agreement(truth: torch.Tensor, guessed: torch.Tensor) -> float:
+    """The share of episodes whose two cluster assignments agree (exact: counts over a count)."""
+    return int((guessed == truth).sum()) / guessed.numel()
+
+
+def kmeans_clusters(embeddings: torch.Tensor, inferred: torch.Tensor, pool_size: int,
+                    seed: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+    """k-means (``k = pool_size``) fitted on ``embeddings`` ``[N, d]``: the cluster of each
+    embedding and the cluster each ``inferred`` embedding is assigned, both ``[N]``."""
     from sklearn.cluster import KMeans
 
     if embeddings.shape != inferred.shape or embeddings.ndim != 2:
@@ -41,8 +57,37 @@ def identification_accuracy(embeddings: torch.Tensor, inferred: torch.Tensor, po
     if embeddings.shape[0] < pool_size:
         raise VomError(f"k-means with k = {pool_size} needs at least {pool_size} episodes, got {embeddings.shape[0]}")
     kmeans = KMeans(n_clusters=pool_size, n_init=10, random_state=seed).fit(embeddings.double().numpy())
-    same = kmeans.predict(inferred.double().numpy()) == kmeans.labels_
-    return float(same.mean())
+    return torch.from_numpy(kmeans.labels_).long(), torch.from_numpy(kmeans.predict(inferred.double().numpy())).long()
+
+
+def true_id_accuracy(clusters: torch.Tensor, labels: torch.Tensor, pool_size: int) -> float:
+    """The share of episodes whose cluster names their true member, once clusters are matched
+    one-to-one to members by the Hungarian assignment that maximises that share.
+
+    Examples:
+        >>> true_id_accuracy(torch.tensor([2, 2, 0, 0, 1]), torch.tensor([0, 0, 1, 1, 1]), 3)
+        0.8
+    """
+    from scipy.optimize import linear_sum_assignment
+
+    if clusters.shape != labels.shape or clusters.ndim != 1 or clusters.numel() == 0:
+        raise VomError(f"true-id accuracy wants two non-empty [N] tensors of one shape, got {list(clusters.shape)} "
+                       f"and {list(labels.shape)}")
+    counts = torch.zeros(pool_size, pool_size, dtype=torch.long)
+    counts.index_put_((clusters.long(), labels.long()), torch.ones_like(clusters, dtype=torch.long), accumulate=True)
+    rows, cols = linear_sum_assignment(counts.numpy(), maximize=True)
+    return float(counts[rows, cols].sum()) / clusters.numel()
+
+
+def gap(floor: tuple[float, float], ceiling: tuple[float, float]) -> tuple[float, float]:
+    """``ceiling − floor`` of two (mean, 2 s.e.) pairs and two standard errors of that difference."""
+    return ceiling[0] - floor[0], math.hypot(floor[1], ceiling[1])
+
+
+def gap_is_open(difference: tuple[float, float]) -> bool:
+    """Whether a (difference, 2 s.e.) is more than two standard errors from zero; a difference
+    whose error is unknown (one seed) is not."""
+    return difference[1] > 0 and abs(difference[0]) > difference[1]
 
 
 def pca_2d(embeddings: torch.Tensor) -> torch.Tensor:

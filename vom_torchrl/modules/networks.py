@@ -20,7 +20,8 @@ class ConcatMLP(nn.Module):
     layer), which is how the thesis counts them.
     """
 
-    def __init__(self, in_features: int, out_features: int, depth: int = THESIS_DEPTH, width: int = THESIS_WIDTH) -> None:
+    def __init__(self, in_features: int, out_features: int,
+                 depth: int = THESIS_DEPTH, width: int = THESIS_WIDTH) -> None:
         super().__init__()
         if depth < 1:
             raise ValueError(f"an MLP needs at least one layer, got depth={depth}")

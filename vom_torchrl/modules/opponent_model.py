@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+from tensordict import TensorDict, TensorDictBase
 from tensordict.nn import NormalParamExtractor, TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from tensordict.utils import NestedKey
 from torch import nn
 from torchrl.envs.utils import ExplorationType, exploration_type
-from torchrl.modules import LSTMModule
+from torchrl.modules import LSTMModule, set_recurrent_mode
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import OPPONENT_ACTION, OPPONENT_OBSERVATION
@@ -112,6 +113,54 @@ def make_recurrent_encoder(
     )
     sample = TensorDictModule(GaussianSample(), in_keys=[keys["loc"], keys["scale"]], out_keys=[keys["z"]])
     return TensorDictSequential(flatten, features, lstm, head, sample)
+
+
+def encode_episodes(encoder: TensorDictSequential, tensordict: TensorDictBase) -> TensorDictBase:
+    """A :func:`make_recurrent_encoder` encoder over ``[B, T]`` sequences from a zero state.
+
+    Where the sequences start at an episode start (``is_init`` at ``t = 0``) and hold no other,
+    the layers run as plain torch calls on ``[B, T, ...]`` tensors: the numbers of the TensorDict
+    modules in recurrent mode (a test holds them bit for bit equal), without the recurrent
+    module's per-call bookkeeping, which cost as much as the LSTM's maths at the thesis's sizes
+    (docs/performance.md, "The inference arm's cost"). Any other sequence runs the modules.
+    Returns what the encoder writes under its prefix (``loc``, ``scale``, ``z``), ``[B, T, ...]``.
+    """
+    is_init = tensordict.get("is_init")
+    flatten, features, lstm, head, *sample = encoder.module
+    if not bool(is_init[:, 0].all()) or bool(is_init[:, 1:].any()):
+        states = [k for k in encoder.in_keys if k not in data_in_keys(encoder)]
+        with set_recurrent_mode(True):
+            out = encoder(tensordict.exclude(*states).copy())
+        return out.select(*(k for k in encoder.out_keys if k[-1] in ("loc", "scale", "z")))
+    x = features.module(flatten.module(*(tensordict.get(k) for k in flatten.in_keys)))
+    hidden, _ = lstm.lstm(x)  # batch_first, zero initial state
+    outputs = dict(zip(head.out_keys, _as_tuple(head.module(hidden))))
+    for module in sample:
+        outputs.update(zip(module.out_keys, _as_tuple(module.module(*(outputs[k] for k in module.in_keys)))))
+    return TensorDict(outputs, batch_size=tensordict.batch_size)
+
+
+def encode_step(encoder: TensorDictSequential, tensordict: TensorDictBase, h: torch.Tensor,
+                c: torch.Tensor) -> tuple[dict[NestedKey, torch.Tensor], torch.Tensor, torch.Tensor]:
+    """One step of a :func:`make_recurrent_encoder` encoder on ``[*B]`` inputs from the LSTM state
+    ``(h, c)`` (``[*B, 1, width]``, zeroed where ``is_init``), as plain torch calls: the numbers of
+    the modules in sequential mode (a test holds them equal), for an encoder that runs in the env at
+    every step. Returns what it writes under its prefix (``loc``, ``scale``, ``z``) and the next state."""
+    flatten, features, lstm, head, *sample = encoder.module
+    reset = tensordict.get("is_init").reshape(*h.shape[:-2], 1, 1)
+    h, c = (torch.where(reset, torch.zeros_like(state), state) for state in (h, c))
+    x = features.module(flatten.module(*(tensordict.get(k) for k in flatten.in_keys)))
+    batch = x.shape[:-1]
+    hidden, (h_next, c_next) = lstm.lstm(x.reshape(-1, 1, x.shape[-1]),
+                                         (h.reshape(1, -1, h.shape[-1]), c.reshape(1, -1, c.shape[-1])))
+    outputs = dict(zip(head.out_keys, _as_tuple(head.module(hidden.reshape(*batch, -1)))))
+    for module in sample:
+        outputs.update(zip(module.out_keys, _as_tuple(module.module(*(outputs[k] for k in module.in_keys)))))
+    return outputs, h_next.reshape(*batch, 1, -1), c_next.reshape(*batch, 1, -1)
+
+
+def _as_tuple(value: torch.Tensor | tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:
+    return value if isinstance(value, tuple) else (value,)
 
 
 def make_opponent_encoder(

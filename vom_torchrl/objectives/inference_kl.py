@@ -8,12 +8,12 @@ import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModuleBase, dispatch
 from tensordict.utils import NestedKey
-from torchrl.modules import set_recurrent_mode
 from torchrl.objectives.common import LossModule
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.modules.opponent_model import data_in_keys
+from vom_torchrl.modules.opponent_model import data_in_keys, encode_episodes
 from vom_torchrl.objectives.kl import gaussian_kl
+from vom_torchrl.objectives.recomputed_context import RecomputedContext
 
 
 class InferenceKLLoss(LossModule):
@@ -84,64 +84,25 @@ class InferenceKLLoss(LossModule):
         starts = tensordict.get("is_init")[:, 0]
         if not bool(starts.all()):
             raise VomError("InferenceKLLoss wants [B, T] sequences that start at episode starts (is_init at t=0)")
-        states = [k for net in self._networks() for k in net.in_keys if k not in data_in_keys(net)]
-        tensordict = tensordict.exclude(*states)
-        with set_recurrent_mode(True):
-            target = tensordict
-            if self.embedding_network is not None:
-                with torch.no_grad():
-                    target = self.embedding_network(tensordict.copy())
-            q = self.inference_network(tensordict.copy())
+        target = tensordict
+        if self.embedding_network is not None:
+            with torch.no_grad():
+                target = encode_episodes(self.embedding_network, tensordict)
+        q = encode_episodes(self.inference_network, tensordict)
         kl = gaussian_kl(q.get(keys.inference_loc), q.get(keys.inference_scale),
                          target.get(keys.embedding_loc), target.get(keys.embedding_scale)).mean()
         return TensorDict({"loss_inference": kl, "kl": kl.detach()}, batch_size=[])
 
 
-class InferenceContext:
+class InferenceContext(RecomputedContext):
     """The critics' context recomputed on sampled whole episodes, as the thesis's algorithm 2 does:
     ``z ~ q_psi`` at each step and ``z' ~ q_psi'`` (the target inference network) at the next.
 
     The env wrote a context at collection, with the weights of that time; an update long after
     reads the current network instead, and the target's next-state context moves slowly, as TD3's
-    target critics do. Takes ``[B, T]`` sequences that start at episode starts and returns their
-    ``B * T`` transitions, ready for a transition loss.
+    target critics do.
     """
 
     def __init__(self, loss: InferenceKLLoss, z_key: NestedKey = ("inference", "z")) -> None:
-        self.loss = loss
-        self.z_key = z_key
-
-    @property
-    def in_keys(self) -> list[NestedKey]:
-        """What a replay must keep for it: the network's inputs, now and at the next step."""
-        keys = [k for k in data_in_keys(self.loss.inference_network) if k != "is_init"]
-        return [*keys, *[("next", *_tuple(k)) for k in keys], "is_init"]
-
-    def _run(self, sequence: TensorDictBase, target: bool) -> torch.Tensor:
-        network = self.loss.inference_network
-        with torch.no_grad(), set_recurrent_mode(True):
-            if not target:
-                return network(sequence.copy()).get(self.z_key)
-            with self.loss.target_inference_network_params.to_module(network):
-                return network(sequence.copy()).get(self.z_key)
-
-    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
-        network = self.loss.inference_network
-        if not bool(batch.get("is_init")[:, 0].all()):
-            raise VomError("InferenceContext wants [B, T] sequences that start at episode starts (is_init at t=0)")
-        keys = [k for k in data_in_keys(network) if k != "is_init"]
-        # T + 1 steps: the T observations the transitions start from, then the last one's next
-        sequence = TensorDict({k: torch.cat([batch.get(k), batch.get(("next", *_tuple(k)))[:, -1:]], 1) for k in keys},
-                              batch_size=[batch.shape[0], batch.shape[1] + 1])
-        init = batch.get("is_init")
-        sequence.set("is_init", torch.cat([init, torch.zeros_like(init[:, :1])], 1))
-        z = self._run(sequence, target=False)
-        z_next = self._run(sequence, target=True) if self.loss.delay_inference else z
-        out = batch.clone(recurse=False)
-        out.set(self.z_key, z[:, :-1])
-        out.set(("next", *_tuple(self.z_key)), z_next[:, 1:])
-        return out.reshape(-1)
-
-
-def _tuple(key: NestedKey) -> tuple[str, ...]:
-    return (key,) if isinstance(key, str) else tuple(key)
+        super().__init__(loss.inference_network, loss.target_inference_network_params if loss.delay_inference else None,
+                         z_key)

@@ -158,7 +158,8 @@ class GumbelTD3Loss(LossModule):
                 *self.qvalue_network.in_keys,
                 # the target critics read the next state's entries too (all but the action, which
                 # the target actor writes): a context only the critics read lives there
-                *[("next", k) for k in self.qvalue_network.in_keys if unravel_key(k) != unravel_key(self.tensor_keys.action)],
+                *[("next", k) for k in self.qvalue_network.in_keys
+                  if unravel_key(k) != unravel_key(self.tensor_keys.action)],
             ]
             self._in_keys = sorted({unravel_key(k) for k in keys}, key=str)
         return self._in_keys
@@ -333,7 +334,9 @@ class GumbelTD3Loss(LossModule):
         return out
 
 
-def _stacked_critic(network: TensorDictModuleBase) -> tuple[list[TensorDictModuleBase], tuple[str, ...], TensorDictModule] | None:
+def _stacked_critic(
+    network: TensorDictModuleBase,
+) -> tuple[list[TensorDictModuleBase], tuple[str, ...], TensorDictModule] | None:
     """How :meth:`GumbelTD3Loss._critics` may run ``network`` under stacked parameters without
     vmap: ``(front, key, last)``, where ``front`` are parameter-free modules to run first, ``last``
     wraps a module with ``forward_stacked`` and ``key`` is where its parameters sit in the loss's

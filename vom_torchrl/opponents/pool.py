@@ -92,7 +92,8 @@ class OpponentPool:
         here in one line, not at the first environment step from inside torch."""
         task, members = self.task, len(self)
         device = self.device
-        probes = torch.cat([torch.zeros(1, task.opponent_obs_dim, device=device), torch.eye(task.opponent_obs_dim, device=device)])
+        probes = torch.cat([torch.zeros(1, task.opponent_obs_dim, device=device),
+                            torch.eye(task.opponent_obs_dim, device=device)])
         obs = probes[:, None].expand(-1, task.n_opponents, -1).repeat(members, 1, 1)
         ids = torch.arange(members, device=device).repeat_interleave(len(probes))
         wanted = (len(ids), task.n_opponents, sum(task.opponent_action_heads))
@@ -233,7 +234,8 @@ class OpponentPool:
         path = SHIPPED_POOLS / spec.name / f"{name}.json"
         if not path.is_file():
             available = sorted(p.stem for p in (SHIPPED_POOLS / spec.name).glob("*.json"))
-            raise VomError(f"no shipped pool {name!r} for task {spec.name}; available: {', '.join(available) or 'none'}")
+            raise VomError(f"no shipped pool {name!r} for task {spec.name}; "
+                           f"available: {', '.join(available) or 'none'}")
         return cls.load(path, task=spec.name)
 
     @classmethod
@@ -268,7 +270,8 @@ def _check_manifest(manifest: Any, path: Path, task: str | None) -> None:
     wanted = (list(spec.opponents), spec.opponent_obs_dim, list(spec.opponent_action_heads))
     if found != wanted:
         raise VomError(
-            f"opponent pool {path} does not fit task {spec.name}: agents/obs dim/action heads {found}, task has {wanted}"
+            f"opponent pool {path} does not fit task {spec.name}: "
+            f"agents/obs dim/action heads {found}, task has {wanted}"
         )
     if manifest["size"] != len(manifest["members"]):
         raise VomError(f"opponent pool {path}: size {manifest['size']} but {len(manifest['members'])} members")

@@ -126,7 +126,8 @@ def pursuit(obs: torch.Tensor, params: Params) -> torch.Tensor:
 ASSIGNMENT_RULES = ("by_index", "by_index_rotated", "greedy_nearest", "left_to_right", "leave_learner_nearest")
 
 
-def _assignments(me: torch.Tensor, mate: torch.Tensor, learner: torch.Tensor, lm: torch.Tensor, first: torch.Tensor) -> torch.Tensor:
+def _assignments(me: torch.Tensor, mate: torch.Tensor, learner: torch.Tensor, lm: torch.Tensor,
+                 first: torch.Tensor) -> torch.Tensor:
     """Landmark index ``[K, *B]`` that each rule gives this agent; ``first`` says it is agent_1.
 
     Every input is absolute and recovered from the agent's own observation, so both team members
@@ -153,7 +154,8 @@ def _assignments(me: torch.Tensor, mate: torch.Tensor, learner: torch.Tensor, lm
     three = torch.arange(3, device=device)
     rest = three.expand(*shape, 3)[(three != skip)].view(*shape, 2)
     r0, r1 = rest[..., 0], rest[..., 1]
-    keep = d1.gather(-1, r0[..., None]) + d2.gather(-1, r1[..., None]) <= d1.gather(-1, r1[..., None]) + d2.gather(-1, r0[..., None])
+    keep = (d1.gather(-1, r0[..., None]) + d2.gather(-1, r1[..., None])
+            <= d1.gather(-1, r1[..., None]) + d2.gather(-1, r0[..., None]))
     keep = keep.squeeze(-1)
     leave = pick(torch.where(keep, r0, r1), torch.where(keep, r1, r0))
     return torch.stack([by_index, rotated, pick(g1, g2), left_right, leave])

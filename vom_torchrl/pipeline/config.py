@@ -41,6 +41,9 @@ ARMS: dict[str, dict[str, Any]] = {
     "inference_oa": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["observation", "action"]}}},
     "inference_o": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["observation"]}}},
     "inference_ar": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["action", "reward"]}}},
+    # a local encoder trained end to end, no pretrained model (the thesis's future work 2)
+    "liam": {"variant": "liam"},
+    "one_step": {"variant": "one_step"},
 }
 
 

@@ -18,7 +18,7 @@ import torch
 
 from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.evaluation.curves import mean_and_2se, plot_embeddings, plot_return_curves
-from vom_torchrl.evaluation.metrics import pca_2d
+from vom_torchrl.evaluation.metrics import gap, gap_is_open, pca_2d
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import PipelineConfig
@@ -74,21 +74,29 @@ def _data_notes(results: PipelineResults) -> str:
                    for note, arms in notes.items())
 
 
+def _share_of(stats: dict[str, tuple[float, float]], floor: str, ceiling: str) -> dict[str, float] | None:
+    """Each arm's (arm − floor) / (ceiling − floor); None where the two ends differ by less than
+    two standard errors (a share of a gap the seeds cannot tell from zero would be noise)."""
+    if floor not in stats or ceiling not in stats or not gap_is_open(gap(stats[floor], stats[ceiling])):
+        return None
+    low, high = stats[floor][0], stats[ceiling][0]
+    return {arm: (mean - low) / (high - low) for arm, (mean, _) in stats.items()}
+
+
 def returns_table(results: PipelineResults) -> tuple[str, dict]:
     arms = _arm_seeds(results)
     finals = {arm: [results.runs[j.name]["final_eval"]["eval/return_mean"] for j in jobs] for arm, jobs in arms.items()}
     stats = {arm: mean_and_2se(values) for arm, values in finals.items()}
-    nom, tom = stats.get("nom"), stats.get("tom")
-    # a share of a gap that the seeds cannot tell from zero would be noise: left out
-    gap = nom is not None and tom is not None and abs(tom[0] - nom[0]) > max(tom[1], nom[1])
-    lines = ["| arm | variant | final greedy return (mean ± 2 s.e.) | seeds | share of the NOM → TOM gap |",
-             "|---|---|---:|---:|---:|"]
+    to_tom, to_oracle = _share_of(stats, "nom", "tom"), _share_of(stats, "nom", "oracle_id")
+    lines = ["| arm | variant | final greedy return (mean ± 2 s.e.) | seeds | share of the NOM → TOM gap | "
+             "share of the NOM → oracle-id gap |", "|---|---|---:|---:|---:|---:|"]
     table = {}
     for arm, (mean, err) in stats.items():
-        share = (mean - nom[0]) / (tom[0] - nom[0]) if gap else None
-        table[arm] = {"mean": mean, "two_se": err, "per_seed": finals[arm], "nom_to_tom_share": share}
-        lines.append(f"| {arm} | {arms[arm][0].config.variant} | {_pm(mean, err)} | {len(finals[arm])} | "
-                     f"{'' if share is None else f'{share:.0%}'} |")
+        shares = [None if s is None else s[arm] for s in (to_tom, to_oracle)]
+        table[arm] = {"mean": mean, "two_se": err, "per_seed": finals[arm], "nom_to_tom_share": shares[0],
+                      "nom_to_oracle_id_share": shares[1]}
+        cells = " | ".join("" if v is None else f"{v:.0%}" for v in shares)
+        lines.append(f"| {arm} | {arms[arm][0].config.variant} | {_pm(mean, err)} | {len(finals[arm])} | {cells} |")
     return "\n".join(lines) + "\n", table
 
 
@@ -138,18 +146,26 @@ def identification_table(results: PipelineResults) -> tuple[str, dict]:
         if job.name in results.identified:
             by_arm.setdefault(job.arm, []).append(job)
     thesis = _pm(*(100 * v for v in THESIS_IDENTIFICATION[task]), digits=1) + "%"
-    lines = [f"| inference arm | identification accuracy (mean ± s.e., {results.config.identification_episodes} "
-             f"episodes per seed) | seeds | chance (1/k) | thesis, table 5.4 | final KL on replay / on fresh "
-             f"episodes |", "|---|---:|---:|---:|---:|---:|"]
+    lines = [f"| inference arm | agreement with the embedding network's k-means cluster (table 5.4's measure; mean ± "
+             f"s.e., {results.config.identification_episodes} episodes per seed) | true-id accuracy, clusters matched "
+             f"to members (Hungarian) | seeds | chance (1/k) | thesis, table 5.4 | final KL on replay / on fresh "
+             f"episodes |", "|---|---:|---:|---:|---:|---:|---:|"]
     table = {}
     for arm, jobs in by_arm.items():
         values = [results.identified[j.name].accuracy for j in jobs]
-        mean, two_se = mean_and_2se(values)
-        trained = sum(_last(j.config.run_dir, "inference/kl") for j in jobs) / len(jobs)
-        fresh = sum(_last(j.config.run_dir, "inference/kl_collected") for j in jobs) / len(jobs)
-        table[arm] = {"mean": mean, "se": two_se / 2, "per_seed": values, "kl_replay": trained, "kl_fresh": fresh}
-        lines.append(f"| {arm} | {_pm(100 * mean, 50 * two_se, 1)}% | {len(values)} | {1 / len(results.pool):.0%} "
-                     f"| {thesis} | {trained:.2f} / {fresh:.2f} |")
+        true_values = [results.identified[j.name].true_id_accuracy for j in jobs]
+        true_mean, true_two_se = mean_and_2se(true_values)
+        row = {"per_seed": values, "true_id": {"mean": true_mean, "se": true_two_se / 2, "per_seed": true_values}}
+        agreement = kl = ""
+        if None not in values:  # an arm without an embedding network has no table 5.4 agreement and no KL to it
+            mean, two_se = mean_and_2se(values)
+            trained = sum(_last(j.config.run_dir, "inference/kl") for j in jobs) / len(jobs)
+            fresh = sum(_last(j.config.run_dir, "inference/kl_collected") for j in jobs) / len(jobs)
+            row.update({"mean": mean, "se": two_se / 2, "kl_replay": trained, "kl_fresh": fresh})
+            agreement, kl = f"{_pm(100 * mean, 50 * two_se, 1)}%", f"{trained:.2f} / {fresh:.2f}"
+        table[arm] = row
+        lines.append(f"| {arm} | {agreement} | {_pm(100 * true_mean, 50 * true_two_se, 1)}% "
+                     f"| {len(values)} | {1 / len(results.pool):.0%} | {thesis} | {kl} |")
     return "\n".join(lines) + "\n", table
 
 
@@ -179,7 +195,8 @@ def _figures(results: PipelineResults) -> list[tuple[str, Path]]:
             continue
         shown_kinds.add(model.kind)
         kind = model.kind
-        path = plot_embeddings(pca_2d(model.held_out_embeddings), model.held_out_labels, figures_dir / f"pca_{kind}.png",
+        path = plot_embeddings(pca_2d(model.held_out_embeddings), model.held_out_labels,
+                               figures_dir / f"pca_{kind}.png",
                                f"Figure 5.2: {kind} embeddings of held-out episodes (PCA)")
         made.append((f"PCA of the {kind} embeddings (held-out episodes, last step)", path))
     for name, found in list(results.against_agent.items())[:1]:
@@ -221,8 +238,9 @@ def write_report(results: PipelineResults) -> Path:
         "",
         returns_md,
         "Final greedy return: the last evaluation of each run "
-        f"({train.eval_episodes} episodes, opponents spread evenly over the pool). The share of the gap is "
-        "(arm − NOM) / (TOM − NOM), left blank where TOM and NOM differ by less than two standard errors.",
+        f"({train.eval_episodes} episodes, opponents spread evenly over the pool). A share of a gap is "
+        "(arm − NOM) / (TOM − NOM), or over oracle-id − NOM (the available gap: what knowing the opponent's "
+        "id gives), left blank where the two ends differ by less than two standard errors.",
         "",
         "## Embeddings",
         "",
@@ -238,7 +256,9 @@ def write_report(results: PipelineResults) -> Path:
         "",
         identification_md if identification else "No inference arm ran.\n",
         "k-means with k = pool size on the embedding network's last-step embeddings; an episode counts "
-        "when its inference embedding lands in the cluster of its true embedding.",
+        "when its inference embedding lands in the cluster of its true embedding (table 5.4's measure). The "
+        "true-id accuracy matches each cluster to one member by the Hungarian assignment and counts the episodes "
+        "whose inference embedding's cluster names the member that played.",
         "",
         "## Figures",
         "",

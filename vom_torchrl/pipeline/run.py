@@ -4,6 +4,7 @@ Everything lands in one run folder::
 
     runs/TASK/
       pipeline.yaml                 the resolved config (what ``vom run`` was asked to do)
+      provenance.json               every call's command and git commit
       dataset.{safetensors,json}    the opponents' trajectories, with the held-out split
       models/{vae,grover}.*         the embedding networks (+ training history)
       arms/ARM-sSEED/               one training run each: metrics.csv, checkpoint.pt, result.json
@@ -16,7 +17,9 @@ resumes where it stopped (training runs from their last checkpoint).
 
 from __future__ import annotations
 
+import json
 import signal
+import time
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -29,9 +32,10 @@ from omegaconf.errors import OmegaConfBaseException
 from vom_torchrl.config import check_values, import_modules
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError, first_line
-from vom_torchrl.io import atomic_write_text, check_plain_name, folder_lock
+from vom_torchrl.io import atomic_write_text, check_plain_name, folder_lock, read_manifest, require_keys
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
+from vom_torchrl.provenance import code_version, invoked_command
 from vom_torchrl.pipeline.report import PipelineResults, write_report
 from vom_torchrl.pipeline.executors import ExecutorSettings, make_executor
 from vom_torchrl.pipeline.stages import (
@@ -44,6 +48,9 @@ from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.loop import check_config
 from vom_torchrl.training.opponent_model import OpponentModelConfig
 from vom_torchrl.training.variants import get_variant
+
+
+PROVENANCE = "provenance.json"
 
 
 def arm_config(config: PipelineConfig, arm: str) -> TrainConfig:
@@ -134,6 +141,19 @@ def prepare(config: PipelineConfig) -> Pipeline:
     return pipeline
 
 
+def record_invocation(out: Path) -> None:
+    """Append this call's command and code to ``provenance.json``: a folder resumed by other code
+    says so, and the results tables (``vom results``) read the commit from each run."""
+    path = out / PROVENANCE
+    calls = []
+    if path.exists():
+        record = read_manifest(path, "provenance record")
+        require_keys(record, ("calls",), "provenance record", path)
+        calls = list(record["calls"])
+    calls.append({"command": invoked_command(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **code_version()})
+    atomic_write_text(path, json.dumps({"calls": calls}, indent=2) + "\n")
+
+
 def run_folder(config: PipelineConfig) -> Path:
     return Path(config.out) if config.out else Path("runs") / get_task(config.task).name
 
@@ -172,6 +192,7 @@ class Pipeline:
     def start(self) -> None:
         """Write the resolved config (the folder's lock held): what this folder was asked to do."""
         atomic_write_text(self.out / "pipeline.yaml", OmegaConf.to_yaml(OmegaConf.structured(self.config)))
+        record_invocation(self.out)
 
     def key(self, *parts: str) -> str:
         return str(self.out.joinpath(*parts))
@@ -211,7 +232,8 @@ class Pipeline:
             self.config.held_out_fraction))
         models = {name: model_stage(self.out, dataset, c, name) for name, c in self.models.items()}
         runs = {j.name: result.value(j.config.run_dir) for j in self.jobs}
-        identified = {j.name: result.value(self.key("identification", j.name)) for j in self.jobs if j.variant.identifies}
+        identified = {j.name: result.value(self.key("identification", j.name))
+                      for j in self.jobs if j.variant.identifies}
         against = {j.name: result.value(self.key("iicr", j.name)) for j in self.jobs if j.arm == self.config.iicr_arm}
         results = PipelineResults(self.config, self.out, self.pool, dataset, models, self.jobs, runs, identified,
                                   against, stages)

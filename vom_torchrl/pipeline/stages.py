@@ -21,20 +21,21 @@ from typing import TYPE_CHECKING, Any
 
 import torch
 from tensordict import TensorDictBase
+from tensordict.utils import NestedKey
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from vom_torchrl.config import load_config
 from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_dataset
 from vom_torchrl.envs.make_env import make_env
 from vom_torchrl.errors import VomError
-from vom_torchrl.evaluation.metrics import identification_accuracy, iicr
+from vom_torchrl.evaluation.metrics import cluster_agreement, iicr, kmeans_clusters, true_id_accuracy
 from vom_torchrl.io import atomic_write_text, read_manifest
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import reference_learner, reference_name
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.checkpoint import identity_changes, run_identity
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.variants import Variant
+from vom_torchrl.training.variants import Variant, get_variant
 from vom_torchrl.training.opponent_model import (
     OpponentModelConfig, embed_last_step, load_opponent_model, save_opponent_model, train_opponent_model,
 )
@@ -132,8 +133,8 @@ def model_stage(out: Path, dataset: OpponentDataset, config: OpponentModelConfig
     """The embedding network ``models/NAME`` (made by :func:`model_job`) measured on the held-out episodes."""
     encoder, manifest = load_opponent_model(out / "models" / f"{name}.safetensors", dataset.task, dataset.pool)
     _, held_out = dataset.split()
-    return ModelSummary(config.kind, config.seed, manifest["iicr_held_out"], embed_last_step(encoder, held_out, config.kind),
-                        held_out["opponent_id"][:, 0, 0])
+    return ModelSummary(config.kind, config.seed, manifest["iicr_held_out"],
+                        embed_last_step(encoder, held_out, config.kind), held_out["opponent_id"][:, 0, 0])
 
 
 # ------------------------------------------------------------------------------------- stage 3
@@ -193,7 +194,8 @@ def changed_settings(config: TrainConfig) -> dict[str, tuple]:
 # ------------------------------------------------------------------------------------- stage 4
 @dataclass
 class Identification:
-    accuracy: float
+    accuracy: float | None  # table 5.4: agreement with the embedding network's k-means cluster (None without one)
+    true_id_accuracy: float  # the inference embedding's cluster, matched to members (Hungarian), against the id
     embeddings: torch.Tensor  # [N, z] the embedding network's, at each episode's last step
     inferred: torch.Tensor  # [N, z] the inference network's
     labels: torch.Tensor  # [N] the opponent ids
@@ -226,18 +228,28 @@ def greedy_rollout(run_dir: Path, episodes: int, seed_offset: int) -> tuple[Tens
 def identify(run_dir: Path, episodes: int, pool_size: int) -> Identification:
     """Table 5.4: the inference agent plays ``episodes`` greedy episodes, opponents spread evenly;
     k-means (k = pool size) on the embeddings says how often the inference embedding lands in the
-    cluster of the true one."""
+    cluster of the true one, and, clusters matched to members, how often it names the member."""
+    variant = get_variant(load_config(TrainConfig(), run_dir / "config.yaml"))
     rollout, seed = greedy_rollout(run_dir, episodes, seed_offset=1)  # not the curve's evaluation episodes
-    return identification_from_rollout(rollout, pool_size, seed)
+    return identification_from_rollout(rollout, pool_size, seed, *variant.identification_keys)
 
 
-def identification_from_rollout(rollout: TensorDictBase, pool_size: int, seed: int) -> Identification:
+def identification_from_rollout(rollout: TensorDictBase, pool_size: int, seed: int,
+                                embedding_key: NestedKey | None = ("embedding", "loc"),
+                                inferred_key: NestedKey = ("inference", "loc")) -> Identification:
     """Table 5.4 from ``[episodes, T]`` rollouts: both networks' means after the *last* step of
-    each episode (``("next", ...)`` at ``t = T - 1``), when the whole trajectory has been seen."""
+    each episode (``("next", ...)`` at ``t = T - 1``), when the whole trajectory has been seen.
+
+    Without an embedding network (``embedding_key`` None: a local encoder trained end to end)
+    k-means is fitted on the inferred embeddings themselves; table 5.4's agreement is then not
+    defined (None) and the true-id accuracy reads those clusters."""
     last = rollout[:, -1]["next"]
-    embeddings, inferred = last["embedding", "loc"], last["inference", "loc"]
-    return Identification(identification_accuracy(embeddings, inferred, pool_size, seed),
-                          embeddings, inferred, rollout[:, 0]["opponent_id"].flatten())
+    inferred = last[inferred_key]
+    embeddings = last[embedding_key] if embedding_key is not None else inferred
+    labels = rollout[:, 0]["opponent_id"].flatten()
+    truth, guessed = kmeans_clusters(embeddings, inferred, pool_size, seed)
+    agreement = cluster_agreement(truth, guessed) if embedding_key is not None else None
+    return Identification(agreement, true_id_accuracy(guessed, labels, pool_size), embeddings, inferred, labels)
 
 
 #: the seed of the embedding samples drawn for the IICR, apart from every training stream

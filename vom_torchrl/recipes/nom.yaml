@@ -8,6 +8,7 @@ learner: gumbel_td3       # the one line that swaps the loss: gumbel_td3 (thesis
 task: speaker_listener    # speaker_listener | double_speaker_listener | predator_prey | spread
 backend: vmas             # vmas (vectorised) | mpe2 (PettingZoo)
 pool: scripted            # a shipped pool name or a pool manifest path
+switch_prob: 0.0          # each sub-env redraws its opponent at every step with this probability
 seed: 0
 
 # collection: a batch of frames_per_batch frames over num_envs sub-environments
@@ -33,6 +34,9 @@ width: 200
 grad_clip: 0.5            # max gradient norm, per optimiser
 logit_regularization: 1.0e-3
 normalize_rewards: true   # eq. 5.1
+gumbel_temperature: 1.0   # the actor's Gumbel-softmax temperature (the thesis samples at 1)
+gumbel_temperature_end: null  # or a temperature reached linearly after gumbel_anneal_frames frames
+gumbel_anneal_frames: 0
 
 # greedy evaluation over eval_episodes episodes spread evenly over the pool (thesis: 2500, 100)
 eval_every: 2500

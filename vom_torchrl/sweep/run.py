@@ -82,7 +82,8 @@ def run_sweep(config: SweepConfig) -> Path:
             attempted.update(t.id for t in trials)
             steps: list[Step] = []
             for t in trials:
-                steps.extend(_trial_steps(t, owners, {s.key for s in steps}) if config.share_stages else t.pipeline.steps())
+                steps.extend(_trial_steps(t, owners, {s.key for s in steps}) if config.share_stages
+                             else t.pipeline.steps())
             with ExitStack() as locks:
                 for t in trials:
                     locks.enter_context(folder_lock(t.pipeline.out, "pipeline folder"))
@@ -236,7 +237,8 @@ def _row(trial: Trial, result: GraphResult, arm: str, space: Space) -> dict[str,
     steps = trial.pipeline.steps()
     outcomes = [result.outcomes[s.key] for s in steps]
     started = min(o.started for o in outcomes)
-    row: dict[str, Any] = {"trial": trial.number, "id": trial.id, "wall_clock_s": f"{max(o.started + o.seconds for o in outcomes) - started:.1f}",
+    row: dict[str, Any] = {"trial": trial.number, "id": trial.id,
+                           "wall_clock_s": f"{max(o.started + o.seconds for o in outcomes) - started:.1f}",
                            "job_seconds": f"{sum(o.seconds for o in outcomes):.1f}",
                            **{name: trial.assignment[name] for name in space.names}}
     try:

@@ -13,6 +13,7 @@ import torch
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write
+from vom_torchrl.training.config import TrainConfig
 
 FORMAT_VERSION = 4  # 4: the pool by digest; 3: the whole run identity, the inference target network
 #: keys that say where a run lives, how it reports and how fast it goes (threads, compile), not what
@@ -53,9 +54,21 @@ def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
     return identity
 
 
-def identity_changes(then: dict[str, Any], now: dict[str, Any]) -> dict[str, tuple[Any, Any]]:
-    """The identity keys in which ``now`` differs from ``then``, as ``key: (then, now)``."""
-    return {k: (then.get(k), now.get(k)) for k in {*then, *now} if then.get(k) != now.get(k)}
+def identity_changes(then: dict[str, Any], now: dict[str, Any],
+                     defaults: dict[str, Any] | None = None) -> dict[str, tuple[Any, Any]]:
+    """The identity keys in which ``now`` differs from ``then``, as ``key: (then, now)``. A key
+    that ``then`` lacks and ``defaults`` holds (a key added to the config since ``then`` was
+    written) counts as that default there: a run made before the key existed ran with it."""
+    defaults = defaults or {}
+
+    def before(key: str) -> Any:
+        return then[key] if key in then else defaults.get(key)
+
+    return {k: (before(k), now.get(k)) for k in {*then, *now} if before(k) != now.get(k)}
+
+
+#: every TrainConfig key's default, for checkpoints written before a key existed
+TRAIN_DEFAULTS = asdict(TrainConfig())
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
@@ -80,7 +93,7 @@ def load_checkpoint(path: str | Path, identity: dict[str, Any], resumable: tuple
         raise VomError(f"cannot load checkpoint {path}: {first_line(err, skip='weights_only')}") from None
     if not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION or "identity" not in state:
         raise VomError(f"{path} is not a vom-torchrl checkpoint of format {FORMAT_VERSION}")
-    changes = identity_changes(state["identity"], identity)
+    changes = identity_changes(state["identity"], identity, TRAIN_DEFAULTS)
     diff = [f"{k}={then!r} (this run: {now!r})" for k, (then, now) in sorted(changes.items()) if k not in resumable]
     if diff:
         raise VomError(f"checkpoint {path} belongs to another run: {', '.join(diff)}; resume with its settings "

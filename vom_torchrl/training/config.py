@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, UNIT, Interval
+from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, PROBABILITY, UNIT, Interval
 from vom_torchrl.envs.make_env import Backend
 
 
@@ -20,6 +20,9 @@ class TrainConfig:
     variant: str = "nom"
     learner: str = "gumbel_td3"  # the policy's loss: gumbel_td3 (thesis 4.3) | discrete_sac (TorchRL's)
     pool: str = "scripted"
+    # each sub-environment redraws its opponent at every step with this probability (0: one member
+    # per episode, the thesis's setting); training and evaluation episodes alike
+    switch_prob: float = 0.0
     opponent_model: str | None = None  # a trained opponent model (.safetensors) for tom / grover / inference
     # each variant's own settings, by variant name: e.g. {inference: {inputs: [observation]}} (the
     # settings class of each variant in training/variants.py says which keys and their defaults)
@@ -50,6 +53,12 @@ class TrainConfig:
     grad_clip: float = 0.5
     logit_regularization: float = 1e-3
     normalize_rewards: bool = True
+    # the Gumbel-softmax temperature of gumbel_td3's actor (the thesis samples at 1); with
+    # gumbel_temperature_end set, it anneals linearly to that value over gumbel_anneal_frames
+    # collected frames, then stays there
+    gumbel_temperature: float = 1.0
+    gumbel_temperature_end: float | None = None
+    gumbel_anneal_frames: int = 0
     # evaluation: greedy episodes, spread evenly over the pool (thesis: every 2500 steps, 100 episodes)
     eval_every: int = 2_500
     eval_episodes: int = 100
@@ -73,7 +82,9 @@ class TrainConfig:
         **dict.fromkeys(("num_envs", "total_frames", "frames_per_batch", "updates_per_batch", "batch_size",
                          "replay_capacity", "actor_update_every", "depth", "width", "eval_every",
                          "eval_episodes", "checkpoint_every", "threads"), COUNT),
-        **dict.fromkeys(("seed", "warmup_frames", "logit_regularization"), NON_NEGATIVE),
-        **dict.fromkeys(("lr_actor", "lr_critic", "grad_clip", "time_limit_s"), POSITIVE),
+        **dict.fromkeys(("seed", "warmup_frames", "logit_regularization", "gumbel_anneal_frames"), NON_NEGATIVE),
+        **dict.fromkeys(("lr_actor", "lr_critic", "grad_clip", "time_limit_s", "gumbel_temperature",
+                         "gumbel_temperature_end"), POSITIVE),
         **dict.fromkeys(("gamma", "tau"), UNIT),
+        "switch_prob": PROBABILITY,
     }

@@ -83,6 +83,9 @@ class Learner:
         compute_loss: what :meth:`update` calls to compute the loss: ``loss`` itself when None, or
             a compiled forward of it (:mod:`vom_torchrl.training.compile`); ``loss`` stays the
             module whose weights a checkpoint saves.
+        schedule: settings that follow the frames collected (the Gumbel temperature's anneal),
+            called with the frames so far before each batch is collected and trained on; returns
+            what it set, for the log. A function of frames only, so a resumed run sets the same.
     """
 
     name: str
@@ -98,6 +101,7 @@ class Learner:
     prepare: Callable[[TensorDictBase], TensorDictBase] | None = None
     every: int = 1
     compute_loss: Callable[[TensorDictBase], TensorDictBase] | None = None
+    schedule: Callable[[int], dict[str, float]] | None = None
     _owner: dict[str, OptimiserGroup] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:

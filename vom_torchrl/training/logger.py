@@ -21,7 +21,8 @@ FIELDS = ("frames", "metric", "value")
 class MetricsLogger:
     """Appends ``frames, metric, value`` rows to ``run_dir/metrics.csv`` (long format)."""
 
-    def __init__(self, run_dir: Path, config: dict[str, Any], use_wandb: bool = False, project: str = "vom-torchrl") -> None:
+    def __init__(self, run_dir: Path, config: dict[str, Any], use_wandb: bool = False,
+                 project: str = "vom-torchrl") -> None:
         self.path = run_dir / "metrics.csv"
         if not self.path.exists():
             atomic_write_text(self.path, ",".join(FIELDS) + "\n")
@@ -33,8 +34,9 @@ class MetricsLogger:
                 raise VomError("wandb logging needs the extra: pip install 'vom-torchrl[wandb]'") from None
             from torchrl.record.loggers.wandb import WandbLogger
 
-            self._wandb = WandbLogger(run_dir.name, offline=True, save_dir=str(run_dir), id=run_dir.name.replace("/", "-"),
-                                      project=project, config=config, log_env_packages=False)
+            self._wandb = WandbLogger(run_dir.name, offline=True, save_dir=str(run_dir),
+                                      id=run_dir.name.replace("/", "-"), project=project, config=config,
+                                      log_env_packages=False)
 
     def log(self, frames: int, metrics: dict[str, float]) -> None:
         with self.path.open("a", newline="") as f:

@@ -24,6 +24,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.collectors import Collector
 from torchrl.envs import EnvBase
+from torchrl.envs.transforms import Transform
 from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
@@ -33,6 +34,7 @@ from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write_text, folder_lock, remove_stale_temp_files
 from vom_torchrl.keys import OPPONENT_ID, REWARD
 from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.provenance import code_version
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.checkpoint import RESUMABLE_KEYS, load_checkpoint, run_identity, save_checkpoint
 from vom_torchrl.training.config import TrainConfig
@@ -72,6 +74,9 @@ class Setup:
     learners: list[Learner]
     reward_key: NestedKey = REWARD
     id_key: NestedKey | None = OPPONENT_ID
+    # what the variant adds to an env, with the networks this setup trains: another env (other
+    # opponents, other seeds) the trained agent is played in needs them too (``vom eval``)
+    env_transforms: Callable[[], list[Transform]] = list
 
     @property
     def learner(self) -> Learner:
@@ -86,12 +91,21 @@ def check_config(config: TrainConfig) -> None:
     check_device(config.device, config.backend)
     check_values(config)  # a config built in code has not been through load_config
     if config.frames_per_batch % config.num_envs:
-        raise VomError(f"frames_per_batch ({config.frames_per_batch}) must be a multiple of num_envs ({config.num_envs})")
+        raise VomError(f"frames_per_batch ({config.frames_per_batch}) "
+                       f"must be a multiple of num_envs ({config.num_envs})")
     if config.checkpoint_every % config.frames_per_batch:
-        raise VomError(f"checkpoint_every ({config.checkpoint_every}) must be a multiple of frames_per_batch ({config.frames_per_batch})")
+        raise VomError(f"checkpoint_every ({config.checkpoint_every}) "
+                       f"must be a multiple of frames_per_batch ({config.frames_per_batch})")
     get_learner(config.learner)
+    if config.gumbel_temperature_end is not None and config.gumbel_anneal_frames < 1:
+        raise VomError("gumbel_temperature_end anneals over gumbel_anneal_frames, which must then be at least 1")
+    gumbel = {k: getattr(config, k) for k in ("gumbel_temperature", "gumbel_temperature_end", "gumbel_anneal_frames")}
+    if config.learner != "gumbel_td3" and gumbel != {k: getattr(TrainConfig, k) for k in gumbel}:
+        raise VomError(f"{', '.join(k for k in gumbel if gumbel[k] != getattr(TrainConfig, k))} set the Gumbel-softmax "
+                       f"actor of learner gumbel_td3; learner {config.learner} has none")
     if config.batch_size > config.replay_capacity:
-        raise VomError(f"batch_size {config.batch_size} is larger than the replay holds ({config.replay_capacity} frames)")
+        raise VomError(f"batch_size {config.batch_size} "
+                       f"is larger than the replay holds ({config.replay_capacity} frames)")
     if config.wandb:
         check_wandb_run_name(run_dir_of(config).name)
     get_variant(config).check(config)
@@ -100,12 +114,14 @@ def check_config(config: TrainConfig) -> None:
 def make_eval_env(config: TrainConfig, pool: OpponentPool) -> EnvBase:
     """``eval_episodes`` sub-environments with the pool's members spread evenly over them."""
     return make_env(pool.task, config.backend, config.eval_episodes, pool, seed=config.seed,
-                    opponent_id=[i % len(pool) for i in range(config.eval_episodes)], device=config.device)
+                    opponent_id=[i % len(pool) for i in range(config.eval_episodes)], device=config.device,
+                    switch_prob=config.switch_prob)
 
 
 def run_dir_of(config: TrainConfig) -> Path:
     """``config.run_dir``, or ``runs/TASK-VARIANT-BACKEND-sSEED`` when it is not set."""
-    return Path(config.run_dir) if config.run_dir else Path("runs") / f"{config.task}-{config.variant}-{config.backend}-s{config.seed}"
+    return (Path(config.run_dir) if config.run_dir
+            else Path("runs") / f"{config.task}-{config.variant}-{config.backend}-s{config.seed}")
 
 
 def learner_setup(config: TrainConfig, pool: OpponentPool | None = None, context: Context | None = None) -> Setup:
@@ -117,12 +133,14 @@ def learner_setup(config: TrainConfig, pool: OpponentPool | None = None, context
     context = context if context is not None else variant_context(config, pool)
     with torch.device(config.device):  # as in variant_context
         policy, learner = get_learner(config.learner)(config, spec, context)
-    env = make_env(spec, config.backend, config.num_envs, pool, seed=config.seed, device=config.device)
+    env = make_env(spec, config.backend, config.num_envs, pool, seed=config.seed, device=config.device,
+                   switch_prob=config.switch_prob)
     eval_env = make_eval_env(config, pool)
     for built in (env, eval_env):
         for transform in context.env_transforms():
             built.append_transform(transform)
-    return Setup(env, eval_env, policy, [learner, *context.auxiliaries()])
+    return Setup(env, eval_env, policy, [learner, *context.auxiliaries(learner)],
+                 env_transforms=context.env_transforms)
 
 
 def variant_context(config: TrainConfig, pool: OpponentPool) -> Context:
@@ -199,7 +217,7 @@ def play_only(config: TrainConfig, pool: OpponentPool) -> TrainResult:
 def _finish(result: TrainResult) -> TrainResult:
     """Mark a run finished: ``result.json`` appears only once its last evaluation is in."""
     summary = {"frames": result.frames, "updates": result.updates, "wall_clock_s": result.wall_clock_s,
-               "eval_s": result.eval_s, "final_eval": result.final_eval}
+               "eval_s": result.eval_s, "final_eval": result.final_eval, "code": code_version()}
     atomic_write_text(result.run_dir / RESULT, json.dumps(summary, indent=2) + "\n")
     return result
 
@@ -316,6 +334,10 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
     def out_of_time() -> bool:
         return config.time_limit_s is not None and wall_clock_s() - eval_s >= config.time_limit_s
 
+    def follow_schedules() -> dict[str, float]:  # before the next batch is collected
+        return {k: v for learner in learners if learner.schedule for k, v in learner.schedule(frames).items()}
+
+    follow_schedules()
     last_eval: dict[str, float] = {}
     if frames == 0:
         warm = {k: v for learner in learners for k, v in learner.warm_start().items()}
@@ -344,7 +366,7 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
                     learner.store(batch)
                 frames += batch.numel()
                 tick = time.perf_counter()
-                metrics = {"train/reward": batch["next", setup.reward_key].mean().item()}
+                metrics = {"train/reward": batch["next", setup.reward_key].mean().item(), **follow_schedules()}
                 for learner in learners:
                     metrics.update(learner.observe(batch))
                 due = [learner for learner in learners if learner.ready(frames)]

@@ -89,7 +89,8 @@ def loss_terms(losses: Sequence[nn.Module], triplets: TensorDictBase) -> TensorD
     return out
 
 
-def train_opponent_model(dataset: OpponentDataset, config: OpponentModelConfig, progress: bool = False) -> OpponentModel:
+def train_opponent_model(dataset: OpponentDataset, config: OpponentModelConfig,
+                         progress: bool = False) -> OpponentModel:
     """Adam on the sum of the kind's ``loss_*`` terms over algorithm 1's triplet batches, the
     held-out IICR logged every ``log_every`` steps."""
     kind = get_opponent_model(config.kind)
@@ -101,7 +102,8 @@ def train_opponent_model(dataset: OpponentDataset, config: OpponentModelConfig, 
     generator = torch.Generator().manual_seed(config.seed)
     _, held_out = dataset.split()
     labels = held_out["opponent_id"][:, 0, 0]
-    history = [{"step": 0, "opponent_model/iicr_held_out": iicr(embed_last_step(encoder, held_out, config.kind), labels)}]
+    history = [{"step": 0,
+                "opponent_model/iicr_held_out": iicr(embed_last_step(encoder, held_out, config.kind), labels)}]
     for step in tqdm(range(1, config.steps + 1), desc=f"opponent model ({config.kind})", disable=not progress):
         out = loss_terms(losses, dataset.triplets(config.rounds_per_batch, generator))
         terms = [v for k, v in out.items() if k.startswith("loss_")]

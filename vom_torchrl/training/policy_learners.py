@@ -33,7 +33,7 @@ from torchrl.objectives import DiscreteSACLoss, LossModule
 from vom_torchrl.data.replay import make_episode_replay, make_transition_replay
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import ACTION, LEARNER, LOGITS, OBSERVATION, REWARD
-from vom_torchrl.modules import make_actor, make_critic
+from vom_torchrl.modules import GumbelTemperature, make_actor, make_critic
 from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.objectives import ForeachSoftUpdate, GumbelTD3Loss
 from vom_torchrl.registry import Registry
@@ -97,6 +97,9 @@ def transition_learner(config: TrainConfig, loss: LossModule, groups: list[Optim
         return frames >= config.warmup_frames and len(replay) >= needed
 
     keys = {*loss.in_keys, ("next", "done"), ("next", "terminated"), *(relabel.in_keys if relabel else ())}
+    if context is not None:
+        keys |= set(context.replay_keys)
+        groups = [*groups, *context.policy_groups()]
     return Learner(POLICY, loss, groups, replay, ready, target_updater=ForeachSoftUpdate(loss, tau=config.tau),
                    keys=sorted(keys, key=str), prepare=relabel, compute_loss=loss_function(loss, config.compile))
 
@@ -127,10 +130,14 @@ def with_context(context: Context, actor: TensorDictModuleBase, critic: TensorDi
 def gumbel_td3(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple[TensorDictModuleBase, Learner]:
     """TD3 with Gumbel-softmax actions (thesis 4.3): the default."""
     obs_dim, heads = spec.learner_obs_dim, spec.learner_action_heads
-    actor = make_actor(obs_dim, heads, context.keys, context.dim, config.depth, config.width)
+    temperature = GumbelTemperature(config.gumbel_temperature, config.gumbel_temperature_end,
+                                    config.gumbel_anneal_frames)
+    actor = make_actor(obs_dim, heads, context.keys, context.dim, config.depth, config.width, temperature)
     critic = make_critic(obs_dim, sum(heads), context.keys, context.dim, config.depth, config.width)
     policy, actor, critic = with_context(context, actor, critic)
-    return policy, td3_learner(config, actor, critic, context)
+    learner = td3_learner(config, actor, critic, context)
+    learner.schedule = temperature.follow if config.gumbel_temperature_end is not None else None
+    return policy, learner
 
 
 def _as_float(action: torch.Tensor) -> torch.Tensor:
@@ -171,7 +178,8 @@ def discrete_sac(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple
     body = ConcatMLP(obs_dim + context.dim, n, config.depth, config.width)
     actor = logits(context.actor_module or context.module)
     # the categorical samples integer one-hots; the env, and its random warm-up actions, use floats
-    policy = TensorDictSequential(logits(context.module), TensorDictModule(_as_float, in_keys=[ACTION], out_keys=[ACTION]))
+    policy = TensorDictSequential(logits(context.module),
+                                  TensorDictModule(_as_float, in_keys=[ACTION], out_keys=[ACTION]))
     critic: TensorDictModuleBase = TensorDictModule(
         ConcatMLP(obs_dim + context.dim, n, config.depth, config.width),
         in_keys=[OBSERVATION, *context.keys], out_keys=[ACTION_VALUE])

@@ -71,7 +71,8 @@ TEAMS = {
 def get_team(task: str) -> Team:
     name = get_task(task).name
     if name not in TEAMS:
-        raise VomError(f"no learned pool for {name}: its opponent is a scripted speaker; pretrainable tasks: {', '.join(TEAMS)}")
+        raise VomError(f"no learned pool for {name}: its opponent is a scripted speaker; "
+                       f"pretrainable tasks: {', '.join(TEAMS)}")
     return TEAMS[name]
 
 

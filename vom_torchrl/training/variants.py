@@ -28,6 +28,7 @@ from vom_torchrl.keys import OBSERVATION, PREV_ACTION, PREV_REWARD
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext, OpponentIdOneHot
 from vom_torchrl.modules.opponent_model import encoder_sizes
 from vom_torchrl.objectives.inference_kl import InferenceContext
+from vom_torchrl.objectives.recomputed_context import RecomputedContext
 from vom_torchrl.objectives.soft_update import ForeachSoftUpdate
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.registry import Registry
@@ -53,10 +54,16 @@ class Context:
     env_transforms: Callable[[], list[Transform]] = list
     actor_module: TensorDictModule | None = None  # the actor update's context, if not ``module``'s
     critic_module: TensorDictModule | None = None  # the critics' context, if not ``module``'s
-    auxiliaries: Callable[[], list[Learner]] = list  # trained beside the policy, one replay each
+    # trained beside the policy, given the policy's learner (one may sample its replay)
+    auxiliaries: Callable[[Learner], list[Learner]] = lambda policy: []
     # recomputes the critics' context on sampled whole episodes before each policy update; the
     # policy learner then samples episodes instead of transitions (the thesis's psi and psi')
-    relabel: InferenceContext | None = None
+    relabel: RecomputedContext | None = None
+    # what the policy's replay keeps besides its loss's inputs: the data of an auxiliary sampling it
+    replay_keys: tuple[NestedKey, ...] = ()
+    # optimiser groups the policy learner steps besides actor and critics: a context network that
+    # the policy's losses train through the relabelled context (an encoder trained end to end)
+    policy_groups: Callable[[], list[OptimiserGroup]] = list
 
 
 class Variant:
@@ -69,6 +76,8 @@ class Variant:
       pipeline and passed as ``opponent_model``; None for none;
     * ``relative_cost``: a run's wall clock beside NOM's, so the pipeline starts the longest first;
     * ``identifies``: its agent infers the opponent at execution (table 5.4 is measured for it);
+    * ``identification_keys``: where table 5.4 reads the embedding network's and the inferred
+      embeddings (the first None for a variant without an embedding network);
     * ``learns``: False for a variant that plays uniformly at random and trains nothing;
     * ``settings_class``: the dataclass of its own settings, read from ``variant_settings[name]``.
 
@@ -79,6 +88,7 @@ class Variant:
     model_kind: ClassVar[str | None] = None
     relative_cost: ClassVar[float] = 1.0
     identifies: ClassVar[bool] = False
+    identification_keys: ClassVar[tuple[NestedKey | None, NestedKey]] = (("embedding", "loc"), ("inference", "loc"))
     learns: ClassVar[bool] = True
     settings_class: ClassVar[type | None] = None
 
@@ -92,7 +102,8 @@ class Variant:
         given = config.variant_settings.get(cls.name, {})
         if cls.settings_class is None:
             if given:
-                raise VomError(f"variant {cls.name!r} takes no settings; got variant_settings.{cls.name}: {dict(given)}")
+                raise VomError(f"variant {cls.name!r} takes no settings; "
+                               f"got variant_settings.{cls.name}: {dict(given)}")
             return cls()
         try:
             merged = OmegaConf.merge(OmegaConf.structured(cls.settings_class), given)
@@ -158,7 +169,8 @@ def _load_model(pool: OpponentPool, config: TrainConfig, kind: str):
         raise VomError(f"opponent model {config.opponent_model} was trained against {manifest['pool_size']} opponents; "
                        f"pool {pool.name!r} has {len(pool)}")
     if manifest["kind"] != kind:
-        raise VomError(f"variant {config.variant!r} needs a {kind!r} opponent model, {config.opponent_model} is {manifest['kind']!r}")
+        raise VomError(f"variant {config.variant!r} needs a {kind!r} opponent model, "
+                       f"{config.opponent_model} is {manifest['kind']!r}")
     return encoder
 
 
@@ -207,6 +219,14 @@ INFERENCE_INPUTS = {
 ContextInput = Literal["embedding", "inference"]
 
 
+def check_local_inputs(inputs: list[str], network: str) -> None:
+    """Refuse inputs of a network that acts at execution other than the learner's own data."""
+    bad = [name for name in inputs if name not in INFERENCE_INPUTS]
+    if bad or not inputs:
+        raise VomError(f"inputs may hold only {', '.join(INFERENCE_INPUTS)} ({network} acts without opponent "
+                       f"data); got {list(inputs)}")
+
+
 @dataclass
 class InferenceSettings:
     """The inference variant's own settings (``variant_settings.inference``); thesis table 5.2's
@@ -237,10 +257,7 @@ class InferenceSettings:
     }
 
     def check(self) -> None:
-        bad = [name for name in self.inputs if name not in INFERENCE_INPUTS]
-        if bad or not self.inputs:
-            raise VomError(f"inputs may hold only {', '.join(INFERENCE_INPUTS)} (the inference network acts "
-                           f"without opponent data); got {list(self.inputs)}")
+        check_local_inputs(self.inputs, "the inference network")
 
 
 @register_variant
@@ -311,9 +328,10 @@ class Inference(Variant):
                                            config.num_envs, data_transforms, seed=config.seed + WARM_START_SEED_OFFSET,
                                            device=config.device)
 
-        def auxiliaries() -> list[Learner]:
+        def auxiliaries(policy: Learner) -> list[Learner]:
             warm_frames = settings.warm_start_episodes * spec.episode_length
-            replay = make_episode_replay(warm_frames + config.replay_capacity - config.replay_capacity % config.num_envs,
+            replay = make_episode_replay(warm_frames + config.replay_capacity
+                                         - config.replay_capacity % config.num_envs,
                                          config.num_envs, spec.episode_length,
                                          settings.batch_episodes or max(1, config.batch_size // spec.episode_length),
                                          config.device)
@@ -357,3 +375,7 @@ def get_variant(config: TrainConfig) -> Variant:
         raise VomError(f"variant_settings for unknown variants {', '.join(map(repr, unknown))}; "
                        f"known variants: {', '.join(VARIANTS)}")
     return VARIANTS.lookup(config.variant).from_config(config)
+
+
+# the variants of their own files register as they are imported (after the registry exists)
+from vom_torchrl.training import local_encoder  # noqa: E402,F401

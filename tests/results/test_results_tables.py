@@ -1,0 +1,118 @@
+"""``vom results``: a run folder collected into committed files, its tables generated from them, and
+every damaged input refused in one line, on hand-made folders whose numbers are known."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from vom_torchrl.cli import main
+from vom_torchrl.results.collect import collect_results
+from vom_torchrl.results.doc_blocks import blocks, update_blocks
+from vom_torchrl.results.tables import render
+
+COMMIT = "a" * 40
+#: final greedy returns per arm and seed: NOM −10 ± 1.15, oracle-id −4 ± 1.15 (2 s.e.), so the gap
+#: is 6 ± 1.63 and TOM, at −7, closes half of it
+FINALS = {"nom": [-9.0, -10.0, -11.0], "oracle_id": [-3.0, -4.0, -5.0], "tom": [-6.0, -7.0, -8.0]}
+
+
+def make_run_folder(folder: Path, finals: dict[str, list[float]], commits: dict[str, str] | None = None) -> Path:
+    """What a finished ``vom run`` leaves that ``collect`` reads, written by hand."""
+    folder.mkdir(parents=True)
+    (folder / "pipeline.yaml").write_text("task: spread\narms:\n" + "".join(f"- {a}\n" for a in finals))
+    (folder / "report.md").write_text("# spread\n")
+    (folder / "provenance.json").write_text(json.dumps({"calls": [{"command": "vom run spread", "commit": COMMIT}]}))
+    (folder / "results.json").write_text(json.dumps({
+        "task": "spread", "pool": "thesis", "returns": {}, "iicr": {},
+        "identification": {"tom": {"mean": 0.5, "se": 0.01, "true_id": {"mean": 0.4, "se": 0.02}}}}))
+    for arm, values in finals.items():
+        for seed, value in enumerate(values):
+            run = folder / "arms" / f"{arm}-s{seed}"
+            run.mkdir(parents=True)
+            (run / "config.yaml").write_text(f"variant: {arm}\nseed: {seed}\n")
+            commit = (commits or {}).get(f"{arm}-s{seed}", COMMIT)
+            (run / "result.json").write_text(json.dumps({"final_eval": {"eval/return_mean": value},
+                                                         "code": {"commit": commit, "dirty": False}}))
+            (run / "metrics.csv").write_text(f"frames,metric,value\n0,train/loss,1.0\n100,eval/return_mean,{value}\n")
+            (run / "checkpoint.pt").write_bytes(b"not collected")
+    return folder
+
+
+@pytest.fixture
+def collected(tmp_path: Path) -> Path:
+    dest = tmp_path / "results" / "thesis" / "spread"
+    collect_results(make_run_folder(tmp_path / "run", FINALS), dest)
+    return dest
+
+
+def test_collect_keeps_the_small_files_and_the_evaluation_curve_only(collected: Path) -> None:
+    run = collected / "arms" / "nom-s0"
+    assert sorted(p.name for p in run.iterdir()) == ["config.yaml", "curve.csv", "result.json"]
+    assert run.joinpath("curve.csv").read_text() == "frames,metric,value\n100,eval/return_mean,-9.0\n"
+    assert (collected / "provenance.json").is_file() and not (collected / "checkpoint.pt").exists()
+
+
+def test_the_table_gives_the_available_gap_and_each_arms_share_of_it(collected: Path) -> None:
+    text = render(collected.parent)
+    assert "Available gap (oracle-id − NOM): +6.00 ± 1.63 (2 s.e.)." in text
+    assert "| tom | tom | -7.00 ± 1.15 | -6.00 / -7.00 / -8.00 | 50% | 50.0 ± 1.0% | 40.0 ± 2.0% |" in text
+    assert "| oracle_id | oracle_id | -4.00 ± 1.15 |" in text and "commit aaaaaaa" in text
+    summary = render(collected.parent, summary=True)
+    assert "| spread | -10.00 ± 1.15 | -4.00 ± 1.15 | +6.00 ± 1.63 | 50% |  |" in summary
+
+
+def test_a_gap_within_two_standard_errors_is_said_and_gets_no_shares(tmp_path: Path) -> None:
+    close = {"nom": [-9.0, -10.0, -11.0], "oracle_id": [-8.0, -9.5, -11.0], "tom": [-6.0, -7.0, -8.0]}
+    dest = tmp_path / "r" / "spread"
+    collect_results(make_run_folder(tmp_path / "run", close), dest)
+    text = render(dest)
+    assert "oracle-id is within two standard errors of NOM" in text
+    assert "| tom | tom | -7.00 ± 1.15 | -6.00 / -7.00 / -8.00 |  |" in text
+
+
+def test_runs_of_two_commits_are_refused_unless_accepted_and_then_said(tmp_path: Path, capsys) -> None:
+    dest = tmp_path / "r" / "spread"
+    collect_results(make_run_folder(tmp_path / "run", FINALS, {"tom-s2": "b" * 40}), dest)
+    assert main(["results", "table", str(dest)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "2 commits" in err and "tom-s2" in err and "--allow-mixed-commits" in err
+    assert main(["results", "table", str(dest), "--allow-mixed-commits"]) == 0
+    assert "Accepted with --allow-mixed-commits" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize(("damage", "named"), [
+    (lambda d: (d / "results.json").unlink(), "results.json"),
+    (lambda d: (d / "arms" / "tom-s1" / "result.json").write_text("{not json"), "tom-s1/result.json"),
+    (lambda d: (d / "arms" / "tom-s1" / "result.json").write_text('{"final_eval": {}, "code": {"commit": null}}'),
+     "tom-s1/result.json"),
+    (lambda d: (d / "arms" / "nom-s0" / "config.yaml").write_text("variant: [unclosed"), "nom-s0/config.yaml"),
+    (lambda d: (d / "arms" / "nom-s0" / "curve.csv").write_text("a,b\n1,2\n"), "nom-s0"),
+    (lambda d: (d / "provenance.json").write_text("[]"), "provenance.json"),
+])
+def test_a_missing_or_malformed_file_is_refused_in_one_line_naming_it(collected: Path, capsys, damage, named) -> None:
+    damage(collected)
+    assert main(["results", "table", str(collected.parent)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("vom: error: ") and named in err and "\n" not in err
+
+
+def test_collect_refuses_an_unfinished_run_folder(tmp_path: Path, capsys) -> None:
+    run = make_run_folder(tmp_path / "run", FINALS)
+    (run / "arms" / "nom-s1" / "result.json").unlink()
+    assert main(["results", "collect", str(run), str(tmp_path / "dest")]) == 2
+    assert "nom-s1 lacks result.json" in capsys.readouterr().err
+    assert not (tmp_path / "dest").exists()
+
+
+def test_generated_doc_blocks_are_rewritten_and_checked(collected: Path, tmp_path: Path) -> None:
+    doc = tmp_path / "doc.md"
+    command = f"vom results table {collected.parent} --summary"
+    doc.write_text(f"before\n<!-- generated by: {command} -->\nstale\n<!-- end generated -->\nafter\n")
+    [(found, committed, fresh)] = blocks(doc)
+    assert found == command and committed == "stale\n" and fresh == render(collected.parent, summary=True)
+    assert update_blocks(doc) == 1
+    [(_, committed, fresh)] = blocks(doc)
+    assert committed == fresh and doc.read_text().startswith("before\n") and doc.read_text().endswith("after\n")

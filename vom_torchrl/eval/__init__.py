@@ -1,0 +1,1 @@
+"""``vom eval``: a trained run played against opponents it may never have met."""

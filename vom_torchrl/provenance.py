@@ -1,0 +1,41 @@
+"""Which code made a result: the git commit of the checkout ``vom_torchrl`` was imported from.
+
+Every finished run (``result.json``) and every ``vom run`` folder (``provenance.json``) records it,
+so that a table built from committed results can refuse runs made by different code.
+"""
+
+from __future__ import annotations
+
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import vom_torchrl
+
+_PACKAGE_DIR = Path(vom_torchrl.__file__).resolve().parent
+
+
+def _git(*args: str) -> str | None:
+    try:
+        done = subprocess.run(["git", "-C", str(_PACKAGE_DIR), *args], capture_output=True, text=True, timeout=10)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return done.stdout.strip() if done.returncode == 0 else None
+
+
+def code_version() -> dict[str, Any]:
+    """The commit (None outside a git checkout, e.g. an installed wheel), whether tracked files
+    differed from it, and the package version."""
+    commit = _git("rev-parse", "HEAD")
+    dirty = None if commit is None else bool(_git("status", "--porcelain", "--untracked-files=no", "--", "."))
+    return {"commit": commit, "dirty": dirty, "vom_torchrl": vom_torchrl.__version__}
+
+
+def invoked_command() -> str:
+    """The command line this process was started with, as ``vom ...`` when it is the CLI."""
+    argv = list(sys.argv)
+    if argv and Path(argv[0]).name == "vom":
+        argv[0] = "vom"
+    return shlex.join(argv)

@@ -1,0 +1,47 @@
+"""Copy a finished ``vom run`` folder's small outputs into a results folder that git can hold.
+
+Kept: the tables (``results.json``, ``report.md``), what was run (``pipeline.yaml``,
+``provenance.json``) and per arm and seed its ``config.yaml``, ``result.json`` and evaluation curve
+(``curve.csv``: the ``eval/`` rows of its ``metrics.csv``). Left out: checkpoints, datasets,
+models, logs and figures, which are large or made again from the run folder.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+from vom_torchrl.errors import VomError
+from vom_torchrl.io import atomic_write_text
+from vom_torchrl.training.logger import FIELDS, read_metrics
+
+FOLDER_FILES = ("results.json", "report.md", "pipeline.yaml", "provenance.json")
+ARM_FILES = ("config.yaml", "result.json")
+CURVE = "curve.csv"
+
+
+def collect_results(run_folder: Path, dest: Path) -> list[Path]:
+    """Write ``dest`` from ``run_folder`` (a finished pipeline: every file above present); an arm
+    in ``dest`` that the run folder no longer has is removed, so ``dest`` is that folder's image."""
+    missing = [name for name in FOLDER_FILES if not (run_folder / name).is_file()]
+    if missing:
+        raise VomError(f"{run_folder} lacks {', '.join(missing)}: is it a finished vom run folder?")
+    arms = sorted(p for p in (run_folder / "arms").iterdir() if p.is_dir()) if (run_folder / "arms").is_dir() else []
+    for arm in arms:
+        lacking = [name for name in (*ARM_FILES, "metrics.csv") if not (arm / name).is_file()]
+        if lacking:
+            raise VomError(f"{arm} lacks {', '.join(lacking)}: is its run finished?")
+    written = [_copy(run_folder / name, dest / name) for name in FOLDER_FILES]
+    for arm in arms:
+        written += [_copy(arm / name, dest / "arms" / arm.name / name) for name in ARM_FILES]
+        rows = [r for r in read_metrics(arm / "metrics.csv") if r["metric"].startswith("eval/")]
+        written.append(atomic_write_text(dest / "arms" / arm.name / CURVE, ",".join(FIELDS) + "\n" + "".join(
+            f"{r['frames']},{r['metric']},{r['value']}\n" for r in rows)))
+    kept = {arm.name for arm in arms}
+    for stale in (p for p in (dest / "arms").iterdir() if p.is_dir() and p.name not in kept):
+        shutil.rmtree(stale)
+    return written
+
+
+def _copy(source: Path, target: Path) -> Path:
+    return atomic_write_text(target, source.read_text())

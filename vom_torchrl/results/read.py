@@ -1,0 +1,122 @@
+"""A committed results folder (``results/RECIPE/TASK/``, written by :mod:`.collect`) read back,
+every file checked: a missing or malformed one is refused in one line that names it."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+from vom_torchrl.errors import VomError, first_line
+from vom_torchrl.io import read_manifest, require_keys
+from vom_torchrl.results.collect import CURVE, FOLDER_FILES
+from vom_torchrl.training.logger import read_metrics
+
+
+@dataclass(frozen=True)
+class ArmRun:
+    """One arm x seed: its final greedy return and the code that made it."""
+
+    arm: str
+    seed: int
+    variant: str
+    final_return: float
+    commit: str  # the git commit, "+dirty" when tracked files differed from it, "unknown" outside git
+
+
+@dataclass(frozen=True)
+class TaskResults:
+    folder: Path
+    task: str
+    pool: str
+    arms: list[str]  # in the pipeline's order
+    runs: list[ArmRun]
+    summary: dict[str, Any]  # results.json: the IICR and identification tables
+    command: str  # the last vom run call that wrote the folder
+
+    def returns(self, arm: str) -> list[float]:
+        return [r.final_return for r in sorted(self.runs, key=lambda r: r.seed) if r.arm == arm]
+
+    @property
+    def commits(self) -> dict[str, list[str]]:
+        """commit -> the runs it made."""
+        found: dict[str, list[str]] = {}
+        for run in self.runs:
+            found.setdefault(run.commit, []).append(f"{run.arm}-s{run.seed}")
+        return found
+
+
+def _yaml(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise VomError(f"results file not found: {path}")
+    try:
+        loaded = OmegaConf.to_container(OmegaConf.load(path))
+    except (OmegaConfBaseException, yaml.YAMLError, ValueError, UnicodeDecodeError) as err:
+        raise VomError(f"malformed results file {path}: {first_line(err)}") from None
+    if not isinstance(loaded, dict):
+        raise VomError(f"malformed results file {path}: it holds a {type(loaded).__name__}, not a mapping")
+    return loaded
+
+
+def _number(value: Any, path: Path, key: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise VomError(f"malformed results file {path}: {key} is {value!r}, not a finite number")
+    return float(value)
+
+
+def _commit(code: Any, path: Path) -> str:
+    if not isinstance(code, dict) or "commit" not in code:
+        raise VomError(f"malformed results file {path}: code is {code!r}, not a commit record")
+    commit = code["commit"] or "unknown"
+    return f"{commit}+dirty" if code.get("dirty") else str(commit)
+
+
+def read_arm_run(folder: Path) -> ArmRun:
+    result_path, config_path = folder / "result.json", folder / "config.yaml"
+    result = read_manifest(result_path, "run result")
+    require_keys(result, ("final_eval", "code"), "run result", result_path)
+    if not isinstance(result["final_eval"], dict):
+        raise VomError(f"malformed results file {result_path}: final_eval is not a mapping")
+    final = _number(result["final_eval"].get("eval/return_mean"), result_path, "final_eval.eval/return_mean")
+    config = _yaml(config_path)
+    for key in ("variant", "seed"):
+        if key not in config:
+            raise VomError(f"malformed results file {config_path}: it lacks {key}")
+    arm, sep, seed = folder.name.rpartition("-s")
+    if not sep or not seed.isdigit() or int(seed) != config["seed"]:
+        raise VomError(f"results folder {folder} is not named ARM-sSEED after its config's seed {config['seed']}")
+    if not (folder / CURVE).is_file():
+        raise VomError(f"results file not found: {folder / CURVE}")
+    read_metrics(folder / CURVE)  # refuses a damaged curve in one line
+    return ArmRun(arm, int(seed), str(config["variant"]), final, _commit(result["code"], result_path))
+
+
+def read_task_results(folder: Path) -> TaskResults:
+    """Every file of one task's results folder, checked."""
+    for name in FOLDER_FILES:
+        if not (folder / name).is_file():
+            raise VomError(f"results file not found: {folder / name}")
+    summary = read_manifest(folder / "results.json", "results table")
+    require_keys(summary, ("task", "pool", "returns", "iicr", "identification"), "results table",
+                 folder / "results.json")
+    pipeline = _yaml(folder / "pipeline.yaml")
+    arms = pipeline.get("arms")
+    if not isinstance(arms, list) or not arms:
+        raise VomError(f"malformed results file {folder / 'pipeline.yaml'}: arms is {arms!r}")
+    provenance = read_manifest(folder / "provenance.json", "provenance record")
+    require_keys(provenance, ("calls",), "provenance record", folder / "provenance.json")
+    calls = provenance["calls"]
+    if not isinstance(calls, list) or not calls or not isinstance(calls[-1], dict) or "command" not in calls[-1]:
+        raise VomError(f"malformed results file {folder / 'provenance.json'}: calls holds no command")
+    arm_dirs = sorted(p for p in (folder / "arms").iterdir() if p.is_dir()) if (folder / "arms").is_dir() else []
+    runs = [read_arm_run(p) for p in arm_dirs]
+    for arm in arms:
+        if not any(r.arm == arm for r in runs):
+            raise VomError(f"results folder {folder} has no run of arm {arm!r}, which its pipeline.yaml names")
+    return TaskResults(folder, str(summary["task"]), str(summary["pool"]), [str(a) for a in arms], runs, summary,
+                       str(calls[-1]["command"]))

@@ -1,0 +1,137 @@
+"""The thesis tables, generated from committed results folders (:mod:`.read`).
+
+Per task: every arm's final greedy return (mean ± 2 s.e. over learner seeds), its share of the
+*available gap* (oracle-id − NOM: what knowing the opponent gives on this pool), the IICR of
+table 5.3 and, per inference arm, table 5.4's agreement with the embedding network's k-means
+cluster beside the accuracy against the true member id (mean ± 1 s.e.).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from vom_torchrl.errors import VomError
+from vom_torchrl.evaluation.curves import mean_and_2se
+from vom_torchrl.evaluation.metrics import gap, gap_is_open
+from vom_torchrl.results.read import TaskResults, read_task_results
+from vom_torchrl.tasks import TASKS
+
+#: the ceiling and floor the available gap is measured between
+CEILING, FLOOR = "oracle_id", "nom"
+
+
+def task_folders(folder: Path) -> list[Path]:
+    """``folder`` itself if it is one task's results, else its task subfolders in the registry's order."""
+    if (folder / "results.json").is_file():
+        return [folder]
+    if not folder.is_dir():
+        raise VomError(f"results folder not found: {folder}")
+    found = [folder / t for t in TASKS if (folder / t).is_dir()]
+    if not found:
+        raise VomError(f"{folder} holds neither results.json nor a task folder ({', '.join(TASKS)})")
+    return found
+
+
+def read_checked(folder: Path, allow_mixed_commits: bool) -> list[TaskResults]:
+    """Every task under ``folder``; a task whose runs came from more than one commit is refused
+    unless ``allow_mixed_commits``."""
+    tasks = [read_task_results(f) for f in task_folders(folder)]
+    for task in tasks:
+        if len(task.commits) > 1 and not allow_mixed_commits:
+            made = "; ".join(f"{c[:12]}: {', '.join(runs)}" for c, runs in task.commits.items())
+            raise VomError(f"{task.folder}: its runs came from {len(task.commits)} commits ({made}); "
+                           "pass --allow-mixed-commits to table them anyway")
+    return tasks
+
+
+def available_gap(task: TaskResults) -> tuple[float, float] | None:
+    """oracle-id − NOM and two standard errors of that difference; None without both arms."""
+    if not task.returns(CEILING) or not task.returns(FLOOR):
+        return None
+    return gap(mean_and_2se(task.returns(FLOOR)), mean_and_2se(task.returns(CEILING)))
+
+
+def _pm(mean: float, err: float, digits: int = 2) -> str:
+    return f"{mean:.{digits}f} ± {err:.{digits}f}"
+
+
+def gap_sentence(task: TaskResults) -> str:
+    found = available_gap(task)
+    if found is None:
+        return "No available gap measured: the folder lacks the oracle_id or the nom arm."
+    said = f"Available gap (oracle-id − NOM): {found[0]:+.2f} ± {found[1]:.2f} (2 s.e.)"
+    if gap_is_open(found):
+        return said + "."
+    if found[1] == 0:
+        return said + ": one seed per arm, so its error is unknown and no share is given."
+    return said + (": oracle-id is within two standard errors of NOM, so on this pool no opponent model has a "
+                   "measured gap to close.")
+
+
+def share(task: TaskResults, arm: str) -> float | None:
+    found = available_gap(task)
+    if found is None or not gap_is_open(found):
+        return None
+    return (mean_and_2se(task.returns(arm))[0] - mean_and_2se(task.returns(FLOOR))[0]) / found[0]
+
+
+def _identification(task: TaskResults, arm: str, key: str | None) -> str:
+    row = task.summary["identification"].get(arm)
+    if not isinstance(row, dict):
+        return ""
+    row = row.get(key) if key else row
+    if not isinstance(row, dict) or "mean" not in row or "se" not in row:
+        return ""
+    return f"{_pm(100 * row['mean'], 100 * row['se'], 1)}%"
+
+
+def task_table(task: TaskResults) -> str:
+    seeds = sorted({r.seed for r in task.runs})
+    commits = ", ".join(c[:7] if "+" not in c else c[:7] + "+dirty" for c in task.commits)
+    lines = [f"**{task.task}** (pool `{task.pool}`, learner seeds {seeds}, commit {commits}). {gap_sentence(task)}", "",
+             "| arm | variant | final greedy return (mean ± 2 s.e.) | per seed | share of NOM → oracle-id | "
+             "agreement with the embedding's k-means cluster (table 5.4, ± 1 s.e.) | true-id accuracy (± 1 s.e.) |",
+             "|---|---|---:|---|---:|---:|---:|"]
+    for arm in task.arms:
+        values = task.returns(arm)
+        variant = next(r.variant for r in task.runs if r.arm == arm)
+        part = share(task, arm)
+        lines.append(f"| {arm} | {variant} | {_pm(*mean_and_2se(values))} | {' / '.join(f'{v:.2f}' for v in values)} "
+                     f"| {'' if part is None else f'{part:.0%}'} | {_identification(task, arm, None)} "
+                     f"| {_identification(task, arm, 'true_id')} |")
+    iicr = task.summary["iicr"].get("vae", {}) if isinstance(task.summary["iicr"], dict) else {}
+    sample = iicr.get("against_agent_sample") if isinstance(iicr, dict) else None
+    if isinstance(sample, dict) and "mean" in sample:
+        lines += ["", f"IICR of the VAE (table 5.3's protocol: last-step sample against the trained agents): "
+                  f"{_pm(sample['mean'], sample['two_se'], 3)} (2 s.e.)."]
+    lines += ["", f"Command: `{task.command}`"]
+    return "\n".join(lines) + "\n"
+
+
+def summary_table(tasks: list[TaskResults]) -> str:
+    """One row per task: the ceiling, the floor, the gap and the best arms' shares (the README's)."""
+    lines = ["| task | NOM | oracle-id | available gap (2 s.e.) | TOM's share | best inference arm's share |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for task in tasks:
+        found = available_gap(task)
+        cells = [_pm(*mean_and_2se(task.returns(a))) if task.returns(a) else "" for a in (FLOOR, CEILING)]
+        gap_cell = "" if found is None else f"{found[0]:+.2f} ± {found[1]:.2f}" + (
+            "" if gap_is_open(found) else " (none)")
+        tom = share(task, "tom") if task.returns("tom") else None
+        inference = [(share(task, a), a) for a in task.arms if a.startswith("inference")]
+        inference = [(s, a) for s, a in inference if s is not None]
+        best = max(inference) if inference else None
+        lines.append(f"| {task.task} | {cells[0]} | {cells[1]} | {gap_cell} | {'' if tom is None else f'{tom:.0%}'} "
+                     f"| {'' if best is None else f'{best[0]:.0%} ({best[1]})'} |")
+    return "\n".join(lines) + "\n"
+
+
+def render(folder: Path, summary: bool = False, allow_mixed_commits: bool = False) -> str:
+    """What ``vom results table`` prints; the docs' generated blocks hold exactly this."""
+    tasks = read_checked(folder, allow_mixed_commits)
+    text = summary_table(tasks) if summary else "\n".join(task_table(t) for t in tasks)
+    mixed = [t for t in tasks if len(t.commits) > 1]
+    if mixed:
+        text += "\n" + "".join(f"Accepted with --allow-mixed-commits: {t.folder} holds runs of "
+                               f"{len(t.commits)} commits.\n" for t in mixed)
+    return text

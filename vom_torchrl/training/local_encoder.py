@@ -1,0 +1,163 @@
+"""Variants that model the opponent from local information, trained end to end with the policy
+(the thesis's future work 2): ``liam`` (Papoudakis et al. 2021) and ``one_step``.
+
+Neither needs a pretrained model. A recurrent encoder over the learner's own
+``(o, a_{t-1}, r_{t-1})`` runs in the env and gives the policy its context at every step; a
+:class:`~vom_torchrl.objectives.ReconstructionLoss` trains it beside TD3, as its own learner with
+its own optimiser group, on episodes sampled from the policy's replay. The critics and the actor
+update read the embedding recomputed on those episodes by the current encoder; with
+``detach_embedding: false`` their gradient reaches the encoder too (its own optimiser group in
+the policy learner). Only the reconstruction loss reads opponent data, in training only.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import ClassVar
+
+from tensordict.nn import TensorDictModuleBase
+
+from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, Interval
+from vom_torchrl.modules.context import CONTEXT, EmbeddingContext
+from vom_torchrl.modules.networks import ConcatMLP
+from vom_torchrl.objectives.reconstruction import ReconstructionLoss
+from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.tasks import TaskSpec, get_task
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.learner import Learner, OptimiserGroup
+from vom_torchrl.training.variants import INFERENCE_INPUTS, Context, Variant, check_local_inputs, register_variant
+
+
+@dataclass
+class LocalEncoderSettings:
+    """What ``liam`` and ``one_step`` share; the encoder's sizes are the inference network's."""
+
+    inputs: list[str] = field(default_factory=lambda: ["observation", "action", "reward"])
+    depth: int = 4  # encoder layers: input layer, LSTM, hidden layers, head
+    width: int = 200
+    z_dim: int = 10  # the VAE's embedding size (thesis 5.2.2)
+    decoder_depth: int = 3  # linear layers of each decoder
+    decoder_width: int = 200
+    action_weight: float = 1.0  # of the cross-entropy on the opponents' one-hot actions
+    lr: float = 1e-3
+    grad_clip: float = 0.5
+    update_every: int = 1  # one reconstruction update per this many policy updates
+    # the policy's gradient stops at the embedding (LIAM's default): the encoder learns from the
+    # reconstruction alone. false: the critics' and actor's losses train it too
+    detach_embedding: bool = True
+
+    limits: ClassVar[dict[str, Interval]] = {
+        "depth": Interval(3),  # input layer, LSTM and head
+        **dict.fromkeys(("width", "z_dim", "decoder_depth", "decoder_width", "update_every"), COUNT),
+        "action_weight": NON_NEGATIVE,
+        **dict.fromkeys(("lr", "grad_clip"), POSITIVE),
+    }
+
+    def check(self) -> None:
+        check_local_inputs(self.inputs, "the encoder")
+
+
+@dataclass
+class LiamSettings(LocalEncoderSettings):
+    observation_weight: float = 1.0  # of the squared error on the opponents' observations
+
+    limits: ClassVar[dict[str, Interval]] = {**LocalEncoderSettings.limits, "observation_weight": NON_NEGATIVE}
+
+
+@dataclass
+class OneStepSettings(LocalEncoderSettings):
+    beta: float = 1.0  # of KL(q(z | o, a, r) || N(0, I)), the ELBO's prior term
+
+    limits: ClassVar[dict[str, Interval]] = {**LocalEncoderSettings.limits, "beta": NON_NEGATIVE}
+
+
+class _LocalEncoder(Variant):
+    """The shared wiring; a subclass says how the encoder's embedding is decoded."""
+
+    identifies = True
+    relative_cost = 3.0
+    #: a deterministic embedding (LIAM's) or a Gaussian one sampled when exploring (the ELBO's)
+    point: ClassVar[bool]
+    settings: LocalEncoderSettings
+
+    def reconstruction_loss(self, encoder: TensorDictModuleBase, spec: TaskSpec) -> ReconstructionLoss:
+        """The decoders over ``encoder``'s embedding and their loss (each subclass's own)."""
+        raise NotImplementedError(f"{type(self).__name__} must say how its embedding is decoded")
+
+    def context(self, pool: OpponentPool, config: TrainConfig) -> Context:
+        from vom_torchrl.data.replay import SharedReplay
+        from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
+        from vom_torchrl.envs.previous_step import PreviousActionReward
+        from vom_torchrl.modules.opponent_model import make_recurrent_encoder
+        from vom_torchrl.objectives.recomputed_context import RecomputedContext
+
+        settings = self.settings
+        spec = get_task(config.task)
+        widths = {"observation": spec.learner_obs_dim, "action": spec.learner_action_dim, "reward": 1}
+        encoder = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in settings.inputs],
+                                         sum(widths[n] for n in settings.inputs), settings.z_dim, settings.width,
+                                         prefix=self.name, point=self.point, depth=settings.depth)
+        loss = self.reconstruction_loss(encoder, spec)
+        z_key = (self.name, "z")
+
+        def auxiliaries(policy: Learner) -> list[Learner]:
+            group = OptimiserGroup(self.name, ("loss_reconstruction",), list(loss.parameters()), settings.lr,
+                                   settings.grad_clip)
+            return [Learner(self.name, loss, [group], SharedReplay(policy.replay), policy.ready,
+                            every=settings.update_every)]
+
+        def policy_groups() -> list[OptimiserGroup]:  # the policy's gradient into the encoder
+            if settings.detach_embedding:
+                return []
+            return [OptimiserGroup(f"{self.name}_encoder", (), list(encoder.parameters()), settings.lr,
+                                   settings.grad_clip)]
+
+        return Context(
+            EmbeddingContext(in_key=z_key), (CONTEXT,), settings.z_dim,
+            env_transforms=lambda: [PreviousActionReward(spec.learner_action_dim),
+                                    OpponentEmbedding(encoder, prefix=self.name)],
+            auxiliaries=auxiliaries,
+            relabel=RecomputedContext(encoder, z_key=z_key, with_grad=not settings.detach_embedding),
+            replay_keys=tuple(loss.in_keys),
+            policy_groups=policy_groups,
+        )
+
+
+@register_variant
+class Liam(_LocalEncoder):
+    """LIAM: decoders from the embedding to every opponent's observation and action (no prior)."""
+
+    name = "liam"
+    point = True
+    identification_keys = (None, ("liam", "z"))
+    settings_class = LiamSettings
+    settings: LiamSettings
+
+    def reconstruction_loss(self, encoder: TensorDictModuleBase, spec: TaskSpec) -> ReconstructionLoss:
+        settings, n = self.settings, spec.n_opponents
+        observation = ConcatMLP(settings.z_dim, n * spec.opponent_obs_dim, settings.decoder_depth,
+                                settings.decoder_width)
+        action = ConcatMLP(settings.z_dim, n * spec.opponent_action_dim, settings.decoder_depth, settings.decoder_width)
+        return ReconstructionLoss(encoder, list(spec.opponent_action_heads), observation, action,
+                                  observation_weight=settings.observation_weight, action_weight=settings.action_weight)
+
+
+@register_variant
+class OneStep(_LocalEncoder):
+    """The thesis's one-step inference: q(z | o, a, r) with the decoder p(a_opp | o_opp, z) and a KL
+    to N(0, I), weighted by ``beta``."""
+
+    name = "one_step"
+    point = False
+    identification_keys = (None, ("one_step", "loc"))
+    settings_class = OneStepSettings
+    settings: OneStepSettings
+
+    def reconstruction_loss(self, encoder: TensorDictModuleBase, spec: TaskSpec) -> ReconstructionLoss:
+        settings, n = self.settings, spec.n_opponents
+        action = ConcatMLP(settings.z_dim + n * spec.opponent_obs_dim, n * spec.opponent_action_dim,
+                           settings.decoder_depth, settings.decoder_width)
+        return ReconstructionLoss(encoder, list(spec.opponent_action_heads), None, action,
+                                  action_reads_observation=True, action_weight=settings.action_weight,
+                                  beta=settings.beta)
+
