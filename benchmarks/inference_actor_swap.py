@@ -31,9 +31,10 @@ import torch
 from tensordict import TensorDictBase
 
 from vom_torchrl.keys import REWARD
-from vom_torchrl.pipeline.stages import play_greedy
 from vom_torchrl.tasks import get_task
-from vom_torchrl.training.loop import restore, trained_state
+from vom_torchrl.training.evaluate import play_greedy
+from vom_torchrl.training.loop import EVAL_SEED_OFFSET, Setup, restore, trained_state
+from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.policy_learners import POLICY
 
 #: the actor's entries in the policy loss's state dict
@@ -46,6 +47,12 @@ def actor_state(run_dir: Path) -> dict[str, torch.Tensor]:
     """The actor's weights of a run's last checkpoint."""
     policy = trained_state(run_dir)["learners"][POLICY]["loss"]
     return {k: v for k, v in policy.items() if k.startswith(ACTOR_PREFIX)}
+
+
+def episodes(config: TrainConfig, setup: Setup) -> TensorDictBase:
+    """The same greedy episodes for every row: the run's evaluation env, seeded apart."""
+    return play_greedy(setup.eval_env, setup.policy, get_task(config.task).episode_length,
+                       config.seed + EVAL_SEED_OFFSET + SEED_OFFSET)
 
 
 def per_step_reward(rollout: TensorDictBase) -> torch.Tensor:
@@ -89,12 +96,12 @@ def main(argv: list[str] | None = None) -> None:
     for run_dir in args.baselines:
         baseline_config, baseline = restore(run_dir, eval_episodes=args.episodes)
         baseline.env.close(raise_if_closed=False)
-        row(f"{run_dir}, as trained", play_greedy(baseline_config, baseline, SEED_OFFSET))
-    own = play_greedy(config, setup, SEED_OFFSET)
+        row(f"{run_dir}, as trained", episodes(baseline_config, baseline))
+    own = episodes(config, setup)
     row(f"{args.inference}, its own actor", own)
     shares = identified_per_step(own)
     setup.learner.loss.load_state_dict(actor_state(args.actor), strict=False)
-    row(f"{args.inference}, the actor of {args.actor}", play_greedy(config, setup, SEED_OFFSET))
+    row(f"{args.inference}, the actor of {args.actor}", episodes(config, setup))
     print("inference mean nearest the true opponent's centre, by step: "
           + " ".join(f"{s:.2f}" for s in shares.tolist()))
 

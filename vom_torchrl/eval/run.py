@@ -13,9 +13,6 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-import torch
-from torchrl.envs.utils import ExplorationType, set_exploration_type
-
 from vom_torchrl.config import load_config
 from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
 from vom_torchrl.errors import VomError
@@ -25,7 +22,7 @@ from vom_torchrl.io import atomic_write_text
 from vom_torchrl.pipeline.stages import identification_from_rollout
 from vom_torchrl.provenance import code_version
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.evaluate import reseed
+from vom_torchrl.training.evaluate import play_greedy
 from vom_torchrl.training.loop import CHECKPOINT, EVAL_SEED_OFFSET, restore
 from vom_torchrl.training.variants import get_variant
 
@@ -57,9 +54,8 @@ def evaluate_run(config: EvalConfig) -> Path:
                    switch_prob=config.switch_prob)
     for transform in setup.env_transforms():
         env.append_transform(transform)
-    reseed(env, seed + EVAL_SEED_OFFSET + EVAL_RUN_SEED_OFFSET)
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(pool.task.episode_length, setup.policy, break_when_any_done=False).cpu()
+    rollout = play_greedy(env, setup.policy, pool.task.episode_length,
+                          seed + EVAL_SEED_OFFSET + EVAL_RUN_SEED_OFFSET).cpu()
     env.close(raise_if_closed=False)
     returns = rollout["next", setup.reward_key].sum(1).flatten(1).mean(-1)
     first = rollout["opponent_id"][:, 0].flatten()  # the member each episode started with

@@ -3,7 +3,7 @@
 ``SoftUpdate.step`` lerps the targets one TensorDict per network; at the thesis's network sizes
 its bookkeeping cost twice the lerp itself, about 0.3 ms of every update
 (``benchmarks/train_throughput.py``). This one gathers the same (target, source) leaves and moves
-them in one ``torch._foreach_lerp_``: the same update, ``target <- target + tau * (source - target)``.
+them in one foreach lerp (``vom_torchrl._compat``): the same update, ``target <- target + tau * (source - target)``.
 The leaves are gathered at every step, not cached, so that a loss whose parameters were loaded
 from a checkpoint is always the one moved.
 """
@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import torch
 from torchrl.objectives import SoftUpdate
+
+from vom_torchrl._compat import foreach_lerp_, soft_update_pairs
 
 
 class ForeachSoftUpdate(SoftUpdate):
@@ -36,10 +38,9 @@ class ForeachSoftUpdate(SoftUpdate):
         if not self.initialized:
             raise RuntimeError(f"{type(self).__name__} must be initialized (init_()) before step()")
         sources, targets = [], []
-        for key, source in self._sources.items():
-            target = self._targets.get(f"target_{key}")
+        for source, target in soft_update_pairs(self):
             sources += source.values(True, True)
             targets += target.values(True, True)
         if any(t.requires_grad for t in targets):
             raise RuntimeError("a target parameter is part of a graph")
-        torch._foreach_lerp_(targets, sources, 1 - self.eps)
+        foreach_lerp_(targets, sources, 1 - self.eps)

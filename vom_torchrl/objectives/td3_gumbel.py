@@ -18,11 +18,13 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequ
 from tensordict.utils import NestedKey, unravel_key
 from torchrl.envs.utils import ExplorationType, set_exploration_type, step_mdp
 from torchrl.objectives.common import LossModule
-from torchrl.objectives.utils import ValueEstimators, _cache_values, _vmap_func, dispatch_value_estimator, distance_loss
+from torchrl.objectives.utils import ValueEstimators, dispatch_value_estimator, distance_loss
 from torchrl.objectives.value import TD0Estimator
 
+from vom_torchrl._compat import cache_values, clear_weakrefs, vmap_func
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import ACTION, LOGITS, REWARD
+from vom_torchrl.objectives.flags import broadcast_flag
 
 #: eq. 5.1: ``(r - mean) / (std + 1e-5)``
 REWARD_NORM_EPS = 1e-5
@@ -131,7 +133,7 @@ class GumbelTD3Loss(LossModule):
         self.logit_regularization = logit_regularization
         self.normalize_rewards = normalize_rewards
         self.loss_function = loss_function
-        self._vmap_qvalue = _vmap_func(self.qvalue_network, randomness=self.vmap_randomness)
+        self._vmap_qvalue = vmap_func(self.qvalue_network, randomness=self.vmap_randomness)
         self._stacked_critic = _stacked_critic(self.qvalue_network)
 
     # ------------------------------------------------------------------------------------ keys
@@ -197,12 +199,12 @@ class GumbelTD3Loss(LossModule):
 
     # ---------------------------------------------------------------------------------- pieces
     @property
-    @_cache_values
+    @cache_values
     def _cached_detach_qvalue_network_params(self) -> TensorDictParams:
         return self.qvalue_network_params.detach()
 
     @property
-    @_cache_values
+    @cache_values
     def _cached_detach_first_qvalue_params(self) -> TensorDictBase:
         """The first critic's detached parameters, still stacked (``[1, ...]``)."""
         return self._cached_detach_qvalue_network_params[:1]
@@ -271,12 +273,8 @@ class GumbelTD3Loss(LossModule):
         reward = tensordict.get(("next", self.tensor_keys.reward))
         if self.normalize_rewards:
             reward = (reward - reward.mean()) / (reward.std() + REWARD_NORM_EPS)
-        flags = {}
-        for key in (self.tensor_keys.done, self.tensor_keys.terminated):
-            flag = tensordict.get(("next", key))
-            while flag.ndim < reward.ndim:
-                flag = flag.unsqueeze(-2)
-            flags[key] = flag.expand(reward.shape)
+        flags = {key: broadcast_flag(tensordict.get(("next", key)), reward)
+                 for key in (self.tensor_keys.done, self.tensor_keys.terminated)}
         with torch.no_grad():
             next_td = step_mdp(tensordict, keep_other=True)
             target_actor = self.target_actor_network_params if self.delay_actor else self.actor_network_params
@@ -329,8 +327,8 @@ class GumbelTD3Loss(LossModule):
             },
             batch_size=[],
         )
-        self._clear_weakrefs(tensordict, "actor_network_params", "qvalue_network_params",
-                             "target_actor_network_params", "target_qvalue_network_params")
+        clear_weakrefs(self, tensordict, "actor_network_params", "qvalue_network_params",
+                       "target_actor_network_params", "target_qvalue_network_params")
         return out
 
 

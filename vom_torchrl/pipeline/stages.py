@@ -17,12 +17,11 @@ import json
 import logging
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
-from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from vom_torchrl.config import load_config
 from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_dataset
@@ -39,9 +38,6 @@ from vom_torchrl.training.variants import Variant, get_variant
 from vom_torchrl.training.opponent_model import (
     OpponentModelConfig, embed_last_step, load_opponent_model, save_opponent_model, train_opponent_model,
 )
-
-if TYPE_CHECKING:
-    from vom_torchrl.training.loop import Setup
 
 DATASET = "dataset"
 
@@ -201,25 +197,17 @@ class Identification:
     labels: torch.Tensor  # [N] the opponent ids
 
 
-def play_greedy(config: TrainConfig, setup: Setup, seed_offset: int) -> TensorDictBase:
-    """One greedy episode per sub-environment of ``setup``'s evaluation env (opponents spread
-    evenly), seeded apart from the evaluation curve's by ``seed_offset``: ``[episodes, T]``."""
-    from vom_torchrl.training.evaluate import reseed
-    from vom_torchrl.training.loop import EVAL_SEED_OFFSET
-
-    reseed(setup.eval_env, config.seed + EVAL_SEED_OFFSET + seed_offset)
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        return setup.eval_env.rollout(get_task(config.task).episode_length, setup.policy, break_when_any_done=False)
-
-
 def greedy_rollout(run_dir: Path, episodes: int, seed_offset: int) -> tuple[TensorDictBase, int]:
-    """``[episodes, T]`` greedy episodes of the trained agent in ``run_dir`` (:func:`play_greedy`),
-    with the run's seed."""
-    from vom_torchrl.training.loop import restore
+    """``[episodes, T]`` greedy episodes of the trained agent in ``run_dir`` (one per sub-environment
+    of its evaluation env, opponents spread evenly), seeded apart from the evaluation curve's by
+    ``seed_offset``; and the run's seed."""
+    from vom_torchrl.training.evaluate import play_greedy
+    from vom_torchrl.training.loop import EVAL_SEED_OFFSET, restore
 
     config, setup = restore(run_dir, eval_episodes=episodes)
     setup.env.close(raise_if_closed=False)
-    rollout = play_greedy(config, setup, seed_offset)
+    rollout = play_greedy(setup.eval_env, setup.policy, get_task(config.task).episode_length,
+                          config.seed + EVAL_SEED_OFFSET + seed_offset)
     setup.eval_env.close(raise_if_closed=False)
     torch.set_num_threads(config.threads)
     return rollout.cpu(), config.seed  # k-means, the IICR and the figures read it on the CPU

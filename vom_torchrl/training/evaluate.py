@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import torch
+from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torchrl.envs import EnvBase
@@ -20,6 +21,15 @@ def reseed(env: EnvBase, seed: int) -> None:
         sampling.seed(seed)
 
 
+def play_greedy(env: EnvBase, policy: TensorDictModuleBase, episode_length: int, seed: int) -> TensorDictBase:
+    """``[sub-environments, T]`` greedy episodes of ``policy`` in ``env``, reseeded with ``seed``
+    first: every greedy measure of the project (the curve, table 5.4, the IICR, ``vom eval``, the
+    cross-play matrix) plays its episodes here."""
+    reseed(env, seed)
+    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
+        return env.rollout(episode_length, policy, break_when_any_done=False)
+
+
 def evaluate(
     env: EnvBase,
     policy: TensorDictModuleBase,
@@ -35,9 +45,7 @@ def evaluate(
     The env is reseeded first, so successive evaluations play the same initial states (common
     random numbers: curves compare policies, not luck).
     """
-    reseed(env, seed)
-    with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(episode_length, policy, break_when_any_done=False)
+    rollout = play_greedy(env, policy, episode_length, seed)
     rewards = rollout["next", reward_key]
     returns = rewards.sum(1).flatten(1).mean(-1)
     metrics = {"eval/return_mean": returns.mean().item()}

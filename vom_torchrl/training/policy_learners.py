@@ -36,6 +36,7 @@ from vom_torchrl.keys import ACTION, LEARNER, LOGITS, OBSERVATION, REWARD
 from vom_torchrl.modules import GumbelTemperature, make_actor, make_critic
 from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.objectives import ForeachSoftUpdate, GumbelTD3Loss
+from vom_torchrl.objectives.flags import broadcast_flag
 from vom_torchrl.registry import Registry
 from vom_torchrl.tasks import TaskSpec, get_task
 from vom_torchrl.training.compile import loss_function
@@ -154,8 +155,7 @@ class _AgentFlags:
     def __call__(self, batch: TensorDictBase) -> TensorDictBase:
         reward = batch.get(("next", self.group, "reward"))
         for key in ("done", "terminated"):
-            flag = batch.get(("next", key))
-            batch.set(("next", self.group, key), flag.unsqueeze(-1).expand(reward.shape))
+            batch.set(("next", self.group, key), broadcast_flag(batch.get(("next", key)), reward))
         return batch
 
 
