@@ -15,6 +15,9 @@ from tensordict import TensorDictBase
 from torchrl.objectives import LossModule, SoftUpdate
 from torchrl.objectives.utils import _cache_values, _vmap_func
 
+#: the releases every entry below was read against (``tests/test_compat.py`` checks the installed ones)
+CHECKED_AGAINST = {"torchrl": "0.15", "torch": "2.13"}
+
 #: TorchRL's per-call cache of a loss's derived parameter views (``LossModule``'s own idiom)
 cache_values = _cache_values
 #: TorchRL's ``vmap`` of a module over stacked parameters, as ``LossModule`` builds its critics
