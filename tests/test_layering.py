@@ -13,8 +13,8 @@ FLOORS = {
     "opponents": 2,
     "envs": 3, "modules": 3, "objectives": 3, "data": 3, "evaluation": 3,
     "training": 4,
-    "pipeline": 5, "tour": 5, "results": 5,
-    "sweep": 6, "cli": 6, "crossplay": 6, "eval": 6,
+    "pipeline": 5, "tour": 5, "results": 5, "eval": 5,
+    "sweep": 6, "cli": 6, "crossplay": 6,
 }
 
 

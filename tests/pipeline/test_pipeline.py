@@ -63,7 +63,7 @@ def test_a_killed_arm_resumes_to_the_same_numbers(finished: Path, tmp_path: Path
     out = tmp_path / "again"
     shutil.copytree(finished, out)
     config = tiny_pipeline(out, arms=["tom"], seeds=[1])
-    (job,) = plan(config, out)
+    (job,) = plan(config, out, config.pool_name())
     arm = Path(job.config.run_dir)
     shutil.rmtree(arm)
     train(replace(job.config, total_frames=job.config.checkpoint_every))
@@ -191,7 +191,7 @@ def test_gap_shares_only_where_the_seeds_separate_tom_from_nom() -> None:
                 for arm, values in finals.items() for seed in range(len(values))]
         runs = {f"{arm}-s{seed}": {"final_eval": {"eval/return_mean": v}}
                 for arm, values in finals.items() for seed, v in enumerate(values)}
-        return PipelineResults(PipelineConfig(), Path("."), None, None, {}, jobs, runs, {}, {}, {})
+        return PipelineResults(PipelineConfig(), Path("."), None, None, {}, jobs, runs, {}, {}, {}, {})
 
     _, table = returns_table(results({"nom": [-10.0, -11.0, -12.0], "tom": [-4.0, -5.0, -6.0],
                                       "inference": [-7.0, -8.0, -9.0]}))

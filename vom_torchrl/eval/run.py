@@ -18,7 +18,7 @@ from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.eval.config import EvalConfig
 from vom_torchrl.evaluation.curves import mean_and_2se
-from vom_torchrl.io import atomic_write_text
+from vom_torchrl.io import atomic_write_text, read_manifest
 from vom_torchrl.pipeline.stages import identification_from_rollout
 from vom_torchrl.provenance import code_version
 from vom_torchrl.training.config import TrainConfig
@@ -64,7 +64,7 @@ def evaluate_run(config: EvalConfig) -> Path:
         "trained_pool": own_pool.name, "pool": pool.name, "members": len(pool), "backend": backend, "seed": seed,
         "return": list(mean_and_2se(returns.tolist())),
         "per_member": {str(m): list(mean_and_2se(returns[first == m].tolist())) for m in range(len(pool))},
-        "code": code_version(),
+        "code": code_version(), "made_with": asdict(config),
     }
     if variant.identifies:
         found = identification_from_rollout(rollout, len(pool), seed, *variant.identification_keys)
@@ -72,6 +72,17 @@ def evaluate_run(config: EvalConfig) -> Path:
     out = Path(config.out) if config.out else run_dir / "eval.json"
     atomic_write_text(out, json.dumps(result, indent=2) + "\n")
     return out
+
+
+def eval_job(config: EvalConfig) -> dict:
+    """``vom run``'s step (``eval_pools``, ``holdout``): :func:`evaluate_run`, unless ``config.out``
+    holds an evaluation made with this very config (a resumed pipeline plays nothing again)."""
+    out = Path(config.out or Path(config.run_dir) / "eval.json")
+    if out.is_file():
+        made = read_manifest(out, "evaluation")
+        if made.get("made_with") == asdict(config):
+            return made
+    return read_manifest(evaluate_run(config), "evaluation")
 
 
 def summary(result: dict) -> str:

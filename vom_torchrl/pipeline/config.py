@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
-from vom_torchrl.config import COUNT, FRACTION, RECIPES, Interval, load_config
+from vom_torchrl.config import COUNT, FRACTION, NON_NEGATIVE, RECIPES, Interval, load_config
 from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.executors import EXECUTORS, SlurmSettings
 from vom_torchrl.training.config import TrainConfig
@@ -81,9 +81,18 @@ class PipelineConfig:
     # trained agents (each seed's, with its embedding network); no such arm: the column is left out
     iicr_arm: str = "tom"
     iicr_episodes: int = 500  # spread evenly over the pool
+    # stage 5: every trained arm played greedily against other pools of the task (``vom eval``),
+    # one report table each: shipped names, manifest paths, NAME:0,2 selections
+    eval_pools: list[str] = field(default_factory=list)
+    eval_pool_episodes: int = 100  # greedy episodes per member of each
+    # leave one out: train (dataset and embedding networks included) on every member of ``pool`` but
+    # this one, and play it as an extra eval pool; None trains on them all
+    holdout: int | None = None
 
     limits: ClassVar[dict[str, Interval]] = {
-        **dict.fromkeys(("jobs", "dataset_episodes", "identification_episodes", "iicr_episodes"), COUNT),
+        **dict.fromkeys(("jobs", "dataset_episodes", "identification_episodes", "iicr_episodes",
+                         "eval_pool_episodes"), COUNT),
+        "holdout": NON_NEGATIVE,
         "held_out_fraction": FRACTION,
     }
 
@@ -92,7 +101,22 @@ class PipelineConfig:
             raise VomError(f"unknown executor {self.executor!r}; known executors: {', '.join(EXECUTORS)}")
 
     def pool_name(self) -> str:
+        """``pool``, or the task's default: the pool before any ``holdout``."""
         return self.pool or QUICK_POOLS.get(self.task, "scripted")
+
+    def split(self, members: int) -> tuple[str, list[str]]:
+        """The pool the arms train against and the pools they are played against after training,
+        for a ``pool_name()`` of ``members`` members: with ``holdout`` K, every member but K, and K
+        alone after ``eval_pools``."""
+        name = self.pool_name()
+        if self.holdout is None:
+            return name, list(self.eval_pools)
+        if ":" in name:
+            raise VomError(f"holdout leaves one member of a whole pool out; pool {name!r} is already a selection")
+        if self.holdout >= members:
+            raise VomError(f"holdout must name a member of pool {name!r} (0 to {members - 1}), got {self.holdout}")
+        kept = ",".join(str(m) for m in range(members) if m != self.holdout)
+        return f"{name}:{kept}", [*self.eval_pools, f"{name}:{self.holdout}"]
 
 
 #: the main job's embedded default, the README's quick start: the one place its values are written

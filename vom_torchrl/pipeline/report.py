@@ -50,6 +50,7 @@ class PipelineResults:
     identified: dict[str, Identification]  # job name -> table 5.4 for that inference run
     against_agent: dict[str, AgainstAgent]  # job name -> table 5.3 against that trained agent
     stages: dict[str, float]  # stage -> wall clock (s)
+    evaluated: dict[str, dict[str, dict]]  # eval pool -> job name -> its eval.json (stage 5)
 
 
 def _pm(mean: float, err: float, digits: int = 2) -> str:
@@ -169,6 +170,36 @@ def identification_table(results: PipelineResults) -> tuple[str, dict]:
     return "\n".join(lines) + "\n", table
 
 
+def eval_pool_tables(results: PipelineResults) -> tuple[str, dict]:
+    """Stage 5: one table per eval pool, every arm's greedy return there (the mean over seeds of
+    each seed's mean) beside its return against its own pool; the true-id accuracy for arms that
+    infer their opponent, where the pool has two members or more to tell apart."""
+    arms, blocks, table = _arm_seeds(results), [], {}
+    for name, games in results.evaluated.items():
+        members = next(iter(games.values()))["members"] if games else 0
+        lines = [f"**Against `{name}`** ({members} member{'s' if members != 1 else ''}, "
+                 f"{results.config.eval_pool_episodes} greedy episodes per member and seed)", "",
+                 "| arm | return there (mean ± 2 s.e.) | against its own pool | seeds | true-id accuracy |",
+                 "|---|---:|---:|---:|---:|"]
+        table[name] = {}
+        for arm, jobs in arms.items():
+            played = [games[j.name] for j in jobs if j.name in games]
+            if not played:
+                lines.append(f"| {arm} | not played: it reads its own pool's member ids | | | |")
+                continue
+            there = mean_and_2se([g["return"][0] for g in played])
+            own = mean_and_2se([results.runs[j.name]["final_eval"]["eval/return_mean"] for j in jobs])
+            ids = [g["identification"]["true_id_accuracy"] for g in played if "identification" in g]
+            identified = mean_and_2se(ids) if ids and members > 1 else None
+            table[name][arm] = {"mean": there[0], "two_se": there[1], "per_seed": [g["return"][0] for g in played],
+                                "own_pool": list(own),
+                                "true_id_accuracy": None if identified is None else list(identified)}
+            cell = "" if identified is None else f"{_pm(100 * identified[0], 100 * identified[1], 1)}%"
+            lines.append(f"| {arm} | {_pm(*there)} | {_pm(*own)} | {len(played)} | {cell} |")
+        blocks.append("\n".join(lines) + "\n")
+    return "\n".join(blocks), table
+
+
 def _figures(results: PipelineResults) -> list[tuple[str, Path]]:
     from vom_torchrl.training.references import reference_returns
 
@@ -222,6 +253,7 @@ def write_report(results: PipelineResults) -> Path:
     returns_md, returns = returns_table(results)
     embedding_md, embeddings = embedding_table(results)
     identification_md, identification = identification_table(results)
+    evaluated_md, evaluated = eval_pool_tables(results)
     figures = _figures(results)
     train = config.train
     lines = [
@@ -260,6 +292,10 @@ def write_report(results: PipelineResults) -> Path:
         "true-id accuracy matches each cluster to one member by the Hungarian assignment and counts the episodes "
         "whose inference embedding's cluster names the member that played.",
         "",
+        *(["## Against other pools", "", evaluated_md,
+            "Each trained agent as it is (its networks, its embedding and inference networks) against members "
+            "it may not have met (`eval_pools`, `holdout`; `vom eval` plays one run the same way). The file of "
+            "each game is `eval_pools/POOL/ARM-sSEED.json`.", ""] if results.evaluated else []),
         "## Figures",
         "",
         *[f"**{title}**\n\n![{title}]({path.relative_to(out)})\n" for title, path in figures],
@@ -274,6 +310,7 @@ def write_report(results: PipelineResults) -> Path:
         "",
     ]
     summary = {"task": task, "pool": results.pool.name, "returns": returns, "iicr": embeddings,
-               "identification": identification, "wall_clock_s": results.stages}
+               "identification": identification, **({"eval_pools": evaluated} if evaluated else {}),
+               "wall_clock_s": results.stages}
     atomic_write_text(out / "results.json", json.dumps(summary, indent=2) + "\n")
     return Path(atomic_write_text(out / "report.md", "\n".join(lines)))

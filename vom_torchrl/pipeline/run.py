@@ -18,6 +18,7 @@ resumes where it stopped (training runs from their last checkpoint).
 from __future__ import annotations
 
 import json
+import re
 import signal
 import time
 import threading
@@ -32,6 +33,8 @@ from omegaconf.errors import OmegaConfBaseException
 from vom_torchrl.config import check_values, import_modules
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError, first_line
+from vom_torchrl.eval.config import EvalConfig
+from vom_torchrl.eval.run import eval_job
 from vom_torchrl.io import atomic_write_text, check_plain_name, folder_lock, read_manifest, require_keys
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
@@ -71,8 +74,9 @@ def arm_config(config: PipelineConfig, arm: str) -> TrainConfig:
     return train  # type: ignore[return-value]
 
 
-def plan(config: PipelineConfig, out: Path) -> list[Job]:
-    """Every arm x seed as a training config; refuses a bad arm before anything runs."""
+def plan(config: PipelineConfig, out: Path, pool_name: str) -> list[Job]:
+    """Every arm x seed as a training config against ``pool_name``; refuses a bad arm before
+    anything runs."""
     spec = get_task(config.task)
     jobs = []
     for arm in config.arms:
@@ -82,7 +86,7 @@ def plan(config: PipelineConfig, out: Path) -> list[Job]:
         for seed in config.seeds:
             name = model_name(kind, seed if config.opponent_model_per_seed else None) if kind else None
             model = str(out / "models" / f"{name}.safetensors") if name else None
-            train = replace(base, task=spec.name, pool=config.pool_name(), seed=seed, opponent_model=model,
+            train = replace(base, task=spec.name, pool=pool_name, seed=seed, opponent_model=model,
                             imports=list(config.imports), threads=1, progress=False,
                             run_dir=str(out / "arms" / f"{arm}-s{seed}"))
             check_config(train)
@@ -120,11 +124,13 @@ def prepare(config: PipelineConfig) -> Pipeline:
             raise VomError(f"{name} lists {', '.join(repeated)} more than once: two runs would write one folder")
     if config.jobs < 1:
         raise VomError(f"jobs must be at least 1, got {config.jobs}")
-    jobs = plan(config, out)
+    pool_name, eval_pools = config.split(len(resolve_pool(spec, config.pool_name())))
+    jobs = plan(config, out, pool_name)
     if any(j.arm == config.iicr_arm and j.variant.model_kind != "vae" for j in jobs):
         raise VomError(f"iicr_arm {config.iicr_arm!r} plays without the VAE embedding; name an arm of variant tom "
                        "or inference")
-    pool = resolve_pool(spec, config.pool_name())
+    pool = resolve_pool(spec, pool_name)
+    evaluated = {name: resolve_pool(spec, name) for name in eval_pools}  # a bad pool stops here
     if config.iicr_episodes < 2 * len(pool):
         raise VomError(f"iicr_episodes must give every opponent at least two episodes, got {config.iicr_episodes}")
     for job in jobs:  # a variant that cannot run on this pool stops here, not in a worker
@@ -136,9 +142,14 @@ def prepare(config: PipelineConfig) -> Pipeline:
     models = {model_name(kind, seed): replace(
         config.opponent_model, kind=kind, seed=config.opponent_model.seed if seed is None else seed)
         for kind, seed in needed}
-    pipeline = Pipeline(config, out, jobs, pool, models)
+    pipeline = Pipeline(config, out, jobs, pool, models, evaluated)
     refuse_changed_stages(out, pipeline.dataset_settings(), {name: model_settings(c) for name, c in models.items()})
     return pipeline
+
+
+def pool_folder(name: str) -> str:
+    """A folder name for an eval pool's games: its name, a path's or a selection's separators as dashes."""
+    return re.sub(r"[^A-Za-z0-9_.,-]+", "-", name).strip(".-") or "pool"
 
 
 def record_invocation(out: Path) -> None:
@@ -184,6 +195,20 @@ class Pipeline:
     jobs: list[Job]
     pool: OpponentPool
     models: dict[str, OpponentModelConfig]  # model name -> its config
+    eval_pools: dict[str, OpponentPool]  # stage 5: pool name -> the pool every arm plays after training
+
+    def evaluations(self) -> list[tuple[str, Job, EvalConfig]]:
+        """Stage 5's games: (pool, job, its ``vom eval`` config) for every arm that can play the pool.
+        ``oracle_id`` reads its own pool's member ids, so it plays only pools of that size."""
+        games = []
+        for name, pool in self.eval_pools.items():
+            for job in self.jobs:
+                if job.config.variant == "oracle_id" and len(pool) != len(self.pool):
+                    continue
+                out = self.out / "eval_pools" / pool_folder(name) / f"{job.name}.json"
+                games.append((name, job, EvalConfig(run_dir=job.config.run_dir, pool=name,
+                                                    episodes=self.config.eval_pool_episodes, out=str(out))))
+        return games
 
     def dataset_settings(self) -> dict:
         return dataset_settings(self.pool, self.config.train.backend, self.config.dataset_episodes,
@@ -218,7 +243,10 @@ class Pipeline:
         iicr_steps = [Step(self.key("iicr", job.name), "IICR against the agents", iicr_against_agent, (
             Path(job.config.run_dir), config.iicr_episodes), needs=(job.config.run_dir,),
             log=str(logs / f"iicr-{job.name}.log")) for job in self.jobs if job.arm == config.iicr_arm]
-        return [dataset, *models, *arms, *identify_steps, *iicr_steps]
+        evaluations = [Step(c.out, "against other pools", eval_job, (c,), needs=(job.config.run_dir,),
+                            log=str(logs / f"eval-{Path(c.out).parent.name}-{job.name}.log"))
+                       for _, job, c in self.evaluations()]
+        return [dataset, *models, *arms, *identify_steps, *iicr_steps, *evaluations]
 
     def finish(self, result: GraphResult) -> Path:
         """The report, from the steps' outcomes and the files they left; refused if a step failed."""
@@ -235,6 +263,9 @@ class Pipeline:
         identified = {j.name: result.value(self.key("identification", j.name))
                       for j in self.jobs if j.variant.identifies}
         against = {j.name: result.value(self.key("iicr", j.name)) for j in self.jobs if j.arm == self.config.iicr_arm}
+        evaluated: dict[str, dict[str, dict]] = {name: {} for name in self.eval_pools}
+        for name, job, c in self.evaluations():
+            evaluated[name][job.name] = result.value(c.out)
         results = PipelineResults(self.config, self.out, self.pool, dataset, models, self.jobs, runs, identified,
-                                  against, stages)
+                                  against, stages, evaluated)
         return timed(stages, "report", lambda: write_report(results))
