@@ -8,7 +8,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).parents[1] / "vom_torchrl"
 #: docs/design.md's table: the floor of every top-level module or sub-package
 FLOORS = {
-    "_compat": 0, "errors": 0, "io": 0, "config": 0, "keys": 0, "registry": 0, "provenance": 0,
+    "_compat": 0, "extras": 0, "errors": 0, "io": 0, "config": 0, "keys": 0, "registry": 0, "provenance": 0,
     "tasks": 1,
     "opponents": 2,
     "envs": 3, "modules": 3, "objectives": 3, "data": 3, "evaluation": 3,

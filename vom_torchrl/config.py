@@ -84,12 +84,13 @@ class Interval:
 
 
 def _number(bound: float | None) -> str:
-    return f"{bound:g}"
+    return str(bound) if isinstance(bound, int) else f"{bound:g}"
 
 
 #: the ranges most keys share
 COUNT = Interval(1)  # a positive count: sizes, budgets, episodes
 NON_NEGATIVE = Interval(0)
+SEED = Interval(0, 2**63 - 1)  # any seed a 64-bit generator takes; simulators get a fitted one
 POSITIVE = Interval(0, low_open=True)  # learning rates
 UNIT = Interval(0, 1, low_open=True)  # discounts, soft-update rates: (0, 1]
 FRACTION = Interval(0, 1, high_open=True)  # a share held out: [0, 1)

@@ -15,7 +15,7 @@ from typing import ClassVar
 import torch
 from tqdm import tqdm
 
-from vom_torchrl.config import COUNT, NON_NEGATIVE, Interval, check_values
+from vom_torchrl.config import COUNT, SEED, Interval, check_values
 from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
 from vom_torchrl.evaluation.curves import mean_and_2se
 from vom_torchrl.io import atomic_write_text
@@ -33,7 +33,7 @@ class TourConfig:
     seed: int = 0
     output_dir: str | None = None
 
-    limits: ClassVar[dict[str, Interval]] = {"episodes_per_opponent": COUNT, "seed": NON_NEGATIVE}
+    limits: ClassVar[dict[str, Interval]] = {"episodes_per_opponent": COUNT, "seed": SEED}
 
 
 @dataclass(frozen=True)

@@ -44,7 +44,7 @@ CASES: list[tuple[str, list[str], str]] = [
     ("tau above 1", ["train", "tau=1.5"], "tau must be in (0, 1], got 1.5"),
     ("negative lr", ["train", "lr_actor=-1"], "lr_actor must be above 0, got -1.0"),
     ("zero critic lr", ["train", "lr_critic=0"], "lr_critic must be above 0, got 0.0"),
-    ("negative seed", ["train", "seed=-1"], "seed must be at least 0, got -1"),
+    ("negative seed", ["train", "seed=-1"], "seed must be in [0, 9223372036854775807], got -1"),
     ("negative warmup", ["train", "warmup_frames=-10"], "warmup_frames must be at least 0, got -10"),
     ("negative clipping", ["train", "grad_clip=-1"], "grad_clip must be above 0, got -1.0"),
     ("negative regulariser", ["train", "logit_regularization=-0.1"], "logit_regularization must be at least 0"),
@@ -107,6 +107,12 @@ CASES: list[tuple[str, list[str], str]] = [
     ("model beta", ["run", "opponent_model.beta=-1"], "opponent_model.beta must be at least 0"),
     ("nested gamma", ["run", "train.gamma=5"], "train.gamma must be in (0, 1]"),
     ("jobs", ["run", "jobs=0"], "jobs must be at least 1, got 0"),
+    ("without the vmas extra", ["run"], "backend 'vmas' needs vmas, which is not installed: pip install "
+     "'vom-torchrl[vmas]', or run on mpe2: backend=mpe2 (vom run: train.backend=mpe2)"),
+    ("without the vmas extra, train", ["train", "backend=vmas"], "pip install 'vom-torchrl[vmas]'"),
+    ("without the wandb extra", ["train", "wandb=true"], "wandb: true needs wandb, which is not installed"),
+    ("seed past 64 bits", ["train", "seed=9223372036854775808"], "seed must be in [0, 9223372036854775807]"),
+    ("pretrain negative seed", ["pretrain-pool", "spread", "--seeds", "-5", "3"], "--seeds must be distinct, each in"),
     ("holdout out of range", ["run", "holdout=3"], "holdout must name a member of pool 'cyclic3' (0 to 2), got 3"),
     ("holdout of a selection", ["run", "pool=cyclic3:0,1", "holdout=0"], "pool 'cyclic3:0,1' is already a selection"),
     ("unknown eval pool", ["run", "eval_pools=[nosuchpool]"], "nosuchpool"),
@@ -175,7 +181,8 @@ def _with_tiny_budgets(argv: list[str]) -> list[str]:
         return [command, "speaker_listener", "--config", "{inputs}/tiny_run.yaml", "out={tmp}/pipe", *rest]
     if command == "pretrain-pool":
         return [command, *rest[:1], "total_frames=200", "num_envs=2", "frames_per_batch=100", "warmup_frames=100",
-                *rest[1:], "--runs", "{tmp}/pools", "--pool-dir", "{tmp}/pooldir", "--seeds", "0"]
+                *rest[1:], "--runs", "{tmp}/pools", "--pool-dir", "{tmp}/pooldir",
+                *([] if "--seeds" in rest else ["--seeds", "0"])]
     return argv
 
 
@@ -220,6 +227,12 @@ def test_bad_input(name: str, argv: list[str], message: str, finished_run: Path,
             raise OSError(errno.ENOSPC, "No space left on device", str(path))
 
         monkeypatch.setattr(vom_torchrl.io, "atomic_write", full)
+    if name.startswith("without the "):  # an environment without that optional extra
+        import importlib.util
+
+        missing, find_spec = name.split()[2].rstrip(","), importlib.util.find_spec
+        monkeypatch.setattr(importlib.util, "find_spec", lambda module, *a: None if module == missing
+                            else find_spec(module, *a))
     before = _snapshot(tmp_path)
     places = {"{tmp}": str(tmp_path), "{run}": str(run), "{inputs}": str(inputs)}
     filled = [_fill(a, places) for a in _with_tiny_budgets(argv)]

@@ -118,3 +118,11 @@ def test_a_failed_job_stops_the_report_with_every_failure() -> None:
     failed = [StepOutcome("runs/x/arms/tom-s0", False, error="out of memory", log="runs/x/logs/tom-s0.log")]
     assert str(StepFailed(failed)) == ("1 job(s) failed; the others' results are kept: runs/x/arms/tom-s0: "
                                        "out of memory (log: runs/x/logs/tom-s0.log)")
+
+
+def test_jobs_failing_for_one_cause_are_said_once_with_a_count() -> None:
+    failed = [StepOutcome(f"runs/x/arms/nom-s{s}", False, error="no vmas", log=f"runs/x/logs/nom-s{s}.log")
+              for s in range(20)] + [StepOutcome("runs/x/dataset", False, error="disk full")]
+    assert str(StepFailed(failed)) == ("21 job(s) failed; the others' results are kept: no vmas: 20 jobs "
+                                       "(runs/x/arms/nom-s0 and 19 more; log: runs/x/logs/nom-s0.log); "
+                                       "runs/x/dataset: disk full")

@@ -12,7 +12,9 @@ from torchrl.envs import Compose, EnvBase, InitTracker, ParallelEnv, SerialEnv, 
 
 from vom_torchrl.envs.mpe2_batched import BatchedMpe2Env, pettingzoo_env
 from vom_torchrl.envs.opponent_sampling import OpponentSampling
+from vom_torchrl.envs.seeding import fit_seed
 from vom_torchrl.errors import VomError
+from vom_torchrl.extras import check_installed
 from vom_torchrl.keys import LEARNER, OPPONENT
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.tasks import TaskSpec, get_task
@@ -22,9 +24,13 @@ BACKENDS: tuple[str, ...] = get_args(Backend)
 
 
 def check_backend(backend: str) -> str:
-    """``backend``, or a one-line refusal naming the known ones (the one place this is checked)."""
+    """``backend``, or a one-line refusal naming the known ones, or the extra it needs (the one place
+    this is checked)."""
     if backend not in BACKENDS:
         raise VomError(f"unknown backend {backend!r}; known backends: {', '.join(BACKENDS)}")
+    if backend == "vmas":
+        check_installed("vmas", "vmas", "backend 'vmas'",
+                        instead="run on mpe2: backend=mpe2 (vom run: train.backend=mpe2)")
     return backend
 
 
@@ -71,7 +77,7 @@ def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]],
         num_envs=num_envs,
         continuous_actions=True,
         group_map=groups,
-        seed=seed,
+        seed=fit_seed(seed),
         device=device,
     )
 

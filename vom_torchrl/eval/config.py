@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import ClassVar
 
-from vom_torchrl.config import COUNT, NON_NEGATIVE, PROBABILITY, Interval
+from vom_torchrl.config import COUNT, PROBABILITY, SEED, Interval
 
 
 @dataclass
@@ -20,4 +20,4 @@ class EvalConfig:
     switch_prob: float = 0.0  # each episode's member redrawn at every step with this probability
     out: str | None = None  # default RUN_DIR/eval.json
 
-    limits: ClassVar[dict[str, Interval]] = {"episodes": COUNT, "seed": NON_NEGATIVE, "switch_prob": PROBABILITY}
+    limits: ClassVar[dict[str, Interval]] = {"episodes": COUNT, "seed": SEED, "switch_prob": PROBABILITY}

@@ -51,10 +51,22 @@ class StepOutcome:
 
 
 class StepFailed(VomError):
-    """Steps that failed; their messages and logs, one per line after the first."""
+    """Steps that failed: each cause said once, with the jobs it failed and the first one's log
+    (twenty jobs failing on one missing extra make one line, not twenty)."""
 
     def __init__(self, failed: list[StepOutcome]) -> None:
-        lines = [f"{o.key}: {o.error}" + (f" (log: {o.log})" if o.log else "") for o in failed]
+        causes: dict[str, list[StepOutcome]] = {}
+        for outcome in failed:
+            causes.setdefault(outcome.error, []).append(outcome)
+        lines = []
+        for error, outcomes in causes.items():
+            first = outcomes[0]
+            log = f" (log: {first.log})" if first.log else ""
+            if len(outcomes) == 1:
+                lines.append(f"{first.key}: {error}{log}")
+            else:
+                logged = f"; log: {first.log}" if first.log else ""
+                lines.append(f"{error}: {len(outcomes)} jobs ({first.key} and {len(outcomes) - 1} more{logged})")
         super().__init__(f"{len(failed)} job(s) failed; the others' results are kept: " + "; ".join(lines))
         self.failed = failed
 

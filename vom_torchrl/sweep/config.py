@@ -6,7 +6,7 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, ClassVar
 
-from vom_torchrl.config import COUNT, NON_NEGATIVE, Interval, load_config
+from vom_torchrl.config import COUNT, SEED, Interval, load_config
 from vom_torchrl.errors import VomError
 
 
@@ -32,7 +32,7 @@ class SweepConfig:
     space: dict[str, Any] = field(default_factory=dict)
 
     limits: ClassVar[dict[str, Interval]] = {"trials": COUNT, "parallel_trials": COUNT,
-                                            "sampler_seed": NON_NEGATIVE}
+                                            "sampler_seed": SEED}
 
     def check(self) -> None:
         if self.method not in ("grid", "optuna"):

@@ -33,7 +33,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text, folder_lock
 from vom_torchrl.pipeline.config import pipeline_config
 from vom_torchrl.pipeline.executors import make_executor
-from vom_torchrl.pipeline.executors.base import require
+from vom_torchrl.extras import require
 from vom_torchrl.pipeline.run import Pipeline, executor_settings, prepare
 from vom_torchrl.pipeline.stages import DATASET
 from vom_torchrl.pipeline.steps import GraphResult, Step, StepFailed

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
-from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, PROBABILITY, UNIT, Interval
+from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, PROBABILITY, SEED, UNIT, Interval
 from vom_torchrl.envs.make_env import Backend
 
 
@@ -82,7 +82,8 @@ class TrainConfig:
         **dict.fromkeys(("num_envs", "total_frames", "frames_per_batch", "updates_per_batch", "batch_size",
                          "replay_capacity", "actor_update_every", "depth", "width", "eval_every",
                          "eval_episodes", "checkpoint_every", "threads"), COUNT),
-        **dict.fromkeys(("seed", "warmup_frames", "logit_regularization", "gumbel_anneal_frames"), NON_NEGATIVE),
+        **dict.fromkeys(("warmup_frames", "logit_regularization", "gumbel_anneal_frames"), NON_NEGATIVE),
+        "seed": SEED,
         **dict.fromkeys(("lr_actor", "lr_critic", "grad_clip", "time_limit_s", "gumbel_temperature",
                          "gumbel_temperature_end"), POSITIVE),
         **dict.fromkeys(("gamma", "tau"), UNIT),

@@ -29,8 +29,10 @@ from torchrl.envs.utils import RandomPolicy
 from tqdm import tqdm
 
 from vom_torchrl.config import check_values, import_modules
+from vom_torchrl.envs.seeding import segment_seed
 from vom_torchrl.envs.make_env import check_backend, check_device, make_env, resolve_pool
 from vom_torchrl.errors import VomError, first_line
+from vom_torchrl.extras import check_installed
 from vom_torchrl.io import atomic_write_text, folder_lock, remove_stale_temp_files
 from vom_torchrl.keys import OPPONENT_ID, REWARD
 from vom_torchrl.opponents.pool import OpponentPool
@@ -107,6 +109,7 @@ def check_config(config: TrainConfig) -> None:
         raise VomError(f"batch_size {config.batch_size} "
                        f"is larger than the replay holds ({config.replay_capacity} frames)")
     if config.wandb:
+        check_installed("wandb", "wandb", "wandb: true", instead="wandb=false")
         check_wandb_run_name(run_dir_of(config).name)
     get_variant(config).check(config)
 
@@ -352,8 +355,8 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
             segment = frames // config.checkpoint_every
             segment_frames = min(config.checkpoint_every, config.total_frames - frames)
             torch.set_num_threads(config.threads)  # closing a batched env may have changed it
-            torch.manual_seed(config.seed * 100_003 + segment)
-            reseed(env, config.seed * 100_003 + segment)
+            torch.manual_seed(segment_seed(config.seed, segment))
+            reseed(env, segment_seed(config.seed, segment))
             # An endless collector, stopped by hand: one that reaches its total_frames closes the env,
             # and closing a SerialEnv resets torch's thread count behind our back.
             collector = Collector(

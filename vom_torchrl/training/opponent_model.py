@@ -24,7 +24,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from torchrl.modules import set_recurrent_mode
 from tqdm import tqdm
 
-from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, Interval
+from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, SEED, Interval
 from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.evaluation.metrics import iicr
@@ -51,7 +51,7 @@ class OpponentModelConfig:
 
     limits: ClassVar[dict[str, Interval]] = {
         **dict.fromkeys(("steps", "rounds_per_batch", "z_dim", "width", "log_every"), COUNT),
-        **dict.fromkeys(("beta", "lam", "seed"), NON_NEGATIVE),
+        **dict.fromkeys(("beta", "lam"), NON_NEGATIVE), "seed": SEED,
         "lr": POSITIVE,
     }
 

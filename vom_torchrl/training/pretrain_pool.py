@@ -24,7 +24,7 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
-from vom_torchrl.config import RECIPES, load_config
+from vom_torchrl.config import RECIPES, SEED, load_config
 from vom_torchrl.envs.make_env import multi_agent_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.modules.actor import GumbelOneHot
@@ -159,6 +159,9 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     """
     spec = get_task(config.task)
     team = get_team(spec.name)
+    bad = [s for s in seeds if not SEED.holds(s)]
+    if bad or len(set(seeds)) != len(seeds):
+        raise VomError(f"--seeds must be distinct, each {SEED}, got {' '.join(map(str, seeds))}")
     command = pretrain_command(spec.name, seeds, config)
     members, params = [], []
     for seed in seeds:

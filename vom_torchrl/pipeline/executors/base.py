@@ -9,12 +9,10 @@ the failures together, each with its log.
 
 from __future__ import annotations
 
-import importlib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import ModuleType
 from typing import Any, ClassVar
 
 from tqdm import tqdm
@@ -123,14 +121,6 @@ class PollingExecutor(Executor):
 
     def close(self) -> None:
         """Free what :meth:`run` started."""
-
-
-def require(module: str, extra: str, needed_by: str) -> ModuleType:
-    """``module``, or one line saying what needs it and which extra installs it."""
-    try:
-        return importlib.import_module(module)
-    except ImportError:
-        raise VomError(f"{needed_by} needs {module}: pip install 'vom-torchrl[{extra}]'") from None
 
 
 class Progress:

@@ -9,7 +9,8 @@ import sys
 from typing import Any
 
 from vom_torchrl.errors import VomError, first_line
-from vom_torchrl.pipeline.executors.base import EXECUTORS, Executor, Progress, require
+from vom_torchrl.extras import require
+from vom_torchrl.pipeline.executors.base import EXECUTORS, Executor, Progress
 from vom_torchrl.pipeline.steps import GraphResult, Step, StepOutcome, check_graph, run_step
 
 

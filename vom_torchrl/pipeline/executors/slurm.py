@@ -8,7 +8,8 @@ import time
 from typing import Any
 
 from vom_torchrl.errors import first_line
-from vom_torchrl.pipeline.executors.base import EXECUTORS, PollingExecutor, require
+from vom_torchrl.extras import require
+from vom_torchrl.pipeline.executors.base import EXECUTORS, PollingExecutor
 from vom_torchrl.pipeline.steps import Step, StepOutcome, run_step
 
 
