@@ -68,6 +68,12 @@ CASES: list[tuple[str, list[str], str]] = [
     ("override YAML syntax", ["train", "variant_settings={a: [1"], "bad override 'variant_settings={a: [1'"),
     # resuming and reusing a run folder
     ("resume empty checkpoint", ["train", "--resume", "--config", "{run}/config.yaml"], "is empty"),
+    ("resume checkpoint with a flipped byte", ["train", "--resume", "--config", "{run}/config.yaml", "total_frames=600"],
+     "checkpoint.pt is damaged (its contents do not match their digest)"),
+    ("resume checkpoint cut short", ["train", "--resume", "--config", "{run}/config.yaml", "total_frames=600"],
+     "checkpoint.pt is not a vom-torchrl checkpoint of format 5 (no digest)"),
+    ("resume metrics cut short", ["train", "--resume", "--config", "{run}/config.yaml", "total_frames=600"],
+     "but the checkpoint is at frame 400: rows were lost"),
     ("resume with other gamma", ["train", "--resume", "--config", "{run}/config.yaml", "gamma=0.5"],
      "belongs to another run: gamma=0.99 (this run: 0.5)"),
     ("train into a used folder", ["train", "--config", "{run}/config.yaml"], "already holds a run"),
@@ -210,6 +216,16 @@ def test_bad_input(name: str, argv: list[str], message: str, finished_run: Path,
     (run / "config.yaml").write_text(config)
     if name == "resume empty checkpoint":
         (run / "checkpoint.pt").write_bytes(b"")
+    if name == "resume checkpoint with a flipped byte":
+        data = bytearray((run / "checkpoint.pt").read_bytes())
+        data[len(data) // 2] ^= 0x01
+        (run / "checkpoint.pt").write_bytes(bytes(data))
+    if name == "resume checkpoint cut short":
+        data = (run / "checkpoint.pt").read_bytes()
+        (run / "checkpoint.pt").write_bytes(data[: len(data) // 2])
+    if name == "resume metrics cut short":
+        lines = (run / "metrics.csv").read_text().splitlines(keepends=True)
+        (run / "metrics.csv").write_text("".join(lines[: len(lines) // 2]))
     if name == "plot damaged config":
         (run / "config.yaml").write_text("task: [speaker\n")
     if name == "plot damaged metrics":

@@ -1,4 +1,9 @@
-"""Checkpoints: written atomically, loaded with ``weights_only=True`` so a file cannot run code."""
+"""Checkpoints: written atomically, loaded with ``weights_only=True`` so a file cannot run code,
+and checked against a digest so that a damaged one is refused rather than loaded.
+
+The file is torch's serialisation of the state followed by a trailer: :data:`DIGEST_MARK` and the
+SHA-256 of everything before it. One flipped byte anywhere changes the digest.
+"""
 
 from __future__ import annotations
 
@@ -15,7 +20,9 @@ from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write
 from vom_torchrl.training.config import TrainConfig
 
-FORMAT_VERSION = 4  # 4: the pool by digest; 3: the whole run identity, the inference target network
+FORMAT_VERSION = 5  # 5: the payload's digest; 4: the pool by digest; 3: the whole run identity
+#: what separates the payload from its SHA-256 at the end of the file
+DIGEST_MARK = b"\nvom-torchrl sha256:"
 #: keys that say where a run lives, how it reports and how fast it goes (threads, compile), not what
 #: it learns or measures: a resumed run (or a pipeline reusing a run folder) may change them
 REPORTING_KEYS = ("run_dir", "progress", "wandb", "wandb_project", "threads", "compile", "imports",
@@ -75,7 +82,25 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
     """Write ``state`` (tensors, numbers, strings, nested dicts) through a temp file and rename."""
     buffer = io.BytesIO()
     torch.save({"format_version": FORMAT_VERSION, **state}, buffer)
-    return atomic_write(path, lambda p: p.write_bytes(buffer.getvalue()))
+    payload = buffer.getvalue()
+    return atomic_write(path, lambda p: p.write_bytes(payload + DIGEST_MARK + hashlib.sha256(payload).digest()))
+
+
+def read_checkpoint(path: Path) -> dict[str, Any]:
+    """The state in ``path``, once its digest matches; one line naming the file otherwise."""
+    data = path.read_bytes()
+    payload, mark, digest = data[:-32 - len(DIGEST_MARK)], data[-32 - len(DIGEST_MARK):-32], data[-32:]
+    if mark != DIGEST_MARK:
+        raise VomError(f"{path} is not a vom-torchrl checkpoint of format {FORMAT_VERSION} (no digest): "
+                       "it is damaged, cut short or from an older version; start the run again")
+    if hashlib.sha256(payload).digest() != digest:
+        raise VomError(f"checkpoint {path} is damaged (its contents do not match their digest): restore it from a "
+                       "copy or start the run again")
+    try:
+        return torch.load(io.BytesIO(payload), weights_only=True, map_location="cpu")
+    except Exception as err:  # torch raises several types for a damaged or foreign file
+        # without torch's advice to load with weights_only=False, which would let the file run code
+        raise VomError(f"cannot load checkpoint {path}: {first_line(err, skip='weights_only')}") from None
 
 
 def load_checkpoint(path: str | Path, identity: dict[str, Any], resumable: tuple[str, ...] = ()) -> dict[str, Any]:
@@ -86,11 +111,7 @@ def load_checkpoint(path: str | Path, identity: dict[str, Any], resumable: tuple
         raise VomError(f"checkpoint not found: {path}")
     if path.stat().st_size == 0:
         raise VomError(f"checkpoint {path} is empty (a write that never finished?): resume from a copy or start again")
-    try:
-        state = torch.load(path, weights_only=True, map_location="cpu")
-    except Exception as err:  # torch raises several types for a damaged or foreign file
-        # without torch's advice to load with weights_only=False, which would let the file run code
-        raise VomError(f"cannot load checkpoint {path}: {first_line(err, skip='weights_only')}") from None
+    state = read_checkpoint(path)
     if not isinstance(state, dict) or state.get("format_version") != FORMAT_VERSION or "identity" not in state:
         raise VomError(f"{path} is not a vom-torchrl checkpoint of format {FORMAT_VERSION}")
     changes = identity_changes(state["identity"], identity, TRAIN_DEFAULTS)

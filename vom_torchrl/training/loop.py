@@ -287,6 +287,19 @@ def run(config: TrainConfig, build: Callable[[TrainConfig], Setup], resume: bool
         return _run(config, run_dir, build, resume)
 
 
+def check_metrics_reach(path: Path, frames: int) -> None:
+    """Refuse a resume whose ``metrics.csv`` is damaged, missing or ends before the checkpoint's
+    ``frames``: the rows lost would be gone for good once the run went on from the checkpoint."""
+    if not path.is_file():
+        raise VomError(f"{path} is missing, but the checkpoint is at frame {frames}: its rows would be lost; "
+                       "restore it from a copy or start the run again")
+    rows = read_metrics(path)
+    last = max((int(r["frames"]) for r in rows), default=0)
+    if last < frames:
+        raise VomError(f"{path} ends at frame {last}, but the checkpoint is at frame {frames}: rows were lost "
+                       "(a file cut short?); restore it from a copy or start the run again")
+
+
 def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setup], resume: bool) -> TrainResult:
     spec = get_task(config.task)
     checkpoint_path = run_dir / CHECKPOINT
@@ -294,8 +307,8 @@ def _run(config: TrainConfig, run_dir: Path, build: Callable[[TrainConfig], Setu
     if checkpoint_path.exists() and not resume:
         raise VomError(f"{run_dir} already holds a run: pass --resume to continue it, or choose another run_dir")
     state = load_checkpoint(checkpoint_path, identity, RESUMABLE_KEYS) if resume else None
-    if resume and (run_dir / "metrics.csv").is_file():
-        read_metrics(run_dir / "metrics.csv")  # damage is refused before anything is rewritten
+    if resume:
+        check_metrics_reach(run_dir / "metrics.csv", state["frames"])  # before anything is rewritten
     for key, (then, now) in (state or {}).get("changes", {}).items():
         print(f"resuming {run_dir} with {key} {then!r} -> {now!r}", file=sys.stderr)
     (run_dir / RESULT).unlink(missing_ok=True)  # a resumed run is unfinished until it ends again

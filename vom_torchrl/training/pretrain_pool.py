@@ -35,6 +35,7 @@ from vom_torchrl.opponents.scripted import N_COLOURS, overlapping_codes, speak_c
 from vom_torchrl.tasks import MOVE_ACTIONS, THESIS_SYMBOLS, get_task
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.loop import CHECKPOINT, Setup, run
+from vom_torchrl.training.checkpoint import read_checkpoint
 from vom_torchrl.training.policy_learners import POLICY, td3_learner
 from vom_torchrl.training.pool_report import acceptance, pool_agreement
 
@@ -138,7 +139,7 @@ def team_setup(config: TrainConfig) -> Setup:
 def member_params(run_dir: Path, task: str, seed: int) -> dict[str, torch.Tensor]:
     """The kept agents' actor weights from a finished run, in the pool's layout (no member dim)."""
     team = get_team(task)
-    loss = torch.load(run_dir / CHECKPOINT, weights_only=True, map_location="cpu")["learners"][POLICY]["loss"]
+    loss = read_checkpoint(run_dir / CHECKPOINT)["learners"][POLICY]["loss"]
     prefix = "actor_network_params.module.0.module."
     params = {}
     for kind, short in (("weights", "w"), ("biases", "b")):
