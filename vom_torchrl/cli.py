@@ -130,7 +130,7 @@ def _cmd_pool_report(args: argparse.Namespace) -> None:
 def _cmd_plot(args: argparse.Namespace) -> None:
     from pathlib import Path
 
-    from vom_torchrl.config import load_config
+    from vom_torchrl.config import load_saved_config
     from vom_torchrl.evaluation.curves import plot_return_curves
     from vom_torchrl.training.config import TrainConfig
     from vom_torchrl.training.logger import metric_series
@@ -141,7 +141,7 @@ def _cmd_plot(args: argparse.Namespace) -> None:
         if not (run_dir / "metrics.csv").is_file():
             raise VomError(f"no metrics.csv in {run_dir}: is it a run folder?")
         try:
-            config = load_config(TrainConfig(), run_dir / "config.yaml")
+            config = load_saved_config(TrainConfig(), run_dir / "config.yaml")
         except VomError as err:
             raise VomError(f"config.yaml in {run_dir}: {err}") from None
         configs.append(config)

@@ -31,9 +31,10 @@ RECIPES = Path(__file__).parent / "recipes"
 
 
 def load_config(default: T, path: str | Path | Sequence[str | Path | None] | None = None,
-                overrides: list[str] | None = None) -> T:
+                overrides: list[str] | None = None, run_imports: bool = True) -> T:
     """``default`` updated by the recipe at ``path`` (or by several, in order; None entries are
-    skipped) and then by ``key=value`` overrides."""
+    skipped) and then by ``key=value`` overrides; the modules under its ``imports:`` are imported
+    (``run_imports``), so that the user's kinds are registered to be checked."""
     config = OmegaConf.structured(default)
     paths = [path] if path is None or isinstance(path, (str, Path)) else list(path)
     layers = [layer for p in paths if p is not None for layer in _recipe_layers(Path(p))]
@@ -54,9 +55,20 @@ def load_config(default: T, path: str | Path | Sequence[str | Path | None] | Non
         loaded = OmegaConf.to_object(config)
     except OmegaConfBaseException as err:  # an interpolation such as ${nope} fails only here
         raise VomError(f"bad config: {_keyed_first_line(err)}") from None
-    import_modules(getattr(loaded, "imports", []))  # a user's kinds must be registered to be checked
+    if run_imports:
+        import_modules(getattr(loaded, "imports", []))
     check_values(loaded)
     return loaded  # type: ignore[return-value]
+
+
+def load_saved_config(default: T, path: str | Path, overrides: list[str] | None = None) -> T:
+    """A config a run folder saved, read without importing the modules its ``imports:`` names.
+
+    Those record what the run imported; they run only from a recipe the user passes on the command
+    line (:func:`load_config`), never from a folder, where anyone may have planted a config. A user
+    variant such a run needs must already be registered by the command's own imports.
+    """
+    return load_config(default, path, overrides, run_imports=False)
 
 
 @dataclass(frozen=True)

@@ -68,7 +68,8 @@ CASES: list[tuple[str, list[str], str]] = [
     ("override YAML syntax", ["train", "variant_settings={a: [1"], "bad override 'variant_settings={a: [1'"),
     # resuming and reusing a run folder
     ("resume empty checkpoint", ["train", "--resume", "--config", "{run}/config.yaml"], "is empty"),
-    ("resume checkpoint with a flipped byte", ["train", "--resume", "--config", "{run}/config.yaml", "total_frames=600"],
+    ("resume checkpoint with a flipped byte",
+     ["train", "--resume", "--config", "{run}/config.yaml", "total_frames=600"],
      "checkpoint.pt is damaged (its contents do not match their digest)"),
     ("resume checkpoint cut short", ["train", "--resume", "--config", "{run}/config.yaml", "total_frames=600"],
      "checkpoint.pt is not a vom-torchrl checkpoint of format 5 (no digest)"),

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import ClassVar
 
 from vom_torchrl.config import COUNT, PROBABILITY, SEED, Interval
@@ -12,6 +12,7 @@ from vom_torchrl.config import COUNT, PROBABILITY, SEED, Interval
 class EvalConfig:
     """What to play a trained run against, and how much of it."""
 
+    imports: list[str] = field(default_factory=list)  # user modules that register the run's variant or learner
     run_dir: str = ""  # a `vom train` run folder, or a `vom run` arm folder (RUN/arms/ARM-sS)
     pool: str | None = None  # a shipped pool name, a manifest path, NAME:0,2; None: the run's own pool
     episodes: int = 100  # greedy episodes per member

@@ -13,7 +13,7 @@ import json
 from dataclasses import asdict
 from pathlib import Path
 
-from vom_torchrl.config import load_config
+from vom_torchrl.config import load_saved_config
 from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.eval.config import EvalConfig
@@ -36,7 +36,7 @@ def evaluate_run(config: EvalConfig) -> Path:
     if not (run_dir / CHECKPOINT).is_file():
         raise VomError(f"no {CHECKPOINT} in {run_dir}: give a vom train run folder or a vom run arm folder "
                        "(RUN/arms/ARM-sSEED) of a learning variant")
-    trained = load_config(TrainConfig(), run_dir / "config.yaml")
+    trained = load_saved_config(TrainConfig(), run_dir / "config.yaml")
     own_pool = resolve_pool(trained.task, trained.pool)
     pool = resolve_pool(trained.task, config.pool or trained.pool)  # a pool of another task is refused here
     variant = get_variant(trained)

@@ -23,7 +23,7 @@ import torch
 from tensordict import TensorDictBase
 from tensordict.utils import NestedKey
 
-from vom_torchrl.config import load_config
+from vom_torchrl.config import load_saved_config
 from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_dataset
 from vom_torchrl.envs.make_env import make_env
 from vom_torchrl.errors import VomError
@@ -180,7 +180,7 @@ def changed_settings(config: TrainConfig) -> dict[str, tuple]:
     saved_path = Path(config.run_dir) / "config.yaml"
     if not saved_path.is_file():
         return {}
-    then = load_config(TrainConfig(), saved_path)
+    then = load_saved_config(TrainConfig(), saved_path)
     changed = identity_changes(run_identity(then, digest=False), run_identity(config, digest=False))
     if config.total_frames < then.total_frames:
         changed["total_frames"] = (then.total_frames, config.total_frames)
@@ -217,7 +217,7 @@ def identify(run_dir: Path, episodes: int, pool_size: int) -> Identification:
     """Table 5.4: the inference agent plays ``episodes`` greedy episodes, opponents spread evenly;
     k-means (k = pool size) on the embeddings says how often the inference embedding lands in the
     cluster of the true one, and, clusters matched to members, how often it names the member."""
-    variant = get_variant(load_config(TrainConfig(), run_dir / "config.yaml"))
+    variant = get_variant(load_saved_config(TrainConfig(), run_dir / "config.yaml"))
     rollout, seed = greedy_rollout(run_dir, episodes, seed_offset=1)  # not the curve's evaluation episodes
     return identification_from_rollout(rollout, pool_size, seed, *variant.identification_keys)
 

@@ -231,13 +231,13 @@ def restore(run_dir: str | Path, **changes) -> tuple[TrainConfig, Setup]:
     ``changes`` replace config keys that do not change what was learned, e.g. ``eval_episodes``
     to play more evaluation episodes at once.
     """
-    from vom_torchrl.config import load_config
+    from vom_torchrl.config import load_saved_config
 
     run_dir = Path(run_dir)
     if not (run_dir / CHECKPOINT).is_file():
         raise VomError(f"no {CHECKPOINT} in {run_dir}: is it a run folder of a learning variant?")
     state = trained_state(run_dir)
-    config = load_config(TrainConfig(), run_dir / "config.yaml", [f"{k}={v}" for k, v in changes.items()])
+    config = load_saved_config(TrainConfig(), run_dir / "config.yaml", [f"{k}={v}" for k, v in changes.items()])
     setup = learner_setup(config)
     load_learned(setup, state, run_dir / CHECKPOINT)
     return config, setup
@@ -246,9 +246,9 @@ def restore(run_dir: str | Path, **changes) -> tuple[TrainConfig, Setup]:
 def trained_state(run_dir: Path) -> dict:
     """A run's last checkpoint, checked against the run as trained (its ``config.yaml``), not as
     it is replayed."""
-    from vom_torchrl.config import load_config
+    from vom_torchrl.config import load_saved_config
 
-    trained = load_config(TrainConfig(), run_dir / "config.yaml")
+    trained = load_saved_config(TrainConfig(), run_dir / "config.yaml")
     return load_checkpoint(run_dir / CHECKPOINT, run_identity(trained))
 
 
