@@ -1,5 +1,5 @@
-"""``compile: true``: the compiled loss trains as the eager one does, saves the same checkpoint keys,
-resumes either way, and falls back to eager with one line where the compiler fails."""
+"""``compile: true``: the compiled loss trains as the eager one does (to rounding), saves the same
+checkpoint keys, and falls back to eager with one line where the compiler fails."""
 
 from __future__ import annotations
 
@@ -49,7 +49,7 @@ def test_compiled_updates_match_eager_ones(tiny, capsys) -> None:
         torch.testing.assert_close(b, a, **TOLERANCE)
     assert "compile: unavailable" not in capsys.readouterr().err  # compiled indeed, not fallen back
     mine, theirs = compiled.loss.state_dict(), eager.loss.state_dict()
-    assert list(mine) == list(theirs)  # no ``_orig_mod.`` prefix: a checkpoint resumes either way
+    assert list(mine) == list(theirs)  # no ``_orig_mod.`` prefix: the checkpoint keys are the eager run's
     for key in theirs:
         torch.testing.assert_close(mine[key], theirs[key], **TOLERANCE)
 
@@ -70,6 +70,7 @@ def test_a_failing_compiler_says_so_once_and_trains_eager(tiny, monkeypatch, cap
         "compile: unavailable here (InvalidCxxCompiler: No working C++ compiler found); the learner runs eager"]
 
 
-def test_compile_does_not_change_the_run(tiny) -> None:
-    """A run may resume with ``compile`` flipped: it changes how fast the loss runs, not what it learns."""
-    assert run_identity(tiny(compile=True)) == run_identity(tiny())
+def test_compile_is_part_of_the_run(tiny) -> None:
+    """A run may not resume with ``compile`` flipped: compiled and eager agree to rounding only, and a
+    resume is exact or refused (``tests/training/test_resume_keys.py``)."""
+    assert run_identity(tiny(compile=True)) != run_identity(tiny())

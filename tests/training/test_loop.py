@@ -221,10 +221,11 @@ def test_one_identity_rule_for_resume_and_for_the_pipeline(tiny, capsys: pytest.
         with pytest.raises(VomError, match=f"belongs to another run: {key}="):
             train(tiny(total_frames=400, **{key: value}), resume=True)
         assert set(changed_settings(tiny(**{key: value}))) == {key}
-    assert changed_settings(tiny(total_frames=400, progress=True, checkpoint_every=50, threads=2)) == {}
+    assert changed_settings(tiny(total_frames=400, progress=True, imports=["vom_torchrl.keys"])) == {}
+    assert set(changed_settings(tiny(checkpoint_every=100, threads=2))) == {"checkpoint_every", "threads"}
     assert set(changed_settings(tiny(total_frames=100))) == {"total_frames"}  # a budget may not shrink
     assert set(changed_settings(tiny(lr_actor=5e-5))) == {"lr_actor"}
-    resumed = train(tiny(total_frames=400, lr_actor=5e-5, grad_clip=0.1, checkpoint_every=100), resume=True)
+    resumed = train(tiny(total_frames=400, lr_actor=5e-5, grad_clip=0.1), resume=True)
     assert resumed.frames == 400
     assert "with lr_actor 0.0001 -> 5e-05" in capsys.readouterr().err
     state = torch.load(resumed.run_dir / CHECKPOINT, weights_only=True)

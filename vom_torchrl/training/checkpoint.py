@@ -23,10 +23,12 @@ from vom_torchrl.training.config import TrainConfig
 FORMAT_VERSION = 5  # 5: the payload's digest; 4: the pool by digest; 3: the whole run identity
 #: what separates the payload from its SHA-256 at the end of the file
 DIGEST_MARK = b"\nvom-torchrl sha256:"
-#: keys that say where a run lives, how it reports and how fast it goes (threads, compile), not what
-#: it learns or measures: a resumed run (or a pipeline reusing a run folder) may change them
-REPORTING_KEYS = ("run_dir", "progress", "wandb", "wandb_project", "threads", "compile", "imports",
-                  "checkpoint_every")
+#: keys that say where a run lives and how it reports, which change none of its numbers: a resumed
+#: run (or a pipeline reusing a run folder) may change them (``tests/training/test_resume_keys.py``
+#: resumes with each one changed). Every other key is the run's identity, refused by name when a
+#: resume changes it: ``checkpoint_every`` seeds the segments, ``compile`` rounds otherwise
+#: (to float32 rounding), and ``threads`` may reorder a sum.
+REPORTING_KEYS = ("run_dir", "progress", "wandb", "wandb_project", "imports")
 #: the budgets: a run may be resumed to train for longer
 BUDGET_KEYS = ("total_frames", "time_limit_s")
 #: keys a resumed run may change, applied to the restored run (the learning rates and clipping to

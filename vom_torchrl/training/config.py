@@ -68,9 +68,10 @@ class TrainConfig:
     wandb: bool = False
     wandb_project: str = "vom-torchrl"
     threads: int = 1
-    # the policy learner's loss through torch.compile (eager where it cannot be; a run resumes with
-    # it flipped). Off: on the 2-core CPU measured, compiled updates ran 10-20% slower than eager
-    # (docs/performance.md, "torch.compile: built, measured, off by default")
+    # the policy learner's loss through torch.compile (eager where it cannot be; part of the run's
+    # identity, since compiled and eager agree to rounding only). Off: on the 2-core CPU measured,
+    # compiled updates ran 10-20% slower than eager (docs/performance.md, "torch.compile: built,
+    # measured, off by default")
     compile: bool = False
     # where VMAS, the networks and the replays live: cpu (the default) | cuda | cuda:N (vmas only;
     # mpe2 steps numpy on the CPU). The opponent models are trained on the CPU either way.
