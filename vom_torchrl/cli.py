@@ -6,7 +6,7 @@ import argparse
 import logging
 import sys
 
-from vom_torchrl.errors import VomError
+from vom_torchrl.errors import VomError, bounded
 
 
 def _cmd_tasks(args: argparse.Namespace) -> None:
@@ -290,11 +290,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.run(args) or 0
     except VomError as err:
-        print(f"vom: error: {err}", file=sys.stderr)
+        print(f"vom: error: {bounded(str(err))}", file=sys.stderr)
         return 2
     except OSError as err:  # the file system's refusal, with the path it refused
         where = f"{err.filename}: " if err.filename else ""
-        print(f"vom: error: {where}{err.strerror or err}", file=sys.stderr)
+        print(f"vom: error: {bounded(f'{where}{err.strerror or err}')}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("vom: interrupted; the last checkpoints are kept: run the same command again to resume", file=sys.stderr)

@@ -82,7 +82,7 @@ class Interval:
     high_open: bool = False
 
     def holds(self, value: float) -> bool:
-        if isinstance(value, float) and math.isnan(value):
+        if isinstance(value, float) and not math.isfinite(value):  # nan, or an inf rate or size
             return False
         above = self.low is None or (value > self.low if self.low_open else value >= self.low)
         below = self.high is None or (value < self.high if self.high_open else value <= self.high)
@@ -135,12 +135,20 @@ def _override_layer(override: str) -> Any:
         raise VomError(f"bad override {override!r}: {_keyed_first_line(err)}") from None
 
 
+#: the largest recipe read: a YAML file far beyond any recipe is refused before parsing (a 50 MB one
+#: would take seconds and gigabytes to expand)
+RECIPE_LIMIT = 1_000_000
+
+
 def _recipe_layers(path: Path, seen: tuple[Path, ...] = ()) -> list[Any]:
     """A recipe and the recipes it builds on: ``base: other.yaml`` (relative to the recipe) first."""
     if not path.is_file():
         raise VomError(f"recipe not found: {path}")
     if path.resolve() in seen:
         raise VomError(f"recipe {path} builds on itself through 'base'")
+    if path.stat().st_size > RECIPE_LIMIT:
+        raise VomError(f"recipe {path} is {path.stat().st_size:,} bytes; a recipe is at most {RECIPE_LIMIT:,} "
+                       "(is it the right file?)")
     try:
         layer = OmegaConf.load(path)
     except (OmegaConfBaseException, OSError, ValueError, yaml.YAMLError) as err:

@@ -20,6 +20,7 @@ from safetensors.torch import save_file
 
 from tests.training.conftest import TINY
 from vom_torchrl.cli import main
+from vom_torchrl.errors import MESSAGE_LIMIT
 from vom_torchrl.opponents.pool import OpponentPool
 
 TRAIN = [f"{k}={v}" for k, v in TINY.items()]
@@ -120,6 +121,10 @@ CASES: list[tuple[str, list[str], str]] = [
     ("without the wandb extra", ["train", "wandb=true"], "wandb: true needs wandb, which is not installed"),
     ("seed past 64 bits", ["train", "seed=9223372036854775808"], "seed must be in [0, 9223372036854775807]"),
     ("pretrain negative seed", ["pretrain-pool", "spread", "--seeds", "-5", "3"], "--seeds must be distinct, each in"),
+    ("infinite learning rate", ["train", "lr_actor=inf"], "lr_actor must be above 0, got inf"),
+    ("a pool name of 50,000 characters", ["train", "pool=" + "x" * 50_000], "characters cut"),
+    ("a recipe of over a megabyte", ["train", "--config", "{inputs}/huge.yaml"], "a recipe is at most 1,000,000"),
+    ("a config that is not a recipe", ["train", "--config", "{inputs}/passwd"], "characters cut"),
     ("holdout out of range", ["run", "holdout=3"], "holdout must name a member of pool 'cyclic3' (0 to 2), got 3"),
     ("holdout of a selection", ["run", "pool=cyclic3:0,1", "holdout=0"], "pool 'cyclic3:0,1' is already a selection"),
     ("unknown eval pool", ["run", "eval_pools=[nosuchpool]"], "nosuchpool"),
@@ -158,6 +163,8 @@ def _inputs(folder: Path) -> None:
     (folder / "syntax.yaml").write_text("gamma: [0.9\n")
     (folder / "list.yaml").write_text("- gamma: 0.9\n")
     (folder / "tiny_run.yaml").write_text(TINY_RUN)
+    (folder / "huge.yaml").write_text("".join(f"key_{i}: {i}\n" for i in range(80_000)))
+    (folder / "passwd").write_text("".join(f"user{i}:x:{i}:{i}:User {i}:/home/user{i}:/bin/sh\n" for i in range(60)))
     pool = OpponentPool.shipped("speaker_listener")
     manifest = pool.manifest()
     codes = pool.params["code"]
@@ -256,6 +263,7 @@ def test_bad_input(name: str, argv: list[str], message: str, finished_run: Path,
     assert main(filled) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("vom: error: "), err
+    assert len(err) <= len("vom: error: ") + MESSAGE_LIMIT + 40, f"{len(err)} characters: {err[:400]}"
     assert message in err, err
     assert _snapshot(tmp_path) == before, "a refused command changed files"
 
