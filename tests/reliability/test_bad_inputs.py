@@ -125,6 +125,8 @@ CASES: list[tuple[str, list[str], str]] = [
     ("a pool name of 50,000 characters", ["train", "pool=" + "x" * 50_000], "characters cut"),
     ("a recipe of over a megabyte", ["train", "--config", "{inputs}/huge.yaml"], "a recipe is at most 1,000,000"),
     ("a config that is not a recipe", ["train", "--config", "{inputs}/passwd"], "characters cut"),
+    ("a dataset too small for the VAE", ["run", "dataset_episodes=1", "arms=[tom]"],
+     "dataset_episodes=1 leaves 0 training episode(s) per member after 1 held out"),
     ("holdout out of range", ["run", "holdout=3"], "holdout must name a member of pool 'cyclic3' (0 to 2), got 3"),
     ("holdout of a selection", ["run", "pool=cyclic3:0,1", "holdout=0"], "pool 'cyclic3:0,1' is already a selection"),
     ("unknown eval pool", ["run", "eval_pools=[nosuchpool]"], "nosuchpool"),

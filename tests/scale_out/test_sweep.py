@@ -139,6 +139,9 @@ def test_a_changed_sweep_in_the_same_folder_is_refused(local_sweep: Path) -> Non
     ({"objective_arm": "tom"}, "objective_arm 'tom' is not among the trials' arms (nom)"),
     ({"space": {"train.tau": {"low": 0.1, "high": 0.5}}}, "a grid needs listed values; train.tau is a range"),
     ({"space": {"train.gamma": [3.0]}}, "train.gamma must be in (0, 1], got 3.0"),
+    ({"space": {"train.gamma": [0.9, 3.0]}}, "train.gamma must be in (0, 1], got 3.0"),  # a later value, still first
+    ({"method": "optuna", "trials": 2, "space": {"train.gamma": {"low": 0.5, "high": 3.0}}},
+     "train.gamma must be in (0, 1], got 3.0"),
     ({"parallel_trials": 0}, "parallel_trials must be at least 1, got 0"),
     ({"objective_arm": "tom", "space": {"arms": [["nom"], ["nom", "grover"]]}},
      "trial 0 (arms=[\"nom\"]): objective_arm 'tom' is not among the trials' arms (nom)"),
@@ -148,4 +151,4 @@ def test_bad_sweep_files_are_one_line(keys: dict, expected: str, tmp_path: Path,
     assert main(["sweep", str(_sweep_file(tmp_path, **keys))]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and expected in err, err
-    assert not (tmp_path / "sweep" / "trials.csv").exists()
+    assert not (tmp_path / "sweep").exists()  # refused before the folder is written: a corrected sweep may use it

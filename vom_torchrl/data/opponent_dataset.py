@@ -101,6 +101,26 @@ class OpponentDataset:
                    manifest.get("made_with", {}))
 
 
+#: the fewest training episodes per member the embedding networks learn from (the triplet loss
+#: draws an anchor and a positive of one member)
+MIN_TRAINING_EPISODES = 2
+
+
+def held_out_per_member(episodes_per_member: int, held_out_fraction: float) -> int:
+    """How many of each member's episodes the dataset holds out: at least one, for the IICR."""
+    return max(1, round(held_out_fraction * episodes_per_member))
+
+
+def check_dataset_split(episodes_per_member: int, held_out_fraction: float) -> None:
+    """Refuse a dataset too small to leave the embedding networks :data:`MIN_TRAINING_EPISODES`
+    training episodes per member once its held-out ones are set aside."""
+    held = held_out_per_member(episodes_per_member, held_out_fraction)
+    if episodes_per_member - held < MIN_TRAINING_EPISODES:
+        raise VomError(f"dataset_episodes={episodes_per_member} leaves {episodes_per_member - held} training "
+                       f"episode(s) per member after {held} held out; the embedding networks need at least "
+                       f"{MIN_TRAINING_EPISODES}: raise dataset_episodes to {MIN_TRAINING_EPISODES + held} or more")
+
+
 def collect_opponent_dataset(
     env_factory: Any,
     task: str,
@@ -127,7 +147,7 @@ def collect_opponent_dataset(
     # rebuilt leaf by leaf, so that nested entries carry the episode batch only, as after a load
     episodes = TensorDict({k: rollout.get(k).clone() for k in KEYS}, batch_size=rollout.shape)
     held_out = torch.zeros(len(ids), dtype=torch.bool)
-    per_member = max(1, round(held_out_fraction * episodes_per_member))
+    per_member = held_out_per_member(episodes_per_member, held_out_fraction)
     for m in range(pool_size):  # the last episodes of every member are held out
         start = (m + 1) * episodes_per_member - per_member
         held_out[start : (m + 1) * episodes_per_member] = True

@@ -31,6 +31,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from vom_torchrl.config import check_values, import_modules
+from vom_torchrl.data.opponent_dataset import check_dataset_split
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.eval.config import EvalConfig
@@ -139,6 +140,8 @@ def prepare(config: PipelineConfig) -> Pipeline:
             job.variant.context(pool, job.config)
     needed = sorted({(j.variant.model_kind, j.seed if config.opponent_model_per_seed else None)
                      for j in jobs if j.variant.model_kind}, key=str)
+    if needed:
+        check_dataset_split(config.dataset_episodes, config.held_out_fraction)
     models = {model_name(kind, seed): replace(
         config.opponent_model, kind=kind, seed=config.opponent_model.seed if seed is None else seed)
         for kind, seed in needed}

@@ -67,6 +67,8 @@ def run_sweep(config: SweepConfig) -> Path:
         space.optuna_distributions()  # a bad range stops here
     else:
         next(space.grid())  # a range in a grid stops here
+    for number, assignment in enumerate(space.probes()):  # a bad value is refused before anything is written
+        _trial(config, space, number, assignment, out)
     executor = make_executor(executor_settings(base, out))
     with folder_lock(out, "sweep folder"):
         _refuse_changed_sweep(out, config)

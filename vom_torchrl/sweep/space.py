@@ -93,6 +93,14 @@ class Space:
         for labels in itertools.product(*(d.labels for d in self.dimensions)):
             yield dict(zip(self.names, labels))
 
+    def probes(self) -> Iterator[dict[str, Label]]:
+        """Assignments that between them give every listed value, and each range's two ends, with
+        the other dimensions at their first: what a sweep checks before it writes anything."""
+        first = {d.name: d.labels[0] if not d.is_range else d.low for d in self.dimensions}
+        for d in self.dimensions:
+            for value in (d.labels if not d.is_range else (d.low, d.high)):
+                yield {**first, d.name: value}
+
     def size(self) -> int:
         size = 1
         for d in self.dimensions:
