@@ -117,6 +117,28 @@ def require_keys(manifest: dict[str, Any], keys: tuple[str, ...], what: str, pat
         raise VomError(f"{what} manifest {path} lacks {', '.join(missing)}")
 
 
+#: a field's JSON type, as ``require_fields`` names it in its refusal
+_JSON_NAMES = {str: "a string", int: "an integer", float: "a number", list: "a list", dict: "an object",
+               bool: "a boolean"}
+
+
+def require_fields(manifest: dict[str, Any], fields: dict[str, type | tuple[type, int, int]], what: str,
+                   path: Path) -> None:
+    """Refuse, in one line naming the field, a manifest that lacks one of ``fields`` or holds a value
+    of another type there (a bool is no integer; an int may stand for a number); an ``(int, low,
+    high)`` entry also bounds the integer."""
+    require_keys(manifest, tuple(fields), what, path)
+    for key, rule in fields.items():
+        kind, low, high = rule if isinstance(rule, tuple) else (rule, None, None)
+        value = manifest[key]
+        fits = (isinstance(value, kind) and not (kind is int and isinstance(value, bool))) or (
+            kind is float and isinstance(value, int) and not isinstance(value, bool))
+        if not fits:
+            raise VomError(f"{what} manifest {path}: {key} must be {_JSON_NAMES[kind]}, got {value!r:.60}")
+        if low is not None and not low <= value <= high:
+            raise VomError(f"{what} manifest {path}: {key} must be in [{low}, {high}], got {value!r:.60}")
+
+
 def read_manifest_and_tensors(manifest_path: Path, tensors_path: Path,
                               what: str) -> tuple[Any, dict[str, torch.Tensor]]:
     """A JSON manifest and the safetensors file beside it, with one-line errors naming ``what``.

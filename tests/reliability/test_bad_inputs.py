@@ -99,8 +99,15 @@ CASES: list[tuple[str, list[str], str]] = [
     ("pool wrong dtype", ["train", "pool={inputs}/dtype.json"], "do not fit policy kind 'speaker_code'"),
     ("pool wrong values", ["train", "pool={inputs}/values.json"], "do not fit policy kind 'speaker_code'"),
     ("empty pool", ["train", "pool={inputs}/empty.json"], "has no members"),
-    ("members not a list", ["train", "pool={inputs}/members.json"], "members must be a list of objects"),
-    ("version a string", ["train", "pool={inputs}/version.json"], "format version '1' (this library reads 1)"),
+    ("members not a list", ["train", "pool={inputs}/members.json"], "members must be a list, got 'abc'"),
+    ("pool task not a string", ["train", "pool={inputs}/task_list.json"], "task must be a string, got ['speaker"),
+    ("pool size a string", ["train", "pool={inputs}/size_text.json"], "size must be an integer, got '5'"),
+    ("pool kind an object", ["train", "pool={inputs}/kind_object.json"], "kind must be a string, got {"),
+    ("model z_dim a word", ["train", "variant=tom", "opponent_model={inputs}/model_zdim.safetensors"],
+     "z_dim must be an integer, got 'four'"),
+    ("model width past any network", ["train", "variant=tom", "opponent_model={inputs}/model_width.safetensors"],
+     "width must be in [1, 65536], got 1000000000000"),
+    ("version a string", ["train", "pool={inputs}/version.json"], "version must be an integer, got '1'"),
     ("pickle as pool", ["train", "pool={inputs}/pickle.json"], "corrupt opponent pool tensors"),
     ("damaged model manifest", ["train", "variant=tom", "opponent_model={inputs}/model.safetensors"],
      "opponent model manifest"),
@@ -181,10 +188,18 @@ def _inputs(folder: Path) -> None:
     write_pool("empty", {"code": codes[:0]}, members=[], size=0)
     write_pool("members", {"code": codes}, members="abc", size=3)
     write_pool("version", {"code": codes}, version="1")
+    write_pool("task_list", {"code": codes}, task=["speaker_listener"])
+    write_pool("size_text", {"code": codes}, size="5")
+    write_pool("kind_object", {"code": codes}, kind={"a": 1})
     (folder / "pickle.json").write_text(json.dumps({**manifest, "name": "pickle"}))
     (folder / "pickle.safetensors").write_bytes(b"\x80\x04\x95cos\nsystem\n")
     save_file({"w": codes.float()}, str(folder / "model.safetensors"))
     (folder / "model.json").write_text(json.dumps({"format": "vom-torchrl/opponent-model", "kind": "vae"}))
+    model = {"format": "vom-torchrl/opponent-model", "kind": "vae", "task": "speaker_listener", "pool": "scripted",
+             "z_dim": 4, "width": 16, "iicr_held_out": 0.5}
+    for name, changes in (("model_zdim", {"z_dim": "four"}), ("model_width", {"width": 10**12})):
+        save_file({"w": codes.float()}, str(folder / f"{name}.safetensors"))
+        (folder / f"{name}.json").write_text(json.dumps({**model, **changes}))
 
 
 def _with_tiny_budgets(argv: list[str]) -> list[str]:

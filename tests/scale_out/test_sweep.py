@@ -61,7 +61,8 @@ def test_an_optuna_sweep_without_optuna_names_its_extra(tmp_path: Path, monkeypa
 
     monkeypatch.setitem(sys.modules, "optuna", None)  # `import optuna` now fails as if it were not installed
     path = _sweep_file(tmp_path, method="optuna", trials=2)
-    with pytest.raises(VomError, match=r"^method optuna needs optuna: pip install 'vom-torchrl\[sweep\]'$"):
+    with pytest.raises(VomError, match=r"^method optuna needs optuna, which is not installed: "
+                                       r"pip install 'vom-torchrl\[sweep\]'$"):
         run_sweep(sweep_config(path))
 
 
@@ -77,6 +78,29 @@ def test_optuna_asks_the_same_trials_from_the_same_history() -> None:
     assert first == again and [n for n, _ in first] == [2, 3]
     assert all(1e-4 <= a["train.lr_actor"] <= 1e-2 and a["schedule"] in ("slow", "fast") for _, a in first)
     assert _ask_optuna(SweepConfig(method="optuna", trials=2), space, rows) == []  # the study is full
+
+
+@pytest.mark.parametrize(("damage", "expected"), [
+    ({"sweep.yaml": "space: [unclosed\n"}, "damaged sweep file"),
+    ({"sweep.yaml": "- a list\n"}, "it holds a list, not the sweep's keys"),
+    ({"trials.csv": "trial,id,status,objective,wall_clock_s,job_seconds,train.lr_actor,schedule,error\nx,,ok\n"},
+     "trials.csv line 2 is damaged"),
+    ({"trials.csv": "trial,id,status,objective,wall_clock_s,job_seconds,train.lr_actor,schedule,error\n"
+                    "0,a,ok,not-a-number,1,1,0.001,fast,\n"}, "trials.csv line 2 is damaged"),
+])
+def test_a_damaged_sweep_folder_is_one_line(damage: dict, expected: str, tmp_path: Path,
+                                            capsys: pytest.CaptureFixture[str]) -> None:
+    from omegaconf import OmegaConf
+
+    path = _sweep_file(tmp_path)
+    out = tmp_path / "sweep"
+    out.mkdir()
+    (out / "sweep.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(sweep_config(path))))
+    for name, text in damage.items():
+        (out / name).write_text(text)
+    assert main(["sweep", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and expected in err, err
 
 
 def _sweep_file(folder: Path, **keys) -> Path:

@@ -19,7 +19,7 @@ from safetensors.torch import save_file
 
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import (
-    atomic_write, atomic_write_text, check_plain_name, read_manifest_and_tensors, require_keys,
+    atomic_write, atomic_write_text, check_plain_name, read_manifest_and_tensors, require_fields,
 )
 from vom_torchrl.opponents.learned import LEARNED_KINDS
 from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_families
@@ -252,12 +252,17 @@ class OpponentPool:
         return cls(family.task, family.kind, family.params, members, SCRIPTED_COMMAND, name=name)
 
 
+#: every field of a pool manifest and its JSON type
+MANIFEST_FIELDS: dict[str, type | tuple[type, int, int]] = {
+    "format": str, "version": int, "name": str, "task": str, "kind": str, "opponent_agents": list,
+    "opponent_obs_dim": int, "opponent_action_heads": list, "size": int, "command": str, "members": list,
+}
+
+
 def _check_manifest(manifest: Any, path: Path, task: str | None) -> None:
-    required = ("format", "version", "name", "task", "kind", "opponent_agents", "opponent_obs_dim",
-                "opponent_action_heads", "size", "command", "members")
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise VomError(f"{path} is not an opponent pool manifest (format must be {FORMAT!r})")
-    require_keys(manifest, required, "opponent pool", path)
+    require_fields(manifest, MANIFEST_FIELDS, "opponent pool", path)
     if manifest["version"] != FORMAT_VERSION:
         raise VomError(f"opponent pool {path} has format version {manifest['version']!r} (this library reads "
                        f"{FORMAT_VERSION!r})")

@@ -27,9 +27,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import yaml
 from omegaconf import OmegaConf
+from omegaconf.errors import OmegaConfBaseException
 
-from vom_torchrl.errors import VomError
+from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write_text, folder_lock
 from vom_torchrl.pipeline.config import pipeline_config
 from vom_torchrl.pipeline.executors import make_executor
@@ -115,7 +117,13 @@ def _refuse_changed_sweep(out: Path, config: SweepConfig) -> None:
     path = out / "sweep.yaml"
     if not path.is_file():
         return
-    then = OmegaConf.to_container(OmegaConf.load(path))
+    try:
+        then = OmegaConf.to_container(OmegaConf.load(path))
+    except (OmegaConfBaseException, yaml.YAMLError, ValueError, UnicodeDecodeError) as err:
+        raise VomError(f"damaged sweep file {path}: {first_line(err)}; delete it (the trials' folders are "
+                       "kept)") from None
+    if not isinstance(then, dict):
+        raise VomError(f"damaged sweep file {path}: it holds a {type(then).__name__}, not the sweep's keys; delete it")
     now = OmegaConf.to_container(OmegaConf.structured(config))
     changed = [k for k in ("recipe", "overrides", "method", "objective_arm", "direction", "space", "sampler_seed",
                            "share_stages") if then.get(k) != now.get(k)]
@@ -262,7 +270,21 @@ def _read_rows(path: Path, dimensions: list[str]) -> dict[str, dict]:
     missing = [c for c in (*FIXED_COLUMNS, *dimensions) if rows and c not in rows[0]]
     if missing:
         raise VomError(f"{path} lacks the columns {', '.join(missing)}: it was not written by this sweep")
+    for line, row in enumerate(rows, start=2):
+        damaged = not str(row.get("trial") or "").isdigit() or not row.get("id") or None in row.values()
+        if damaged or row["status"] not in ("ok", "failed") or (row["status"] == "ok"
+                                                               and not _is_number(row["objective"])):
+            raise VomError(f"{path} line {line} is damaged (trial {row.get('trial')!r}, id {row.get('id')!r}): "
+                           "delete the line, or the file, and run the sweep again")
     return {r["id"]: r for r in rows}
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _write_rows(path: Path, rows: dict[str, dict], dimensions: list[str]) -> None:

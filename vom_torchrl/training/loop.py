@@ -33,7 +33,7 @@ from vom_torchrl.envs.seeding import segment_seed
 from vom_torchrl.envs.make_env import check_backend, check_device, make_env, resolve_pool
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.extras import check_installed
-from vom_torchrl.io import atomic_write_text, folder_lock, remove_stale_temp_files
+from vom_torchrl.io import atomic_write_text, folder_lock, read_manifest, remove_stale_temp_files
 from vom_torchrl.keys import OPPONENT_ID, REWARD
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.provenance import code_version
@@ -266,7 +266,7 @@ def load_learned(setup: Setup, state: dict, path: Path) -> None:
 def read_result(run_dir: str | Path) -> dict | None:
     """A finished run's summary (``result.json``), or None while it is unfinished."""
     path = Path(run_dir) / RESULT
-    return json.loads(path.read_text()) if path.is_file() else None
+    return read_manifest(path, "run result") if path.is_file() else None
 
 
 def spent_budget(result: dict, config: TrainConfig) -> bool:

@@ -28,7 +28,7 @@ from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, SEED, Interval
 from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.evaluation.metrics import iicr
-from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors, require_keys
+from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors, require_fields
 from vom_torchrl.modules.opponent_model import EMBEDDING_DIM, EMBEDDING_WIDTH
 from vom_torchrl.objectives.triplet import LAMBDA
 from vom_torchrl.objectives.vae import BETA
@@ -149,8 +149,9 @@ def load_opponent_model(path: str | Path, task: str, pool: str) -> tuple[TensorD
     manifest, weights = read_manifest_and_tensors(path.with_suffix(".json"), path, "opponent model")
     if manifest.get("format") != MODEL_FORMAT:
         raise VomError(f"{path.with_suffix('.json')} is not an opponent model manifest")
-    require_keys(manifest, ("kind", "task", "pool", "z_dim", "width", "iicr_held_out"), "opponent model",
-                 path.with_suffix(".json"))
+    require_fields(manifest, {"kind": str, "task": str, "pool": str, "z_dim": (int, 1, 4096),
+                              "width": (int, 1, 65_536), "iicr_held_out": float}, "opponent model",
+                   path.with_suffix(".json"))
     if manifest["task"] != get_task(task).name or manifest["pool"] != pool:
         raise VomError(f"opponent model {path} was trained on {manifest['task']} against pool "
                        f"{manifest['pool']!r}, not {get_task(task).name} against {pool!r}")
