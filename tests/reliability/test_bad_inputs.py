@@ -128,6 +128,9 @@ CASES: list[tuple[str, list[str], str]] = [
     ("without the wandb extra", ["train", "wandb=true"], "wandb: true needs wandb, which is not installed"),
     ("seed past 64 bits", ["train", "seed=9223372036854775808"], "seed must be in [0, 9223372036854775807]"),
     ("pretrain negative seed", ["pretrain-pool", "spread", "--seeds", "-5", "3"], "--seeds must be distinct, each in"),
+    ("networks no machine holds", ["train", "width=100000000000"], "this config needs at least"),
+    ("evaluation envs no machine holds", ["train", "eval_episodes=100000000000"], "(envs: "),
+    ("a replay no machine holds", ["train", "replay_capacity=100000000000"], "(replay: "),
     ("infinite learning rate", ["train", "lr_actor=inf"], "lr_actor must be above 0, got inf"),
     ("a pool name of 50,000 characters", ["train", "pool=" + "x" * 50_000], "characters cut"),
     ("a recipe of over a megabyte", ["train", "--config", "{inputs}/huge.yaml"], "a recipe is at most 1,000,000"),
@@ -283,6 +286,34 @@ def test_bad_input(name: str, argv: list[str], message: str, finished_run: Path,
     assert len(err) <= len("vom: error: ") + MESSAGE_LIMIT + 40, f"{len(err)} characters: {err[:400]}"
     assert message in err, err
     assert _snapshot(tmp_path) == before, "a refused command changed files"
+
+
+def cases_by_group() -> dict[str, int]:
+    """How many cases each commented group of :data:`CASES` holds, in the order they are listed."""
+    lines = Path(__file__).read_text().split("CASES: list")[1].split("\n]\n")[0].splitlines()
+    groups: dict[str, int] = {}
+    group = ""
+    for line in lines:
+        if line.startswith("    # "):
+            group = line.removeprefix("    # ").strip()
+        elif line.startswith('    ("'):
+            groups[group] = groups.get(group, 0) + 1
+    return groups
+
+
+def outcome_table() -> str:
+    """docs/testing.md's table of the bad inputs by group (a test holds the page equal to it)."""
+    groups = cases_by_group()
+    rows = [f"| {group} | {count} | {count} | 0 |" for group, count in groups.items()]
+    total = sum(groups.values())
+    return "\n".join(["| inputs | cases | exit 2, one line of at most ~340 characters, nothing written | "
+                      "otherwise |", "|---|---:|---:|---:|", *rows, f"| **all** | **{total}** | **{total}** | **0** |"])
+
+
+def test_the_docs_count_the_cases_by_group() -> None:
+    assert sum(cases_by_group().values()) == len(CASES)
+    page = (Path(__file__).parents[2] / "docs" / "testing.md").read_text()
+    assert outcome_table() in page, "docs/testing.md's bad-input table is stale:\n" + outcome_table()
 
 
 def test_the_table_is_long_enough() -> None:

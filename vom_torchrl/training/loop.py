@@ -42,6 +42,7 @@ from vom_torchrl.training.checkpoint import RESUMABLE_KEYS, load_checkpoint, run
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate, reseed
 from vom_torchrl.training.learner import Learner, first_non_finite, mean_outputs
+from vom_torchrl.training.memory import check_memory
 from vom_torchrl.training.logger import FIELDS, MetricsLogger, check_wandb_run_name, read_metrics
 from vom_torchrl.training.policy_learners import POLICY, get_learner
 from vom_torchrl.training.variants import Context, get_variant
@@ -105,6 +106,7 @@ def check_config(config: TrainConfig) -> None:
     if config.learner != "gumbel_td3" and gumbel != {k: getattr(TrainConfig, k) for k in gumbel}:
         raise VomError(f"{', '.join(k for k in gumbel if gumbel[k] != getattr(TrainConfig, k))} set the Gumbel-softmax "
                        f"actor of learner gumbel_td3; learner {config.learner} has none")
+    check_memory(config, get_task(config.task))
     if config.batch_size > config.replay_capacity:
         raise VomError(f"batch_size {config.batch_size} "
                        f"is larger than the replay holds ({config.replay_capacity} frames)")
