@@ -31,6 +31,11 @@ def atomic_write(path: str | Path, write: Callable[[Path], object]) -> Path:
         _fsync(Path(tmp))
         os.replace(tmp, path)
         _fsync(path.parent)
+    except OSError as err:  # a write that fails on an open file (a full disk) names no file: name it
+        Path(tmp).unlink(missing_ok=True)
+        if err.filename is None:
+            raise OSError(err.errno, err.strerror or str(err), str(path)) from None
+        raise
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise

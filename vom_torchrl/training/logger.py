@@ -39,10 +39,13 @@ class MetricsLogger:
                                       log_env_packages=False)
 
     def log(self, frames: int, metrics: dict[str, float]) -> None:
-        with self.path.open("a", newline="") as f:
-            writer = csv.writer(f, lineterminator="\n")
-            for name, value in metrics.items():
-                writer.writerow([frames, name, f"{value:.6g}"])
+        try:
+            with self.path.open("a", newline="") as f:
+                writer = csv.writer(f, lineterminator="\n")
+                for name, value in metrics.items():
+                    writer.writerow([frames, name, f"{value:.6g}"])
+        except OSError as err:  # a full disk fails the write, which names no file: name it
+            raise OSError(err.errno, err.strerror or str(err), err.filename or str(self.path)) from None
         if self._wandb is not None:
             self._wandb.log_metrics(metrics, step=frames)
 
