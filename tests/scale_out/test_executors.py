@@ -89,11 +89,27 @@ def test_a_missing_engine_names_its_extra(monkeypatch: pytest.MonkeyPatch) -> No
     import sys
 
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now fails as if it were not installed
-    with pytest.raises(VomError, match=r"^executor 'ray' needs ray: pip install 'vom-torchrl\[ray\]'$"):
+    with pytest.raises(VomError, match=r"^executor 'ray' needs ray, which is not installed: "
+                                       r"pip install 'vom-torchrl\[ray\]'$"):
         make_executor(ExecutorSettings("ray"))
     monkeypatch.setitem(sys.modules, "submitit", None)
-    with pytest.raises(VomError, match=r"^executor 'slurm' needs submitit: pip install 'vom-torchrl\[slurm\]'$"):
+    with pytest.raises(VomError, match=r"^executor 'slurm' needs submitit, which is not installed: "
+                                       r"pip install 'vom-torchrl\[slurm\]'$"):
         make_executor(ExecutorSettings("slurm"))
+
+
+def test_slurm_without_a_cluster_refuses_rather_than_running_here(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    import shutil
+
+    monkeypatch.setattr(shutil, "which", lambda name, *a, **k: None)  # a machine with no SLURM client
+    for cluster in ([], ["slurm.cluster=slurm"]):
+        assert main(["run", "--config", str(tiny_recipe(tmp_path)), f"out={tmp_path / 'x'}", "executor=slurm",
+                     *cluster]) == 2
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and "executor 'slurm' finds no SLURM here (no sbatch on the PATH)" in err, err
+    assert not (tmp_path / "x").exists()
+    make_executor(ExecutorSettings("slurm", slurm=SlurmSettings(cluster="local")))  # asked for: allowed
 
 
 def test_bad_executor_keys_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

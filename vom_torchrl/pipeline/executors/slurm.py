@@ -4,10 +4,11 @@ runs the same jobs through submitit's local executor (a laptop, the tests)."""
 
 from __future__ import annotations
 
+import shutil
 import time
 from typing import Any
 
-from vom_torchrl.errors import first_line
+from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.extras import require
 from vom_torchrl.pipeline.executors.base import EXECUTORS, PollingExecutor
 from vom_torchrl.pipeline.steps import Step, StepOutcome, run_step
@@ -19,14 +20,20 @@ class SlurmExecutor(PollingExecutor):
     to ``slurm.folder`` (default ``OUT/submitit``), the step's own log to the run folder."""
 
     def check(self) -> None:
+        """The extra, and a SLURM to submit to: without ``sbatch`` on the path submitit would run
+        every job on this machine in silence (its ``AutoExecutor`` falls back to local), so that is
+        refused unless ``slurm.cluster: local`` asks for it."""
         require("submitit", "slurm", "executor 'slurm'")
+        if self.settings.slurm.cluster in (None, "slurm") and shutil.which("sbatch") is None:
+            raise VomError("executor 'slurm' finds no SLURM here (no sbatch on the PATH): run it where jobs can be "
+                           "submitted, or set slurm.cluster=local to run them through submitit's local executor")
 
     def _engine(self) -> Any:
         if getattr(self, "_executor", None) is None:
             submitit = require("submitit", "slurm", "executor 'slurm'")
             slurm = self.settings.slurm
             folder = slurm.folder or str(self.settings.folder / "submitit")
-            cluster = None if slurm.cluster == "slurm" else slurm.cluster
+            cluster = "slurm" if slurm.cluster is None else slurm.cluster  # never submitit's silent local fallback
             executor = submitit.AutoExecutor(folder=f"{folder}/%j", cluster=cluster)
             executor.update_parameters(timeout_min=slurm.time_min, cpus_per_task=slurm.cpus_per_job,
                                        mem_gb=slurm.mem_gb, slurm_partition=slurm.partition)
