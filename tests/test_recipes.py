@@ -38,3 +38,17 @@ def _load(path: Path):
 @pytest.mark.parametrize("path", sorted(RECIPES.glob("*.yaml")), ids=lambda p: p.name)
 def test_every_shipped_recipe_loads(path: Path) -> None:
     assert _load(path) is not None
+
+
+@pytest.mark.parametrize("path", sorted(RECIPES.glob("sweep_*.yaml")), ids=lambda p: p.name)
+def test_every_value_of_every_shipped_sweep_makes_a_pipeline_that_can_run(path: Path, tmp_path: Path) -> None:
+    """Each listed value, and each range's two ends, prepared as ``vom sweep`` prepares a trial
+    (every arm's config checked), before anything would be submitted."""
+    from vom_torchrl.sweep.run import _trial
+    from vom_torchrl.sweep.space import Space
+
+    sweep = sweep_config(path)
+    space = Space(sweep.space)
+    for number, assignment in enumerate(space.probes()):
+        _trial(sweep, space, number, assignment, tmp_path / "sweep")
+    assert not (tmp_path / "sweep").exists()

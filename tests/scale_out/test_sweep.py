@@ -80,6 +80,17 @@ def test_optuna_asks_the_same_trials_from_the_same_history() -> None:
     assert _ask_optuna(SweepConfig(method="optuna", trials=2), space, rows) == []  # the study is full
 
 
+def test_optuna_reads_rows_of_this_call_and_of_the_csv_alike() -> None:
+    """A list dimension's value is an int in a row made by this call and text in one read back."""
+    pytest.importorskip("optuna")
+    space = Space({"train.lr_actor": {"low": 1e-4, "high": 1e-2, "log": True}, "train.batch_size": [16, 32]})
+    config = SweepConfig(method="optuna", trials=4, parallel_trials=1)
+    fresh = {"a": {"trial": 0, "id": "a", "status": "ok", "objective": "-3.5", "train.lr_actor": 0.001,
+                   "train.batch_size": 16}}
+    read = {"a": {k: str(v) for k, v in fresh["a"].items()}}
+    assert _ask_optuna(config, space, fresh) == _ask_optuna(config, space, read)
+
+
 @pytest.mark.parametrize(("damage", "expected"), [
     ({"sweep.yaml": "space: [unclosed\n"}, "damaged sweep file"),
     ({"sweep.yaml": "- a list\n"}, "it holds a list, not the sweep's keys"),

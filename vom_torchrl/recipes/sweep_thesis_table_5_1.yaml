@@ -6,7 +6,8 @@
 # - "# layers actor" and "# layers critic" are one key here (train.depth sets both), so the grid
 #   has 2 depth values where the thesis crossed 2 x 2;
 # - "update frequency" 32 / 50 / 100 is read as in recipes/thesis.yaml, one gradient step per that
-#   many collected frames: 50 updates after every 50 x frequency frames over 50 sub-environments;
+#   many collected frames: 50 updates after every 50 x frequency frames over 50 sub-environments
+#   (at 32, checkpoints every 96,000 frames, a multiple of its 1,600-frame batch, not 100,000);
 # - the thesis pruned configurations "such as the batch size is smaller than the update frequency"
 #   without listing them (13,824 left); this grid keeps every point, 10,368 of them.
 recipe: thesis.yaml
@@ -32,7 +33,7 @@ space:
   train.variant_settings.inference.grad_clip: [0.2, 0.5]     # clipping inference (actor, critic: 0.5)
   train.batch_size: [50, 100, 200]
   update_frequency:
-    "32": {train.frames_per_batch: 1600, train.updates_per_batch: 50}
+    "32": {train.frames_per_batch: 1600, train.updates_per_batch: 50, train.checkpoint_every: 96000}
     "50": {train.frames_per_batch: 2500, train.updates_per_batch: 50}
     "100": {train.frames_per_batch: 5000, train.updates_per_batch: 50}
   train.tau: [1.0e-3, 1.0e-2]

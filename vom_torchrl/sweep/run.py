@@ -163,7 +163,7 @@ def _ask_optuna(config: SweepConfig, space: Space, rows: dict[str, dict]) -> lis
     sampler = optuna.samplers.TPESampler(seed=config.sampler_seed + len(done))
     study = optuna.create_study(direction=config.direction, sampler=sampler)
     for r in done:
-        params = {name: _label(r[name], distributions[name]) for name in space.names}
+        params = {name: _label(r[name], distributions[name], name) for name in space.names}
         state = optuna.trial.TrialState.COMPLETE if r["status"] == "ok" else optuna.trial.TrialState.FAIL
         study.add_trial(optuna.trial.create_trial(params=params, distributions=distributions, state=state,
                                                   value=float(r["objective"]) if r["status"] == "ok" else None))
@@ -174,12 +174,17 @@ def _ask_optuna(config: SweepConfig, space: Space, rows: dict[str, dict]) -> lis
     return batch
 
 
-def _label(text: str, distribution: Any) -> Label:
-    """A CSV cell back as the value Optuna asked (the CSV holds text)."""
+def _label(text: Label, distribution: Any, name: str = "") -> Label:
+    """A row's cell back as the value Optuna asked: text when read from the CSV, the value itself
+    for a row of this call (so both are compared as text)."""
     import optuna.distributions as od
 
     if isinstance(distribution, od.CategoricalDistribution):
-        return next(c for c in distribution.choices if str(c) == text)
+        match = [c for c in distribution.choices if str(c) == str(text)]
+        if not match:
+            raise VomError(f"trials.csv holds {name}={text!r}, which is not among the sweep's values "
+                           f"{list(distribution.choices)}: the sweep's space changed, or the file is damaged")
+        return match[0]
     return int(text) if isinstance(distribution, od.IntDistribution) else float(text)
 
 
