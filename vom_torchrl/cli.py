@@ -187,11 +187,9 @@ def _cmd_results_collect(args: argparse.Namespace) -> None:
 
 
 def _cmd_results_table(args: argparse.Namespace) -> None:
-    from pathlib import Path
+    from vom_torchrl.results.tables import render_arguments
 
-    from vom_torchrl.results.tables import render
-
-    print(render(Path(args.folder), summary=args.summary, allow_mixed_commits=args.allow_mixed_commits), end="")
+    print(render_arguments(args), end="")
 
 
 def _cmd_results_update_docs(args: argparse.Namespace) -> None:
@@ -204,6 +202,8 @@ def _cmd_results_update_docs(args: argparse.Namespace) -> None:
 
 
 def _add_results(sub: argparse._SubParsersAction) -> None:
+    from vom_torchrl.results.arguments import add_table_arguments
+
     results = sub.add_parser("results",
                              help="committed results: collect a run folder, print its tables, update the docs")
     actions = results.add_subparsers(dest="results_command", required=True)
@@ -212,10 +212,7 @@ def _add_results(sub: argparse._SubParsersAction) -> None:
     collect.add_argument("dest", help="the results folder, e.g. results/thesis/spread")
     collect.set_defaults(run=_cmd_results_collect)
     table = actions.add_parser("table", help="the tables of a results folder (one task, or a recipe's task folders)")
-    table.add_argument("folder", help="e.g. results/thesis or results/thesis/spread")
-    table.add_argument("--summary", action="store_true", help="one row per task (the README's table)")
-    table.add_argument("--allow-mixed-commits", action="store_true",
-                       help="table a task whose runs came from more than one commit (said under the table)")
+    add_table_arguments(table)
     table.set_defaults(run=_cmd_results_table)
     update = actions.add_parser("update-docs", help="rewrite the generated tables of markdown files from their results")
     update.add_argument("files", nargs="+", help="e.g. README.md docs/replication.md")

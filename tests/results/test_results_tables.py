@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from vom_torchrl.cli import main
+from vom_torchrl.errors import VomError
 from vom_torchrl.results.collect import collect_results
 from vom_torchrl.results.doc_blocks import blocks, update_blocks
 from vom_torchrl.results.tables import render
@@ -81,6 +82,25 @@ def test_runs_of_two_commits_are_refused_unless_accepted_and_then_said(tmp_path:
     assert "\n" not in err and "2 commits" in err and "tom-s2" in err and "--allow-mixed-commits" in err
     assert main(["results", "table", str(dest), "--allow-mixed-commits"]) == 0
     assert "Accepted with --allow-mixed-commits" in capsys.readouterr().out
+
+
+def test_arms_of_another_folder_join_the_ceiling_of_one_labelled_by_commit(tmp_path: Path, capsys) -> None:
+    """``--with``: NOM and oracle-id from one folder, TOM run later (another commit) in another."""
+    ceiling = tmp_path / "results" / "thesis" / "spread"
+    collect_results(make_run_folder(tmp_path / "run", {"nom": FINALS["nom"], "oracle_id": FINALS["oracle_id"]}),
+                    ceiling)
+    arms = tmp_path / "results" / "thesis_arms" / "spread"
+    collect_results(make_run_folder(tmp_path / "later", {"tom": FINALS["tom"]},
+                                    {f"tom-s{s}": "b" * 40 for s in range(3)}), arms)
+    assert main(["results", "table", str(ceiling.parent), "--with", str(arms.parent)]) == 2  # two commits
+    assert "2 commits" in capsys.readouterr().err
+    text = render(ceiling.parent, allow_mixed_commits=True, more=arms.parent)
+    assert "| tom | tom | -7.00 ± 1.15 | -6.00 / -7.00 / -8.00 | 50% | 50.0 ± 1.0% | 40.0 ± 2.0% |" in text
+    assert "commit aaaaaaa, bbbbbbb" in text and "Accepted with --allow-mixed-commits" in text
+    summary = render(ceiling.parent, summary=True, allow_mixed_commits=True, more=arms.parent)
+    assert "| spread | -10.00 ± 1.15 | -4.00 ± 1.15 | +6.00 ± 1.63 | 50% |  |" in summary
+    with pytest.raises(VomError, match="both hold arm"):
+        render(ceiling.parent, allow_mixed_commits=True, more=ceiling.parent)
 
 
 @pytest.mark.parametrize(("damage", "named"), [

@@ -8,6 +8,8 @@ cluster beside the accuracy against the true member id (mean ± 1 s.e.).
 
 from __future__ import annotations
 
+import argparse
+from dataclasses import replace
 from pathlib import Path
 
 from vom_torchrl.errors import VomError
@@ -32,16 +34,13 @@ def task_folders(folder: Path) -> list[Path]:
     return found
 
 
-def read_checked(folder: Path, allow_mixed_commits: bool) -> list[TaskResults]:
-    """Every task under ``folder``; a task whose runs came from more than one commit is refused
-    unless ``allow_mixed_commits``."""
-    tasks = [read_task_results(f) for f in task_folders(folder)]
+def _refuse_mixed(tasks: list[TaskResults], allow_mixed_commits: bool) -> None:
+    """A task whose runs came from more than one commit is refused unless ``allow_mixed_commits``."""
     for task in tasks:
         if len(task.commits) > 1 and not allow_mixed_commits:
             made = "; ".join(f"{c[:12]}: {', '.join(runs)}" for c, runs in task.commits.items())
             raise VomError(f"{task.folder}: its runs came from {len(task.commits)} commits ({made}); "
                            "pass --allow-mixed-commits to table them anyway")
-    return tasks
 
 
 def available_gap(task: TaskResults) -> tuple[float, float] | None:
@@ -126,9 +125,33 @@ def summary_table(tasks: list[TaskResults]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def render(folder: Path, summary: bool = False, allow_mixed_commits: bool = False) -> str:
-    """What ``vom results table`` prints; the docs' generated blocks hold exactly this."""
-    tasks = read_checked(folder, allow_mixed_commits)
+def merged(base: TaskResults, extra: TaskResults) -> TaskResults:
+    """``base`` with the arms of ``extra``, another folder of the same task and pool (more arms run
+    later, at another commit): the tables then read the ceiling of one and the arms of the other."""
+    if (extra.task, extra.pool) != (base.task, base.pool):
+        raise VomError(f"{extra.folder} holds {extra.task} against pool {extra.pool!r}; {base.folder} holds "
+                       f"{base.task} against {base.pool!r}: only folders of one task and pool are tabled together")
+    shared = [a for a in extra.arms if a in base.arms]
+    if shared:
+        raise VomError(f"{base.folder} and {extra.folder} both hold arm(s) {', '.join(shared)}: table them apart")
+    summary = {**base.summary, "identification": {**base.summary["identification"], **extra.summary["identification"]},
+               "iicr": extra.summary["iicr"] if extra.summary["iicr"] else base.summary["iicr"]}
+    return replace(base, arms=[*base.arms, *extra.arms], runs=[*base.runs, *extra.runs], summary=summary,
+                   command=f"{base.command}`; `{extra.command}")
+
+
+def render_arguments(args: argparse.Namespace) -> str:
+    return render(Path(args.folder), args.summary, args.allow_mixed_commits, Path(args.more) if args.more else None)
+
+
+def render(folder: Path, summary: bool = False, allow_mixed_commits: bool = False, more: Path | None = None) -> str:
+    """What ``vom results table`` prints; the docs' generated blocks hold exactly this. ``more``:
+    a folder whose tasks add their arms to the same tasks of ``folder`` (:func:`merged`)."""
+    tasks = [read_task_results(f) for f in task_folders(folder)]
+    if more is not None:
+        extra = {t.task: t for t in (read_task_results(f) for f in task_folders(more))}
+        tasks = [merged(t, extra[t.task]) if t.task in extra else t for t in tasks]
+    _refuse_mixed(tasks, allow_mixed_commits)
     text = summary_table(tasks) if summary else "\n".join(task_table(t) for t in tasks)
     mixed = [t for t in tasks if len(t.commits) > 1]
     if mixed:

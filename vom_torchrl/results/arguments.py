@@ -1,0 +1,17 @@
+"""``vom results table``'s arguments, in a module of their own: the CLI builds its parser from them
+without importing the tables' dependencies, and a generated doc block's command is read with the
+very same parser (:mod:`.doc_blocks`)."""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_table_arguments(parser: argparse.ArgumentParser) -> None:
+    """``vom results table``'s arguments; a generated block's command is read with the same."""
+    parser.add_argument("folder", help="e.g. results/thesis or results/thesis/spread")
+    parser.add_argument("--summary", action="store_true", help="one row per task (the README's table)")
+    parser.add_argument("--allow-mixed-commits", action="store_true",
+                        help="table a task whose runs came from more than one commit (said under the table)")
+    parser.add_argument("--with", dest="more", metavar="FOLDER",
+                        help="more arms of the same tasks from another results folder (e.g. results/thesis_arms)")
