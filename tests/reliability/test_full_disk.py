@@ -36,3 +36,24 @@ def test_a_metrics_row_on_a_full_disk_names_the_csv(tmp_path: Path, monkeypatch:
     with pytest.raises(OSError) as caught:
         logger.log(100, {"eval/return_mean": 1.0})
     assert caught.value.filename == str(tmp_path / "metrics.csv")
+
+
+def test_a_checkpoint_that_does_not_read_back_keeps_the_previous_one(tmp_path: Path,
+                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+    import torch
+
+    from vom_torchrl.errors import VomError
+    from vom_torchrl.training.checkpoint import read_checkpoint, save_checkpoint
+
+    path = tmp_path / "checkpoint.pt"
+    save_checkpoint(path, {"identity": {}, "frames": 100, "w": torch.ones(3)})
+    written = Path.write_bytes
+
+    def flipping(self: Path, data: bytes) -> int:  # a disk that flips a bit on the way
+        return written(self, data[:10] + bytes([data[10] ^ 1]) + data[11:])
+
+    monkeypatch.setattr(Path, "write_bytes", flipping)
+    with pytest.raises(VomError, match="did not read back as written"):
+        save_checkpoint(path, {"identity": {}, "frames": 200, "w": torch.zeros(3)})
+    monkeypatch.undo()
+    assert read_checkpoint(path)["frames"] == 100 and [p.name for p in tmp_path.iterdir()] == ["checkpoint.pt"]

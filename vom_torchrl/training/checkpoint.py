@@ -81,11 +81,20 @@ TRAIN_DEFAULTS = asdict(TrainConfig())
 
 
 def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
-    """Write ``state`` (tensors, numbers, strings, nested dicts) through a temp file and rename."""
+    """Write ``state`` (tensors, numbers, strings, nested dicts) through a temp file, read it back,
+    and rename it over the last checkpoint only once it reads back as written."""
     buffer = io.BytesIO()
     torch.save({"format_version": FORMAT_VERSION, **state}, buffer)
     payload = buffer.getvalue()
-    return atomic_write(path, lambda p: p.write_bytes(payload + DIGEST_MARK + hashlib.sha256(payload).digest()))
+    digest = hashlib.sha256(payload).digest()
+
+    def write_and_verify(tmp: Path) -> None:
+        tmp.write_bytes(payload + DIGEST_MARK + digest)
+        if tmp.read_bytes()[:-32 - len(DIGEST_MARK)] != payload:  # read back before it replaces the last good one
+            raise VomError(f"checkpoint {path} did not read back as written (a failing disk?); the previous "
+                           "checkpoint is kept")
+
+    return atomic_write(path, write_and_verify)
 
 
 def read_checkpoint(path: Path) -> dict[str, Any]:
