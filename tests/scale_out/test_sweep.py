@@ -80,6 +80,29 @@ def test_optuna_asks_the_same_trials_from_the_same_history() -> None:
     assert _ask_optuna(SweepConfig(method="optuna", trials=2), space, rows) == []  # the study is full
 
 
+@pytest.mark.slow
+def test_a_rerun_with_more_trials_reuses_the_first_calls_dataset(tmp_path: Path) -> None:
+    """The trials that share stages 1-2 are found on disk, not in a map of the first call."""
+    pytest.importorskip("optuna")
+    space = {"train.lr_actor": {"low": 1.0e-4, "high": 1.0e-2, "log": True}}
+    path = _sweep_file(tmp_path, method="optuna", trials=1, parallel_trials=1, space=space)
+    run_sweep(sweep_config(path))
+    run_sweep(sweep_config(path, ["trials=2"]))
+    rows = _rows(tmp_path / "sweep")
+    assert [r["status"] for r in rows] == ["ok", "ok"] and rows[0]["id"] != rows[1]["id"]
+    inodes = {(tmp_path / "sweep" / "trials" / r["id"] / "dataset.safetensors").stat().st_ino for r in rows}
+    assert len(inodes) == 1  # the second call linked the first call's dataset
+
+
+def test_a_csv_row_reads_back_as_the_point_it_was() -> None:
+    space = Space({"train.lr_actor": {"low": 1e-4, "high": 1e-2, "log": True}, "train.batch_size": [16, 32],
+                   "schedule": SPACE["schedule"]})
+    point = {"train.lr_actor": 0.000123456789, "train.batch_size": 32, "schedule": "fast"}
+    assert space.assignment_of({k: str(v) for k, v in point.items()}) == point
+    with pytest.raises(VomError, match="not among the sweep's values"):
+        space.assignment_of({"train.lr_actor": "0.001", "train.batch_size": "64", "schedule": "fast"})
+
+
 def test_optuna_reads_rows_of_this_call_and_of_the_csv_alike() -> None:
     """A list dimension's value is an int in a row made by this call and text in one read back."""
     pytest.importorskip("optuna")

@@ -76,7 +76,7 @@ def run_sweep(config: SweepConfig) -> Path:
         _refuse_changed_sweep(out, config)
         atomic_write_text(out / "sweep.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
         rows = _read_rows(out / "trials.csv", space.names)
-        owners: dict[str, Path] = {}  # stage-1-2 settings -> the trial folder that makes them
+        owners = _owners_on_disk(config, space, rows, out)  # stage-1-2 settings -> the trial folder that makes them
         attempted: set[str] = set()  # a failed grid trial is retried once per run of the sweep, not in a loop
         while True:
             batch = _next_batch(config, space, rows, attempted)
@@ -203,13 +203,31 @@ def _describe(assignment: dict[str, Label]) -> str:
     return ", ".join(f"{k}={v}" for k, v in assignment.items())
 
 
+def _stage_settings(trial: Trial) -> str:
+    """What a trial's dataset and embedding networks are made with: trials that agree share them."""
+    return json.dumps([trial.pipeline.dataset_settings(), {n: repr(c) for n, c in trial.pipeline.models.items()}],
+                      sort_keys=True, default=str)
+
+
+def _owners_on_disk(config: SweepConfig, space: Space, rows: dict[str, dict], out: Path) -> dict[str, Path]:
+    """The trials of earlier calls whose dataset is on disk, by their stage-1-2 settings: a rerun
+    with more trials links to them instead of training a new dataset and VAE."""
+    owners: dict[str, Path] = {}
+    if not config.share_stages:
+        return owners
+    for row in sorted(rows.values(), key=lambda r: int(r["trial"])):
+        trial = _trial(config, space, int(row["trial"]), space.assignment_of(row), out)
+        if (trial.pipeline.out / f"{DATASET}.safetensors").is_file():
+            owners.setdefault(_stage_settings(trial), trial.pipeline.out)
+    return owners
+
+
 def _trial_steps(trial: Trial, owners: dict[str, Path], graph: set[str]) -> list[Step]:
     """The trial's pipeline steps, its dataset and embedding networks those of the first trial
     with the same settings (the owner): linked once the owner has made them, in this batch's
     ``graph`` or before it. An owner that has neither (it failed) hands the part to this trial."""
     steps = trial.pipeline.steps()
-    settings = json.dumps([trial.pipeline.dataset_settings(), {n: repr(c) for n, c in trial.pipeline.models.items()}],
-                          sort_keys=True, default=str)
+    settings = _stage_settings(trial)
     owner = owners.get(settings)
     made = owner is not None and (owner / f"{DATASET}.safetensors").is_file()
     if owner is None or owner == trial.pipeline.out or not (made or str(owner / DATASET) in graph):

@@ -101,6 +101,22 @@ class Space:
             for value in (d.labels if not d.is_range else (d.low, d.high)):
                 yield {**first, d.name: value}
 
+    def assignment_of(self, row: dict[str, Any]) -> dict[str, Label]:
+        """A ``trials.csv`` row's point, its text cells back as the space's own labels and numbers."""
+        point: dict[str, Label] = {}
+        for d in self.dimensions:
+            text = str(row[d.name])
+            if d.is_range:
+                point[d.name] = int(text) if isinstance(d.low, int) and isinstance(d.high, int) and not d.log \
+                    else float(text)
+                continue
+            match = [label for label in d.labels if str(label) == text]
+            if not match:
+                raise VomError(f"trials.csv holds {d.name}={text!r}, which is not among the sweep's values "
+                               f"{list(d.labels)}")
+            point[d.name] = match[0]
+        return point
+
     def size(self) -> int:
         size = 1
         for d in self.dimensions:
