@@ -44,6 +44,17 @@ def test_every_symbol_of_a_cyclic_pool_hides_the_goal() -> None:
             assert colours == set(range(N_COLOURS)), f"{name}: symbol {symbol} only ever means {colours}"
 
 
+def test_the_unseen_speaker_is_in_no_other_pool_and_overlaps_the_thesis_ones() -> None:
+    unseen = OpponentPool.shipped("speaker_listener", "unseen").params["code"]
+    assert unseen.shape == (1, 3) and len(set(unseen[0].tolist())) == 3  # one injective code
+    others = [p.stem for p in (SHIPPED_POOLS / "speaker_listener").glob("*.json") if p.stem != "unseen"]
+    assert others, "no other speaker pool to compare against"
+    for name in others:
+        assert unseen[0].tolist() not in OpponentPool.shipped("speaker_listener", name).params["code"].tolist(), name
+    thesis = OpponentPool.shipped("speaker_listener", "thesis").params["code"]
+    assert all((thesis[:, colour] == unseen[0, colour]).any() for colour in range(3))  # each symbol one they use
+
+
 def test_subset_of_a_pool() -> None:
     from vom_torchrl.envs.make_env import resolve_pool
 

@@ -46,6 +46,12 @@ def cyclic_codes(n_members: int = POOL_SIZE, n_symbols: int = THESIS_SYMBOLS) ->
 OVERLAPPING_CODES = ((0, 1, 2), (0, 1, 3), (0, 2, 1), (1, 0, 2), (3, 1, 2))
 
 
+#: A speaker none of the shipped pools holds (``pool: unseen``), to play agents against one they never
+#: met: it overlaps the thesis's speakers as they overlap each other (red -> 0 as members 0-2 say,
+#: green -> 2 as member 2, blue -> 3 as member 1) yet equals none of them, nor any cyclic code.
+UNSEEN_CODE = (0, 2, 3)
+
+
 def overlapping_codes() -> torch.Tensor:
     """:data:`OVERLAPPING_CODES` as a ``[5, 3]`` tensor: the thesis's speaker pool."""
     return torch.tensor(OVERLAPPING_CODES)
@@ -192,6 +198,8 @@ def scripted_families(task: str) -> dict[str, ScriptedFamily]:
     if name == "speaker_listener":
         families["overlapping"] = ScriptedFamily(name, "speaker_code", {"code": overlapping_codes()}, tuple(
             f"speaker with the overlapping code (red, green, blue) -> {code}" for code in OVERLAPPING_CODES))
+        families["unseen"] = ScriptedFamily(name, "speaker_code", {"code": torch.tensor([UNSEEN_CODE])}, (
+            f"speaker never met in training: code (red, green, blue) -> {UNSEEN_CODE}",))
         # the quick start's problem: three codes to learn, and still no symbol that gives the goal away
         families["cyclic3"] = ScriptedFamily(name, "speaker_code", {"code": cyclic_codes(3, N_COLOURS)}, tuple(
             f"speaker with code colour c -> symbol (c + {m}) mod 3" for m in range(3)))
