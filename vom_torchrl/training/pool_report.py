@@ -140,12 +140,16 @@ def shipped_pools_report(episodes: int = ACCEPT_EPISODES) -> str:
             agreement = pool_agreement(task, pool)
             returns = ", ".join(f"{v:.2f}" for v in verdict["members"])
             competent = sum(v >= verdict["threshold"] for v in verdict["members"])
+            agreed = (f"{agreement['mean']:.0%} / {agreement['max']:.0%}" if len(pool) > 1
+                      else "none: one member")
             rows.append(f"| `{pool.name}` | {pool.kind} | {returns} | {verdict['threshold']:.2f} | "
-                        f"{competent}/{len(pool)} | {agreement['mean']:.0%} / {agreement['max']:.0%} | "
-                        f"{'yes' if agreement['distinct'] else 'no'} |")
-            matrices += [f"`{pool.name}`, agreement of members i and j:", "", _matrix_table(agreement["matrix"])]
-        out += [f"Random team {verdict['random_mean']:.2f}, scripted pool {verdict['scripted_mean']:.2f} "
-                f"(team return against the {verdict['reference_learner']}).", "",
+                        f"{competent}/{len(pool)} | {agreed} | {'yes' if agreement['distinct'] else 'no'} |")
+            if len(pool) > 1:
+                matrices += [f"`{pool.name}`, agreement of members i and j:", "", _matrix_table(agreement["matrix"])]
+            if pool.name == "scripted":  # the task's line below reads the scripted pool's verdict
+                reference = verdict
+        out += [f"Random team {reference['random_mean']:.2f}, scripted pool {reference['scripted_mean']:.2f} "
+                f"(team return against the {reference['reference_learner']}).", "",
                 "| pool | kind | team return per member | bar | competent | agreement mean / max | distinct |",
                 "|---|---|---|---:|---:|---:|---|", *rows, "", *matrices]
     return "\n".join(out)
