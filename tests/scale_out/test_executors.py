@@ -15,7 +15,7 @@ from vom_torchrl.cli import main
 from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.config import pipeline_config
 from vom_torchrl.pipeline.executors import ExecutorSettings, SlurmSettings, make_executor
-from vom_torchrl.pipeline.run import run_pipeline
+from vom_torchrl.pipeline.run import executor_settings, run_pipeline
 from vom_torchrl.pipeline.steps import Step, StepFailed, StepOutcome, check_graph
 
 #: integration checks: pipelines on every engine; `pytest -m "not slow"` leaves them out
@@ -107,9 +107,29 @@ def test_slurm_without_a_cluster_refuses_rather_than_running_here(tmp_path: Path
         assert main(["run", "--config", str(tiny_recipe(tmp_path)), f"out={tmp_path / 'x'}", "executor=slurm",
                      *cluster]) == 2
         err = capsys.readouterr().err
-        assert err.count("\n") == 1 and "executor 'slurm' finds no SLURM here (no sbatch on the PATH)" in err, err
+        assert err.count("\n") == 1, err
+        assert "executor 'slurm' finds no SLURM here (no sbatch or srun on the PATH)" in err, err
     assert not (tmp_path / "x").exists()
     make_executor(ExecutorSettings("slurm", slurm=SlurmSettings(cluster="local")))  # asked for: allowed
+
+
+def test_sbatch_options_reach_submitit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import submitit
+
+    seen = {}
+
+    class Recording:
+        def __init__(self, folder, cluster):
+            seen["cluster"] = cluster
+
+        def update_parameters(self, **parameters):
+            seen.update(parameters)
+
+    monkeypatch.setattr(submitit, "AutoExecutor", Recording)
+    config = pipeline_config(tiny_recipe(tmp_path), ["executor=slurm", "slurm.cluster=local",
+                                                     "slurm.additional_parameters={account: proj1, qos: low}"])
+    make_executor(executor_settings(config, tmp_path))._engine()
+    assert seen["slurm_additional_parameters"] == {"account": "proj1", "qos": "low"} and seen["cluster"] == "local"
 
 
 def test_bad_executor_keys_are_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

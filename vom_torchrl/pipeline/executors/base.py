@@ -33,6 +33,8 @@ class SlurmSettings:
     mem_gb: int | None = None  # None: the partition's default
     folder: str | None = None  # submitit's own files (job scripts, pickles, logs); None: OUT/submitit
     cluster: str | None = None  # None: SLURM (submitit finds sbatch); local: submitit's local executor
+    # sbatch options submitit has no key of its own for, e.g. {account: proj1, qos: low, constraint: avx2}
+    additional_parameters: dict[str, Any] = field(default_factory=dict)
 
     limits: ClassVar[dict[str, Interval]] = {"time_min": COUNT, "cpus_per_job": COUNT, "mem_gb": COUNT}
 

@@ -24,9 +24,11 @@ class SlurmExecutor(PollingExecutor):
         every job on this machine in silence (its ``AutoExecutor`` falls back to local), so that is
         refused unless ``slurm.cluster: local`` asks for it."""
         require("submitit", "slurm", "executor 'slurm'")
-        if self.settings.slurm.cluster in (None, "slurm") and shutil.which("sbatch") is None:
-            raise VomError("executor 'slurm' finds no SLURM here (no sbatch on the PATH): run it where jobs can be "
-                           "submitted, or set slurm.cluster=local to run them through submitit's local executor")
+        missing = [tool for tool in ("sbatch", "srun") if shutil.which(tool) is None]
+        if self.settings.slurm.cluster in (None, "slurm") and missing:
+            raise VomError(f"executor 'slurm' finds no SLURM here (no {' or '.join(missing)} on the PATH): run it "
+                           "where jobs can be submitted, or set slurm.cluster=local to run them through submitit's "
+                           "local executor")
 
     def _engine(self) -> Any:
         if getattr(self, "_executor", None) is None:
@@ -36,7 +38,8 @@ class SlurmExecutor(PollingExecutor):
             cluster = "slurm" if slurm.cluster is None else slurm.cluster  # never submitit's silent local fallback
             executor = submitit.AutoExecutor(folder=f"{folder}/%j", cluster=cluster)
             executor.update_parameters(timeout_min=slurm.time_min, cpus_per_task=slurm.cpus_per_job,
-                                       mem_gb=slurm.mem_gb, slurm_partition=slurm.partition)
+                                       mem_gb=slurm.mem_gb, slurm_partition=slurm.partition,
+                                       slurm_additional_parameters=dict(slurm.additional_parameters))
             self._executor = executor
         return self._executor
 
