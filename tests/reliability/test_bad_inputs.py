@@ -105,6 +105,8 @@ CASES: list[tuple[str, list[str], str]] = [
     ("pool kind an object", ["train", "pool={inputs}/kind_object.json"], "kind must be a string, got {"),
     ("model z_dim a word", ["train", "variant=tom", "opponent_model={inputs}/model_zdim.safetensors"],
      "z_dim must be an integer, got 'four'"),
+    ("model z_dim negative", ["train", "variant=tom", "opponent_model={inputs}/model_negative.safetensors"],
+     "z_dim must be in [1, 4096], got -4"),
     ("model width past any network", ["train", "variant=tom", "opponent_model={inputs}/model_width.safetensors"],
      "width must be in [1, 65536], got 1000000000000"),
     ("version a string", ["train", "pool={inputs}/version.json"], "version must be an integer, got '1'"),
@@ -200,7 +202,8 @@ def _inputs(folder: Path) -> None:
     (folder / "model.json").write_text(json.dumps({"format": "vom-torchrl/opponent-model", "kind": "vae"}))
     model = {"format": "vom-torchrl/opponent-model", "kind": "vae", "task": "speaker_listener", "pool": "scripted",
              "z_dim": 4, "width": 16, "iicr_held_out": 0.5}
-    for name, changes in (("model_zdim", {"z_dim": "four"}), ("model_width", {"width": 10**12})):
+    for name, changes in (("model_zdim", {"z_dim": "four"}), ("model_negative", {"z_dim": -4}),
+                          ("model_width", {"width": 10**12})):
         save_file({"w": codes.float()}, str(folder / f"{name}.safetensors"))
         (folder / f"{name}.json").write_text(json.dumps({**model, **changes}))
 

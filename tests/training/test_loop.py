@@ -207,9 +207,9 @@ def test_resume_refuses_a_pool_changed_at_the_same_path(tiny, tmp_path: Path) ->
 
 
 def test_one_identity_rule_for_resume_and_for_the_pipeline(tiny, capsys: pytest.CaptureFixture[str]) -> None:
-    """A learning setting changed on resume is refused by name; the learning rates, clipping and
-    evaluation cadence may change and are applied (the restored optimisers take the new rate) and
-    printed. The pipeline's folder check applies the same identity, strictly: a reused finished
+    """A learning setting changed on resume is refused by name; the learning rates and clipping
+    may change and are applied (the restored optimisers take the new rate) and printed. The
+    pipeline's folder check applies the same identity, strictly: a reused finished
     run of another learning rate would report another experiment."""
     import torch
 
@@ -354,3 +354,11 @@ def test_a_key_added_since_a_checkpoint_counts_at_its_default() -> None:
     assert identity_changes({"lr_actor": 1e-4}, {**now, "switch_prob": 0.1}, TRAIN_DEFAULTS) == {
         "switch_prob": (0.0, 0.1)}
     assert identity_changes({"lr_actor": 1e-4}, now) == {"switch_prob": (None, 0.0)}  # no defaults given
+
+
+def test_a_damaged_result_json_is_refused_naming_it(tmp_path: Path) -> None:
+    from vom_torchrl.training.loop import RESULT, read_result
+
+    (tmp_path / RESULT).write_text('{"frames": 4')
+    with pytest.raises(VomError, match=f"corrupt run result manifest {tmp_path / RESULT}"):
+        read_result(tmp_path)

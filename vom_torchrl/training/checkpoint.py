@@ -26,15 +26,16 @@ DIGEST_MARK = b"\nvom-torchrl sha256:"
 #: keys that say where a run lives and how it reports, which change none of its numbers: a resumed
 #: run (or a pipeline reusing a run folder) may change them (``tests/training/test_resume_keys.py``
 #: resumes with each one changed). Every other key is the run's identity, refused by name when a
-#: resume changes it: ``checkpoint_every`` seeds the segments, ``compile`` rounds otherwise
-#: (to float32 rounding), and ``threads`` may reorder a sum.
+#: resume changes it: ``checkpoint_every`` seeds the segments, ``eval_every`` moves the evaluations
+#: within them (they draw from the stream training draws from), ``compile`` rounds otherwise (to
+#: float32 rounding), and ``threads`` may reorder a sum.
 REPORTING_KEYS = ("run_dir", "progress", "wandb", "wandb_project", "imports")
 #: the budgets: a run may be resumed to train for longer
 BUDGET_KEYS = ("total_frames", "time_limit_s")
 #: keys a resumed run may change, applied to the restored run (the learning rates and clipping to
 #: its restored optimisers: a run stopped by a NaN resumes at a lower rate); a pipeline reusing a
 #: finished run still counts them as another experiment
-RESUMABLE_KEYS = ("eval_every", "eval_episodes", "lr_actor", "lr_critic", "grad_clip",
+RESUMABLE_KEYS = ("eval_episodes", "lr_actor", "lr_critic", "grad_clip",
                   "variant_settings.lr", "variant_settings.grad_clip")
 
 
