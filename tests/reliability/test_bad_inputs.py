@@ -286,7 +286,7 @@ def test_bad_input(name: str, argv: list[str], message: str, finished_run: Path,
     assert main(filled) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and err.startswith("vom: error: "), err
-    assert len(err) <= len("vom: error: ") + MESSAGE_LIMIT + 40, f"{len(err)} characters: {err[:400]}"
+    assert len(err) <= len("vom: error: ") + MESSAGE_LIMIT + 1, f"{len(err)} characters: {err[:400]}"
     assert message in err, err
     assert _snapshot(tmp_path) == before, "a refused command changed files"
 
@@ -309,8 +309,9 @@ def outcome_table() -> str:
     groups = cases_by_group()
     rows = [f"| {group} | {count} | {count} | 0 |" for group, count in groups.items()]
     total = sum(groups.values())
-    return "\n".join(["| inputs | cases | exit 2, one line of at most ~340 characters, nothing written | "
-                      "otherwise |", "|---|---:|---:|---:|", *rows, f"| **all** | **{total}** | **{total}** | **0** |"])
+    header = (f"| inputs | cases | exit 2, one line of at most {MESSAGE_LIMIT} characters after `vom: error: `, "
+              "nothing written | otherwise |")
+    return "\n".join([header, "|---|---:|---:|---:|", *rows, f"| **all** | **{total}** | **{total}** | **0** |"])
 
 
 def test_the_docs_count_the_cases_by_group() -> None:
