@@ -31,15 +31,18 @@ def atomic_write(path: str | Path, write: Callable[[Path], object]) -> Path:
         _fsync(Path(tmp))
         os.replace(tmp, path)
         _fsync(path.parent)
-    except OSError as err:  # a write that fails on an open file (a full disk) names no file: name it
+    except BaseException as err:
         Path(tmp).unlink(missing_ok=True)
-        if err.filename is None:
-            raise OSError(err.errno, err.strerror or str(err), str(path)) from None
-        raise
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
+        if isinstance(err, OSError):
+            raise with_filename(err, path) from None
         raise
     return path
+
+
+def with_filename(err: OSError, path: str | Path) -> OSError:
+    """``err``, or where it names no file (a write that fails on an open file: a full disk) the same
+    error naming ``path``, so that its one-line message says which file could not be written."""
+    return err if err.filename is not None else OSError(err.errno, err.strerror or str(err), str(path))
 
 
 def _fsync(path: Path) -> None:

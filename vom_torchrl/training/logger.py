@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import atomic_write_text
+from vom_torchrl.extras import require
+from vom_torchrl.io import atomic_write_text, with_filename
 
 FIELDS = ("frames", "metric", "value")
 
@@ -28,10 +29,7 @@ class MetricsLogger:
             atomic_write_text(self.path, ",".join(FIELDS) + "\n")
         self._wandb = None
         if use_wandb:
-            try:
-                import wandb  # noqa: F401  (TorchRL's logger needs it; say which extra is missing)
-            except ImportError:
-                raise VomError("wandb logging needs the extra: pip install 'vom-torchrl[wandb]'") from None
+            require("wandb", "wandb", "wandb: true")  # TorchRL's logger needs it: say which extra is missing
             from torchrl.record.loggers.wandb import WandbLogger
 
             self._wandb = WandbLogger(run_dir.name, offline=True, save_dir=str(run_dir),
@@ -44,8 +42,8 @@ class MetricsLogger:
                 writer = csv.writer(f, lineterminator="\n")
                 for name, value in metrics.items():
                     writer.writerow([frames, name, f"{value:.6g}"])
-        except OSError as err:  # a full disk fails the write, which names no file: name it
-            raise OSError(err.errno, err.strerror or str(err), err.filename or str(self.path)) from None
+        except OSError as err:
+            raise with_filename(err, self.path) from None
         if self._wandb is not None:
             self._wandb.log_metrics(metrics, step=frames)
 
