@@ -23,6 +23,8 @@ from vom_torchrl.training.config import TrainConfig
 FORMAT_VERSION = 5  # 5: the payload's digest; 4: the pool by digest; 3: the whole run identity
 #: what separates the payload from its SHA-256 at the end of the file
 DIGEST_MARK = b"\nvom-torchrl sha256:"
+DIGEST_BYTES = hashlib.sha256().digest_size
+TRAILER = len(DIGEST_MARK) + DIGEST_BYTES
 #: keys that say where a run lives and how it reports, which change none of its numbers: a resumed
 #: run (or a pipeline reusing a run folder) may change them (``tests/training/test_resume_keys.py``
 #: resumes with each one changed). Every other key is the run's identity, refused by name when a
@@ -87,11 +89,11 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
     buffer = io.BytesIO()
     torch.save({"format_version": FORMAT_VERSION, **state}, buffer)
     payload = buffer.getvalue()
-    digest = hashlib.sha256(payload).digest()
+    data = payload + DIGEST_MARK + hashlib.sha256(payload).digest()
 
     def write_and_verify(tmp: Path) -> None:
-        tmp.write_bytes(payload + DIGEST_MARK + digest)
-        if tmp.read_bytes()[:-32 - len(DIGEST_MARK)] != payload:  # read back before it replaces the last good one
+        tmp.write_bytes(data)
+        if tmp.read_bytes() != data:  # read back before it replaces the last good one
             raise VomError(f"checkpoint {path} did not read back as written (a failing disk?); the previous "
                            "checkpoint is kept")
 
@@ -101,7 +103,7 @@ def save_checkpoint(path: str | Path, state: dict[str, Any]) -> Path:
 def read_checkpoint(path: Path) -> dict[str, Any]:
     """The state in ``path``, once its digest matches; one line naming the file otherwise."""
     data = path.read_bytes()
-    payload, mark, digest = data[:-32 - len(DIGEST_MARK)], data[-32 - len(DIGEST_MARK):-32], data[-32:]
+    payload, mark, digest = data[:-TRAILER], data[-TRAILER:-DIGEST_BYTES], data[-DIGEST_BYTES:]
     if mark != DIGEST_MARK:
         raise VomError(f"{path} is not a vom-torchrl checkpoint of format {FORMAT_VERSION} (no digest): "
                        "it is damaged, cut short or from an older version; start the run again")
