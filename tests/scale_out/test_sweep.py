@@ -117,6 +117,8 @@ def test_optuna_reads_rows_of_this_call_and_of_the_csv_alike() -> None:
 @pytest.mark.parametrize(("damage", "expected"), [
     ({"sweep.yaml": "space: [unclosed\n"}, "damaged sweep file"),
     ({"sweep.yaml": "- a list\n"}, "it holds a list, not the sweep's keys"),
+    ({"stages.json": "[1]"}, "corrupt sweep stages record manifest"),
+    ({"stages.json": '{"settings": 3}'}, "every value must be a trial folder"),
     ({"trials.csv": "trial,id,status,objective,wall_clock_s,job_seconds,train.lr_actor,schedule,error\nx,,ok\n"},
      "trials.csv line 2 is damaged"),
     ({"trials.csv": "trial,id,status,objective,wall_clock_s,job_seconds,train.lr_actor,schedule,error\n"

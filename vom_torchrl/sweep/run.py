@@ -6,6 +6,7 @@ The sweep folder is the record::
     OUT/sweep.yaml       the sweep as resolved (what this folder was asked to do)
     OUT/trials.csv       trial, id, status, objective, wall clock, job seconds, one column per dimension
     OUT/sweep.png        the summary figure
+    OUT/stages.json      which trial folder makes each set of dataset and embedding-network settings
     OUT/trials/ID/       each trial's pipeline run folder (ID: a digest of its assignment)
 
 Run again, the sweep skips the trials the CSV holds as finished; a trial cut off mid-batch has
@@ -32,7 +33,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from vom_torchrl.errors import VomError, first_line
-from vom_torchrl.io import atomic_write_text, folder_lock
+from vom_torchrl.io import atomic_write_text, folder_lock, read_manifest
 from vom_torchrl.pipeline.config import pipeline_config
 from vom_torchrl.pipeline.executors import make_executor
 from vom_torchrl.extras import require
@@ -44,6 +45,8 @@ from vom_torchrl.sweep.plot import plot_sweep
 from vom_torchrl.sweep.space import Label, Space, trial_id
 
 FIXED_COLUMNS = ["trial", "id", "status", "objective", "wall_clock_s", "job_seconds"]
+#: which trial folder makes each set of stage-1-2 settings (``_read_owners``)
+STAGES = "stages.json"
 
 
 @dataclass
@@ -76,7 +79,7 @@ def run_sweep(config: SweepConfig) -> Path:
         _refuse_changed_sweep(out, config)
         atomic_write_text(out / "sweep.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
         rows = _read_rows(out / "trials.csv", space.names)
-        owners = _owners_on_disk(config, space, rows, out)  # stage-1-2 settings -> the trial folder that makes them
+        owners = _read_owners(out)  # stage-1-2 settings -> the trial folder that makes them
         attempted: set[str] = set()  # a failed grid trial is retried once per run of the sweep, not in a loop
         while True:
             batch = _next_batch(config, space, rows, attempted)
@@ -88,6 +91,8 @@ def run_sweep(config: SweepConfig) -> Path:
             for t in trials:
                 steps.extend(_trial_steps(t, owners, {s.key for s in steps}) if config.share_stages
                              else t.pipeline.steps())
+            if config.share_stages:
+                _write_owners(out, owners)
             with ExitStack() as locks:
                 for t in trials:
                     locks.enter_context(folder_lock(t.pipeline.out, "pipeline folder"))
@@ -163,7 +168,7 @@ def _ask_optuna(config: SweepConfig, space: Space, rows: dict[str, dict]) -> lis
     sampler = optuna.samplers.TPESampler(seed=config.sampler_seed + len(done))
     study = optuna.create_study(direction=config.direction, sampler=sampler)
     for r in done:
-        params = {name: _label(r[name], distributions[name], name) for name in space.names}
+        params = space.assignment_of(r)
         state = optuna.trial.TrialState.COMPLETE if r["status"] == "ok" else optuna.trial.TrialState.FAIL
         study.add_trial(optuna.trial.create_trial(params=params, distributions=distributions, state=state,
                                                   value=float(r["objective"]) if r["status"] == "ok" else None))
@@ -172,20 +177,6 @@ def _ask_optuna(config: SweepConfig, space: Space, rows: dict[str, dict]) -> lis
         asked = study.ask(distributions)
         batch.append((len(done) + i, dict(asked.params)))
     return batch
-
-
-def _label(text: Label, distribution: Any, name: str = "") -> Label:
-    """A row's cell back as the value Optuna asked: text when read from the CSV, the value itself
-    for a row of this call (so both are compared as text)."""
-    import optuna.distributions as od
-
-    if isinstance(distribution, od.CategoricalDistribution):
-        match = [c for c in distribution.choices if str(c) == str(text)]
-        if not match:
-            raise VomError(f"trials.csv holds {name}={text!r}, which is not among the sweep's values "
-                           f"{list(distribution.choices)}: the sweep's space changed, or the file is damaged")
-        return match[0]
-    return int(text) if isinstance(distribution, od.IntDistribution) else float(text)
 
 
 def _trial(config: SweepConfig, space: Space, number: int, assignment: dict[str, Label], out: Path) -> Trial:
@@ -209,17 +200,22 @@ def _stage_settings(trial: Trial) -> str:
                       sort_keys=True, default=str)
 
 
-def _owners_on_disk(config: SweepConfig, space: Space, rows: dict[str, dict], out: Path) -> dict[str, Path]:
-    """The trials of earlier calls whose dataset is on disk, by their stage-1-2 settings: a rerun
-    with more trials links to them instead of training a new dataset and VAE."""
-    owners: dict[str, Path] = {}
-    if not config.share_stages:
-        return owners
-    for row in sorted(rows.values(), key=lambda r: int(r["trial"])):
-        trial = _trial(config, space, int(row["trial"]), space.assignment_of(row), out)
-        if (trial.pipeline.out / f"{DATASET}.safetensors").is_file():
-            owners.setdefault(_stage_settings(trial), trial.pipeline.out)
-    return owners
+def _read_owners(out: Path) -> dict[str, Path]:
+    """The stage-1-2 owners earlier calls recorded (``OUT/stages.json``): a rerun with more trials
+    links to their dataset and embedding networks instead of training them again, and reads one
+    file for it, not every finished trial's pipeline."""
+    path = out / STAGES
+    if not path.is_file():
+        return {}
+    record = read_manifest(path, "sweep stages record")
+    if not all(isinstance(v, str) for v in record.values()):
+        raise VomError(f"damaged sweep stages record {path}: every value must be a trial folder; delete it")
+    return {settings: Path(folder) for settings, folder in record.items()}
+
+
+def _write_owners(out: Path, owners: dict[str, Path]) -> None:
+    atomic_write_text(out / STAGES, json.dumps({k: str(v) for k, v in owners.items()}, indent=2, sort_keys=True)
+                      + "\n")
 
 
 def _trial_steps(trial: Trial, owners: dict[str, Path], graph: set[str]) -> list[Step]:

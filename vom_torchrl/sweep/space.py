@@ -102,7 +102,9 @@ class Space:
                 yield {**first, d.name: value}
 
     def assignment_of(self, row: dict[str, Any]) -> dict[str, Label]:
-        """A ``trials.csv`` row's point, its text cells back as the space's own labels and numbers."""
+        """A ``trials.csv`` row's point, its text cells back as the space's own labels and numbers (a
+        row of this call holds the values themselves: both are compared as text). Optuna is told
+        the finished trials' params with it, so they match its distributions' choices."""
         point: dict[str, Label] = {}
         for d in self.dimensions:
             text = str(row[d.name])
@@ -113,7 +115,7 @@ class Space:
             match = [label for label in d.labels if str(label) == text]
             if not match:
                 raise VomError(f"trials.csv holds {d.name}={text!r}, which is not among the sweep's values "
-                               f"{list(d.labels)}")
+                               f"{list(d.labels)}: the sweep's space changed, or the file is damaged")
             point[d.name] = match[0]
         return point
 
