@@ -90,6 +90,14 @@ def gap_is_open(difference: tuple[float, float]) -> bool:
     return difference[1] > 0 and abs(difference[0]) > difference[1]
 
 
+def gap_share(value: float, floor: tuple[float, float], ceiling: tuple[float, float]) -> float | None:
+    """``(value − floor) / (ceiling − floor)`` of two (mean, 2 s.e.) ends; None where the ends differ
+    by less than two standard errors (a share of a gap the seeds cannot tell from zero is noise)."""
+    if not gap_is_open(gap(floor, ceiling)):
+        return None
+    return (value - floor[0]) / (ceiling[0] - floor[0])
+
+
 def pca_2d(embeddings: torch.Tensor) -> torch.Tensor:
     """The first two principal components of ``[N, d]`` embeddings (figure 5.2)."""
     from sklearn.decomposition import PCA

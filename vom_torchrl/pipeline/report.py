@@ -18,7 +18,7 @@ import torch
 
 from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.evaluation.curves import mean_and_2se, plot_embeddings, plot_return_curves
-from vom_torchrl.evaluation.metrics import gap, gap_is_open, pca_2d
+from vom_torchrl.evaluation.metrics import gap_share, pca_2d
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import PipelineConfig
@@ -76,12 +76,12 @@ def _data_notes(results: PipelineResults) -> str:
 
 
 def _share_of(stats: dict[str, tuple[float, float]], floor: str, ceiling: str) -> dict[str, float] | None:
-    """Each arm's (arm − floor) / (ceiling − floor); None where the two ends differ by less than
-    two standard errors (a share of a gap the seeds cannot tell from zero would be noise)."""
-    if floor not in stats or ceiling not in stats or not gap_is_open(gap(stats[floor], stats[ceiling])):
+    """Each arm's share of the floor → ceiling gap (:func:`gap_share`); None without both ends or
+    an open gap."""
+    if floor not in stats or ceiling not in stats:
         return None
-    low, high = stats[floor][0], stats[ceiling][0]
-    return {arm: (mean - low) / (high - low) for arm, (mean, _) in stats.items()}
+    shares = {arm: gap_share(mean, stats[floor], stats[ceiling]) for arm, (mean, _) in stats.items()}
+    return None if None in shares.values() else shares
 
 
 def returns_table(results: PipelineResults) -> tuple[str, dict]:

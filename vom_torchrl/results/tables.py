@@ -14,7 +14,7 @@ from pathlib import Path
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se
-from vom_torchrl.evaluation.metrics import gap, gap_is_open
+from vom_torchrl.evaluation.metrics import gap, gap_is_open, gap_share
 from vom_torchrl.results.read import TaskResults, read_task_results
 from vom_torchrl.tasks import TASKS
 
@@ -68,10 +68,11 @@ def gap_sentence(task: TaskResults) -> str:
 
 
 def share(task: TaskResults, arm: str) -> float | None:
-    found = available_gap(task)
-    if found is None or not gap_is_open(found):
+    """``arm``'s share of the available gap (:func:`gap_share`); None without both ends or an open gap."""
+    if not task.returns(CEILING) or not task.returns(FLOOR):
         return None
-    return (mean_and_2se(task.returns(arm))[0] - mean_and_2se(task.returns(FLOOR))[0]) / found[0]
+    return gap_share(mean_and_2se(task.returns(arm))[0], mean_and_2se(task.returns(FLOOR)),
+                     mean_and_2se(task.returns(CEILING)))
 
 
 def _identification(task: TaskResults, arm: str, key: str | None) -> str:
