@@ -63,15 +63,13 @@ def _cmd_run(args: argparse.Namespace) -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> None:
-    import json
-
     from vom_torchrl.config import load_config
     from vom_torchrl.eval.config import EvalConfig
     from vom_torchrl.eval.run import evaluate_run, summary
 
-    path = evaluate_run(load_config(EvalConfig(), None, [f"run_dir={args.run_dir}", *args.overrides]))
+    path, result = evaluate_run(load_config(EvalConfig(), None, [f"run_dir={args.run_dir}", *args.overrides]))
     print(f"wrote {path}")
-    print(summary(json.loads(path.read_text())), end="")
+    print(summary(result), end="")
 
 
 def _cmd_cross_play(args: argparse.Namespace) -> None:

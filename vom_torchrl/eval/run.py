@@ -30,8 +30,8 @@ from vom_torchrl.training.variants import get_variant
 EVAL_RUN_SEED_OFFSET = 4_000_037
 
 
-def evaluate_run(config: EvalConfig) -> Path:
-    """Every check, then the episodes; returns the path of the written ``eval.json``."""
+def evaluate_run(config: EvalConfig) -> tuple[Path, dict]:
+    """Every check, then the episodes; returns the path of the written ``eval.json`` and what it holds."""
     run_dir = Path(config.run_dir)
     if not (run_dir / CHECKPOINT).is_file():
         raise VomError(f"no {CHECKPOINT} in {run_dir}: give a vom train run folder or a vom run arm folder "
@@ -71,7 +71,7 @@ def evaluate_run(config: EvalConfig) -> Path:
         result["identification"] = {"cluster_agreement": found.accuracy, "true_id_accuracy": found.true_id_accuracy}
     out = Path(config.out) if config.out else run_dir / "eval.json"
     atomic_write_text(out, json.dumps(result, indent=2) + "\n")
-    return out
+    return out, result
 
 
 def eval_job(config: EvalConfig) -> dict:
@@ -82,7 +82,7 @@ def eval_job(config: EvalConfig) -> dict:
         made = read_manifest(out, "evaluation")
         if made.get("made_with") == asdict(config):
             return made
-    return read_manifest(evaluate_run(config), "evaluation")
+    return evaluate_run(config)[1]
 
 
 def summary(result: dict) -> str:
