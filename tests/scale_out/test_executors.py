@@ -14,8 +14,8 @@ from tests.scale_out.conftest import tiny_recipe
 from vom_torchrl.cli import main
 from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.config import pipeline_config
-from vom_torchrl.pipeline.executors import ExecutorSettings, SlurmSettings, make_executor
-from vom_torchrl.pipeline.run import executor_settings, run_pipeline
+from vom_torchrl.pipeline.executors import ExecutorSettings, SlurmSettings, executor_settings, make_executor
+from vom_torchrl.pipeline.run import run_pipeline
 from vom_torchrl.pipeline.steps import Step, StepFailed, StepOutcome, check_graph
 
 #: integration checks: pipelines on every engine; `pytest -m "not slow"` leaves them out

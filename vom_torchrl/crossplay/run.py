@@ -32,8 +32,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se, plot_matrix
 from vom_torchrl.io import atomic_write_text, folder_lock, read_manifest
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.pipeline.executors import make_executor
-from vom_torchrl.pipeline.executors.base import ExecutorSettings
+from vom_torchrl.pipeline.executors import executor_settings, make_executor
 from vom_torchrl.pipeline.stages import refuse_changed_run, train_job
 from vom_torchrl.pipeline.steps import Step, StepFailed
 from vom_torchrl.tasks import get_task
@@ -152,8 +151,7 @@ def run_cross_play(config: CrossPlayConfig) -> Path:
     steps += [Step(str(out / "rows" / f"{name}.json"), "cross-play", play_against_members,
                    (c.run_dir, config.pool, config.episodes, str(out / "rows" / f"{name}.json")), needs=(c.run_dir,),
                    log=str(logs / f"row-{name}.log")) for name, c in configs.items()]
-    executor = make_executor(ExecutorSettings(config.executor, config.jobs, config.ray_address, config.slurm, out,
-                                              config.progress))
+    executor = make_executor(executor_settings(config, out))
     with folder_lock(out, "cross-play folder"):
         atomic_write_text(out / "cross_play.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
         result = executor.run(steps, list(config.imports))

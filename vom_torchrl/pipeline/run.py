@@ -41,7 +41,7 @@ from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
 from vom_torchrl.provenance import code_version, invoked_command
 from vom_torchrl.pipeline.report import PipelineResults, write_report
-from vom_torchrl.pipeline.executors import ExecutorSettings, make_executor
+from vom_torchrl.pipeline.executors import executor_settings, make_executor
 from vom_torchrl.pipeline.stages import (
     DATASET, Job, dataset_job, dataset_settings, dataset_stage, identify, iicr_against_agent, model_job, model_name,
     model_settings, model_stage, refuse_changed_run, refuse_changed_stages, train_job,
@@ -104,11 +104,6 @@ def run_pipeline(config: PipelineConfig) -> Path:
         pipeline.start()
         result = executor.run(pipeline.steps(), list(config.imports))
         return pipeline.finish(result)
-
-
-def executor_settings(config: PipelineConfig, folder: Path) -> ExecutorSettings:
-    """The pipeline's executor keys, for an executor keeping its own files under ``folder``."""
-    return ExecutorSettings(config.executor, config.jobs, config.ray_address, config.slurm, folder, config.progress)
 
 
 def prepare(config: PipelineConfig) -> Pipeline:

@@ -35,9 +35,9 @@ from omegaconf.errors import OmegaConfBaseException
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write_text, folder_lock, read_manifest
 from vom_torchrl.pipeline.config import pipeline_config
-from vom_torchrl.pipeline.executors import make_executor
+from vom_torchrl.pipeline.executors import executor_settings, make_executor
 from vom_torchrl.extras import require
-from vom_torchrl.pipeline.run import Pipeline, executor_settings, prepare
+from vom_torchrl.pipeline.run import Pipeline, prepare
 from vom_torchrl.pipeline.stages import DATASET
 from vom_torchrl.pipeline.steps import GraphResult, Step, StepFailed
 from vom_torchrl.sweep.config import SweepConfig

@@ -7,7 +7,9 @@ Each executor is one class registered in :data:`EXECUTORS`; a user's module (nam
 
 from __future__ import annotations
 
-from vom_torchrl.pipeline.executors.base import EXECUTORS, Executor, ExecutorSettings, SlurmSettings, make_executor
+from vom_torchrl.pipeline.executors.base import (
+    EXECUTORS, Executor, ExecutorSettings, SlurmSettings, executor_settings, make_executor,
+)
 from vom_torchrl.pipeline.executors import local, ray, slurm  # noqa: F401  (each registers itself)
 
-__all__ = ["EXECUTORS", "Executor", "ExecutorSettings", "SlurmSettings", "make_executor"]
+__all__ = ["EXECUTORS", "Executor", "ExecutorSettings", "SlurmSettings", "executor_settings", "make_executor"]

@@ -13,7 +13,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 from tqdm import tqdm
 
@@ -53,6 +53,22 @@ class ExecutorSettings:
     slurm: SlurmSettings = field(default_factory=SlurmSettings)
     folder: Path = Path("runs")  # the run (or sweep) folder, for an executor's own files
     progress: bool = True
+
+
+class ExecutorKeys(Protocol):
+    """The keys of a job's config that say where its steps run: ``PipelineConfig`` and
+    ``CrossPlayConfig`` both hold them, under these names."""
+
+    executor: str
+    jobs: int
+    ray_address: str | None
+    slurm: SlurmSettings
+    progress: bool
+
+
+def executor_settings(config: ExecutorKeys, folder: Path) -> ExecutorSettings:
+    """``config``'s executor keys, for an executor keeping its own files under ``folder``."""
+    return ExecutorSettings(config.executor, config.jobs, config.ray_address, config.slurm, folder, config.progress)
 
 
 class Executor(ABC):
