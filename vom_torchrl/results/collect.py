@@ -13,7 +13,7 @@ from pathlib import Path
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text
-from vom_torchrl.training.logger import FIELDS, read_metrics
+from vom_torchrl.training.logger import metrics_text, read_metrics
 
 FOLDER_FILES = ("results.json", "report.md", "pipeline.yaml", "provenance.json")
 ARM_FILES = ("config.yaml", "result.json")
@@ -35,8 +35,7 @@ def collect_results(run_folder: Path, dest: Path) -> list[Path]:
     for arm in arms:
         written += [_copy(arm / name, dest / "arms" / arm.name / name) for name in ARM_FILES]
         rows = [r for r in read_metrics(arm / "metrics.csv") if r["metric"].startswith("eval/")]
-        written.append(atomic_write_text(dest / "arms" / arm.name / CURVE, ",".join(FIELDS) + "\n" + "".join(
-            f"{r['frames']},{r['metric']},{r['value']}\n" for r in rows)))
+        written.append(atomic_write_text(dest / "arms" / arm.name / CURVE, metrics_text(rows)))
     kept = {arm.name for arm in arms}
     for stale in (p for p in (dest / "arms").iterdir() if p.is_dir() and p.name not in kept):
         shutil.rmtree(stale)

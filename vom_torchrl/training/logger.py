@@ -53,9 +53,7 @@ class MetricsLogger:
 
     def truncate(self, frames: int) -> None:
         """Drop rows past ``frames``: what a killed run logged after its last checkpoint."""
-        rows = [r for r in read_metrics(self.path) if int(r["frames"]) <= frames]
-        text = ",".join(FIELDS) + "\n" + "".join(f"{r['frames']},{r['metric']},{r['value']}\n" for r in rows)
-        atomic_write_text(self.path, text)
+        atomic_write_text(self.path, metrics_text([r for r in read_metrics(self.path) if int(r["frames"]) <= frames]))
 
     def close(self) -> None:
         if self._wandb is not None:
@@ -70,6 +68,11 @@ def check_wandb_run_name(name: str) -> None:
     bad = sorted({c for c in name if c in WANDB_REFUSED})
     if bad:
         raise VomError(f"run name {name!r} cannot be a wandb run id (it holds {' '.join(bad)}): choose another run_dir")
+
+
+def metrics_text(rows: list[dict[str, str]]) -> str:
+    """``rows`` of :func:`read_metrics` as the text of a metrics file, header first."""
+    return ",".join(FIELDS) + "\n" + "".join(f"{r['frames']},{r['metric']},{r['value']}\n" for r in rows)
 
 
 def read_metrics(path: str | Path) -> list[dict[str, str]]:
