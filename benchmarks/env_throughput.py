@@ -11,7 +11,7 @@ sub-environments this script times two loops:
   library's ``BatchedMpe2Env``) and as ``--compare-batching`` says (default ``serial``, TorchRL's
   ``SerialEnv`` of ``PettingZooWrapper``, the env ``vector`` replaced and matches number for number);
 * **raw mpe2**: no TorchRL at all, a plain Python loop over ``num_envs`` PettingZoo
-  ``parallel_env(task)`` instances, every agent acting with random one-hot numpy actions and each
+  ``parallel_env(get_task(task))`` instances, every agent acting with random one-hot numpy actions and each
   env reset when its episode is truncated. This is the floor cost of the simulator.
 
 The ratio (learner view / raw mpe2 at the same ``num_envs``) tells how much the TorchRL
@@ -126,7 +126,7 @@ def step_raw(env: Any, actions: RandomOneHot) -> None:
 def time_raw_mpe2(task: str, num_envs: int, steps: int, warmup: int, seed: int) -> Timing:
     """Build ``num_envs`` bare mpe2 envs, then time ``steps`` rounds of stepping each of them."""
     start = time.perf_counter()
-    envs = [parallel_env(task, max_cycles=get_task(task).episode_length) for _ in range(num_envs)]
+    envs = [parallel_env(get_task(task), max_cycles=get_task(task).episode_length) for _ in range(num_envs)]
     for i, env in enumerate(envs):
         env.reset(seed=seed + i)
     build_s = time.perf_counter() - start

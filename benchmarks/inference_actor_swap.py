@@ -32,9 +32,10 @@ from tensordict import TensorDictBase
 
 from vom_torchrl.keys import REWARD
 from vom_torchrl.tasks import get_task
-from vom_torchrl.training.evaluate import play_greedy
-from vom_torchrl.training.loop import EVAL_SEED_OFFSET, Setup, restore, trained_state
+from vom_torchrl.train.run import restore, trained_state
 from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.evaluate import play_greedy
+from vom_torchrl.training.loop import EVAL_SEED_OFFSET, Setup
 from vom_torchrl.training.policy_learners import POLICY
 
 #: the actor's entries in the policy loss's state dict
@@ -43,9 +44,9 @@ ACTOR_PREFIX = "actor_network_params."
 SEED_OFFSET = 3
 
 
-def actor_state(run_dir: Path) -> dict[str, torch.Tensor]:
-    """The actor's weights of a run's last checkpoint."""
-    policy = trained_state(run_dir)["learners"][POLICY]["loss"]
+def actor_state(run_dir: Path, setup: Setup) -> dict[str, torch.Tensor]:
+    """The actor's weights of a run's last checkpoint, checked against ``setup``'s pool (a swap needs one pool)."""
+    policy = trained_state(run_dir, setup.pool)["learners"][POLICY]["loss"]
     return {k: v for k, v in policy.items() if k.startswith(ACTOR_PREFIX)}
 
 
@@ -100,7 +101,7 @@ def main(argv: list[str] | None = None) -> None:
     own = episodes(config, setup)
     row(f"{args.inference}, its own actor", own)
     shares = identified_per_step(own)
-    setup.learner.loss.load_state_dict(actor_state(args.actor), strict=False)
+    setup.learner.loss.load_state_dict(actor_state(args.actor, setup), strict=False)
     row(f"{args.inference}, the actor of {args.actor}", episodes(config, setup))
     print("inference mean nearest the true opponent's centre, by step: "
           + " ".join(f"{s:.2f}" for s in shares.tolist()))

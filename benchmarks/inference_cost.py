@@ -41,12 +41,15 @@ from torchrl.collectors import Collector
 from torchrl.envs.utils import RandomPolicy
 
 from vom_torchrl.envs.make_env import resolve_pool
+from vom_torchrl.opponent_models.config import OpponentModelConfig
+from vom_torchrl.opponent_models.store import save_opponent_model
+from vom_torchrl.opponent_models.train import train_opponent_model
 from vom_torchrl.pipeline.stages import dataset_stage
 from vom_torchrl.tasks import get_task
+from vom_torchrl.train.run import learner_setup
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.learner import Learner
-from vom_torchrl.training.loop import Setup, learner_setup
-from vom_torchrl.training.opponent_model import OpponentModelConfig, save_opponent_model, train_opponent_model
+from vom_torchrl.training.loop import Setup
 
 
 def train_config(recipe: Path, task: str) -> TrainConfig:
@@ -58,7 +61,7 @@ def train_config(recipe: Path, task: str) -> TrainConfig:
 
 def small_vae(folder: Path, config: TrainConfig) -> Path:
     """A VAE of the recipe's sizes for the task's pool, trained a few steps (costs do not depend on it)."""
-    pool = resolve_pool(config.task, config.pool)
+    pool = resolve_pool(get_task(config.task), config.pool)
     dataset = dataset_stage(folder, pool, config.backend, 8, 0.25)
     model = OpponentModelConfig(steps=5, log_every=5)
     return save_opponent_model(folder / "vae", train_opponent_model(dataset, model), dataset, model)

@@ -35,11 +35,13 @@ from torchrl.collectors import Collector
 from vom_torchrl.config import RECIPES
 from vom_torchrl.data.opponent_dataset import collect_opponent_dataset
 from vom_torchrl.envs.make_env import make_env, resolve_pool
+from vom_torchrl.opponent_models.store import save_opponent_model
+from vom_torchrl.opponent_models.train import train_opponent_model
 from vom_torchrl.opponents.reference import reference_learner, reference_name
 from vom_torchrl.pipeline.config import pipeline_config
 from vom_torchrl.pipeline.run import arm_config
-from vom_torchrl.training.loop import learner_setup
-from vom_torchrl.training.opponent_model import save_opponent_model, train_opponent_model
+from vom_torchrl.train.run import learner_setup
+from vom_torchrl.tasks import get_task
 
 GIB = 2**30
 
@@ -62,7 +64,7 @@ def resident_bytes() -> int:
 
 def opponent_model(task: str, pool_name: str, backend: str, config, folder: Path) -> str:
     """A VAE of the recipe's sizes, trained one step on two episodes per member."""
-    pool = resolve_pool(task, pool_name)
+    pool = resolve_pool(get_task(task), pool_name)
     learner = reference_learner(pool.task.name, pool)
 
     def factory(num_envs: int, ids: list[int], env_seed: int):

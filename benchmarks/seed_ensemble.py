@@ -34,7 +34,7 @@ import torch.nn.functional as F
 from torch import nn
 
 sys.path.insert(0, str(__import__("pathlib").Path(__file__).resolve().parent))
-from train_throughput import SIZES, Batch, BareTD3  # noqa: E402  (a sibling benchmark script)
+from train_throughput import SIZES, BareTD3, Batch  # noqa: E402  (a sibling benchmark script)
 
 from vom_torchrl.objectives.td3_gumbel import REWARD_NORM_EPS  # noqa: E402
 from vom_torchrl.tasks import get_task  # noqa: E402

@@ -4,7 +4,7 @@ Training at one update per frame is bound by the update, not the simulator, so t
 measures what one ``GumbelTD3Loss`` update costs and how much of it is TensorDict/TorchRL
 machinery. For each task and backend it runs, in one process:
 
-* **loop**: :func:`vom_torchrl.training.loop.train` at each of ``--sizes`` (``thesis``: 4 linear
+* **loop**: :func:`vom_torchrl.train.run.train` at each of ``--sizes`` (``thesis``: 4 linear
   layers of 200 units, batch 100; ``quick``: the quick default's 3 x 128, batch 256) for a short run in a temporary
   directory. Its ``metrics.csv`` gives the
   frames/s of the whole loop (the greedy evaluation at frame 0 included; the one checkpoint,
@@ -66,11 +66,12 @@ from vom_torchrl.envs.make_env import BACKENDS
 from vom_torchrl.modules.actor import ACTION, OBSERVATION
 from vom_torchrl.objectives.td3_gumbel import REWARD_NORM_EPS
 from vom_torchrl.tasks import TASKS, get_task
+from vom_torchrl.train.run import learner_setup, resolve, train
 from vom_torchrl.training.checkpoint import load_checkpoint, run_identity
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.logger import metric_series
 from vom_torchrl.training.learner import Learner
-from vom_torchrl.training.loop import CHECKPOINT, learner_setup, load_learned, train
+from vom_torchrl.training.logger import metric_series
+from vom_torchrl.training.loop import CHECKPOINT, load_learned
 
 #: first-batch losses of the library and the bare update must agree to this relative tolerance
 AGREEMENT_RTOL = 1e-4
@@ -146,7 +147,7 @@ def loop_rates(metrics: Path, config: TrainConfig, threads_after: int) -> LoopRa
 def restore(config: TrainConfig) -> tuple[Learner, TransitionReplay]:
     """The run's policy learner (loss, optimisers, replay), as its checkpoint left it."""
     path = Path(config.run_dir) / CHECKPOINT
-    state = load_checkpoint(path, run_identity(config))
+    state = load_checkpoint(path, run_identity(config, resolve(config).pool))
     setup = learner_setup(config)
     setup.env.close()
     setup.eval_env.close()

@@ -5,9 +5,9 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from vom_torchrl.training.opponent_model_kinds import OPPONENT_MODELS
+from vom_torchrl.opponent_models.kinds import OPPONENT_MODELS
 from vom_torchrl.training.policy_learners import LEARNERS
-from vom_torchrl.training.variants import VARIANTS
+from vom_torchrl.variants import VARIANTS
 
 DOC = Path(__file__).parents[1] / "docs" / "extending.md"
 

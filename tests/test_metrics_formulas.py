@@ -14,13 +14,13 @@ import matplotlib.pyplot as plt
 import pytest
 import torch
 
+from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation import curves
 from vom_torchrl.evaluation.curves import (
     mean_and_2se,
     plot_embeddings,
     plot_return_curves,
 )
-from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.metrics import gap, gap_is_open, identification_accuracy, iicr, pca_2d, true_id_accuracy
 
 #: a unit direction off the axes, so that an L1 (or any non-Euclidean) distance changes the numbers

@@ -40,8 +40,8 @@ def _cmd_tour(args: argparse.Namespace) -> None:
 
 def _cmd_train(args: argparse.Namespace) -> None:
     from vom_torchrl.config import load_config
+    from vom_torchrl.train.run import train
     from vom_torchrl.training.config import TrainConfig
-    from vom_torchrl.training.loop import train
 
     result = train(load_config(TrainConfig(), args.config, args.overrides), resume=args.resume)
     print(f"run {result.run_dir}: {result.frames} frames, {result.updates} updates, {result.wall_clock_s:.0f} s")
@@ -95,8 +95,8 @@ def _cmd_pretrain_pool(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from vom_torchrl.opponents.pool import SHIPPED_POOLS
-    from vom_torchrl.training.pool_report import acceptance_table, agreement_summary
-    from vom_torchrl.training.pretrain_pool import pool_config, pretrain_pool
+    from vom_torchrl.pretraining.maddpg import pool_config, pretrain_pool
+    from vom_torchrl.pretraining.report import acceptance_table, agreement_summary
 
     config = pool_config(args.config, [f"task={args.task}", *args.overrides])
     pool_dir = Path(args.pool_dir) if args.pool_dir else SHIPPED_POOLS
@@ -115,7 +115,7 @@ def _cmd_pool_report(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from vom_torchrl.io import atomic_write_text
-    from vom_torchrl.training.pool_report import shipped_pools_report
+    from vom_torchrl.pretraining.report import shipped_pools_report
 
     text = shipped_pools_report(args.episodes)
     if args.out:
@@ -130,9 +130,9 @@ def _cmd_plot(args: argparse.Namespace) -> None:
 
     from vom_torchrl.config import load_saved_config
     from vom_torchrl.evaluation.curves import plot_return_curves
+    from vom_torchrl.pretraining.references import reference_returns
     from vom_torchrl.training.config import TrainConfig
     from vom_torchrl.training.logger import metric_series
-    from vom_torchrl.training.references import reference_returns
 
     curves, configs = {}, []
     for run_dir in map(Path, args.runs):

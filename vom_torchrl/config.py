@@ -1,9 +1,10 @@
 """Recipe loading: YAML files merged over a typed schema, with one-line errors for bad keys.
 
-Every job has a dataclass (the schema, its types and generic defaults) and may have an embedded
-default recipe shipped in the package (``vom_torchrl/recipes``, linked as ``recipes/`` in the
-repository): the one place its values are written. A user's recipe and ``key=value`` overrides go
-on top and change only what they name; a key that the dataclass does not have stops the job, and
+Every job has a dataclass: its schema, every default (the one place each is written) and a comment
+on each key. A job may have an embedded default recipe shipped in the package (``vom_torchrl/recipes``,
+linked as ``recipes/`` in the repository), which carries only what that job changes; a user's recipe
+and ``key=value`` overrides go on top and change only what they name (``tests/test_recipes.py``
+refuses a recipe that restates a default). A key that the dataclass does not have stops the job, and
 so does a value outside the range its dataclass declares (:class:`Interval`, :func:`check_values`).
 """
 

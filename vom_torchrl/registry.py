@@ -33,6 +33,14 @@ class Registry(dict[str, T], Generic[T]):
 
         return add
 
+    @classmethod
+    def of(cls, kind: str, entries: dict[str, T]) -> Registry[T]:
+        """A registry holding ``entries`` (a shipped table), each registered as any other would be."""
+        registry: Registry[T] = cls(kind)
+        for name, entry in entries.items():
+            registry.register(name)(entry)
+        return registry
+
     def lookup(self, name: str) -> T:
         if name not in self:
             raise VomError(f"unknown {self.kind} {name!r}; known {self.kind}s: {', '.join(self)}")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from vom_torchrl.errors import VomError
+from vom_torchrl.registry import Registry
 
 #: Discrete movement actions, in mpe2's order: no-op, -x, +x, -y, +y.
 MOVE_ACTIONS = 5
@@ -61,7 +61,7 @@ _AGENT_ORDER: dict[str, tuple[str, ...]] = {
     "spread": ("agent_0", "agent_1", "agent_2"),
 }
 
-TASKS: dict[str, TaskSpec] = {
+TASKS: Registry[TaskSpec] = Registry.of("task", {
     spec.name: spec
     for spec in (
         TaskSpec(
@@ -105,7 +105,7 @@ TASKS: dict[str, TaskSpec] = {
             opponent_action_heads=(MOVE_ACTIONS,),
         ),
     )
-}
+})
 
 
 def get_task(name: str | TaskSpec) -> TaskSpec:
@@ -113,7 +113,4 @@ def get_task(name: str | TaskSpec) -> TaskSpec:
     answer, so a caller that resolved the task once passes the object down."""
     if isinstance(name, TaskSpec):
         return name
-    try:
-        return TASKS[name]
-    except KeyError:
-        raise VomError(f"unknown task {name!r}; known tasks: {', '.join(TASKS)}") from None
+    return TASKS.lookup(name)

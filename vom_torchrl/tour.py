@@ -24,14 +24,14 @@ from vom_torchrl.tasks import TASKS, get_task
 
 @dataclass
 class TourConfig:
-    """The tour's small embedded default (``recipes/tour.yaml`` documents every key)."""
+    """Every key of the tour, with its default (``recipes/tour.yaml`` changes none of them)."""
 
-    tasks: list[str] = field(default_factory=lambda: list(TASKS))
-    backends: list[str] = field(default_factory=lambda: ["mpe2", "vmas"])
-    pool: str = "scripted"
-    episodes_per_opponent: int = 8
-    seed: int = 0
-    output_dir: str | None = None
+    tasks: list[str] = field(default_factory=lambda: list(TASKS))  # names from `vom tasks`
+    backends: list[str] = field(default_factory=lambda: ["mpe2", "vmas"])  # vmas needs the optional extra
+    pool: str = "scripted"  # a shipped pool name (`vom pools`) or the path of a pool manifest (.json)
+    episodes_per_opponent: int = 8  # every member is played side by side in one batched env
+    seed: int = 0  # the simulators, the opponent schedule and the random learner
+    output_dir: str | None = None  # where to write tour_returns.csv and tour_returns.md (None: print only)
 
     limits: ClassVar[dict[str, Interval]] = {"episodes_per_opponent": COUNT, "seed": SEED}
 
@@ -52,7 +52,7 @@ def random_learner_returns(task: str, backend: str, pool: str, episodes: int, se
     All members are played side by side: sub-environment ``i`` holds member ``i // episodes``.
     """
     spec = get_task(task)
-    members = len(resolve_pool(spec.name, pool))
+    members = len(resolve_pool(spec, pool))
     ids = [m for m in range(members) for _ in range(episodes)]
     env = make_env(spec.name, backend, num_envs=len(ids), pool=pool, seed=seed, opponent_id=ids)
     torch.manual_seed(seed)
@@ -73,7 +73,7 @@ def run_tour(config: TourConfig) -> list[ReturnRow]:
         check_backend(backend)
     check_values(config)
     for task in tasks:  # a pool that does not fit stops the tour before it starts
-        resolve_pool(task, config.pool)
+        resolve_pool(get_task(task), config.pool)
     cells = [(t, b) for t in tasks for b in config.backends]
     rows: list[ReturnRow] = []
     with tqdm(cells, desc="tour", unit="cell") as bar:

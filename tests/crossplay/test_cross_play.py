@@ -16,6 +16,7 @@ from vom_torchrl.crossplay.run import cross_play_matrix, returns_against_members
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.keys import ACTION, OBSERVATION
 from vom_torchrl.opponents.reference import decoding_listener
+from vom_torchrl.tasks import get_task
 
 
 class _DecodeAs(nn.Module):
@@ -34,7 +35,7 @@ def test_members_that_need_opposite_responses_give_a_gap_known_by_hand() -> None
     """Two cyclic speakers: decoding with member m's code is the best response to m (its diagonal
     cell is the decoding listener's return against m, exactly), and against the other member it
     heads for the wrong landmark: the gap is the decoder's lead over a listener misled every step."""
-    pool = resolve_pool("speaker_listener", "cyclic3:0,1")
+    pool = resolve_pool(get_task("speaker_listener"), "cyclic3:0,1")
     rows = {}
     for member in range(2):
         policy = TensorDictModule(_DecodeAs(pool, member), in_keys=[OBSERVATION], out_keys=[ACTION])

@@ -16,7 +16,7 @@ from torchrl.envs.utils import check_env_specs
 
 from vom_torchrl.envs import mpe2_scenarios, vmas_scenarios
 from vom_torchrl.errors import VomError
-from vom_torchrl.tasks import EPISODE_LENGTH, MOVE_ACTIONS, TASKS, THESIS_SYMBOLS
+from vom_torchrl.tasks import EPISODE_LENGTH, MOVE_ACTIONS, TASKS, THESIS_SYMBOLS, get_task
 
 #: Largest |mpe2 - VMAS| allowed in any position, observation entry or reward.
 #: mpe2 simulates in float64, VMAS in float32 (relative rounding ~1e-7). Free flight keeps the gap
@@ -60,7 +60,7 @@ def _vmas_twin(
     task: str, state: dict[str, np.ndarray], n_symbols: int = THESIS_SYMBOLS
 ) -> vmas.simulator.environment.Environment:
     env = vmas.make_env(
-        scenario=vmas_scenarios.make_scenario(task, n_symbols),
+        scenario=vmas_scenarios.make_scenario(get_task(task), n_symbols),
         num_envs=1,
         continuous_actions=True,
         seed=0,
@@ -88,7 +88,7 @@ def _run_in_lockstep(
 ) -> None:
     """Start both backends in mpe2's reset state and compare them after every step of an episode."""
     rng = np.random.default_rng(seed)
-    mpe2_env = mpe2_scenarios.parallel_env(task, n_symbols)
+    mpe2_env = mpe2_scenarios.parallel_env(get_task(task), n_symbols)
     mpe2_env.reset(seed=seed)
     world = mpe2_scenarios.world_of(mpe2_env)
     state = mpe2_scenarios.get_state(world)
@@ -139,7 +139,7 @@ def test_out_of_range_actions_are_clipped_as_mpe2_clips_them(task: str) -> None:
 
 
 def test_state_round_trips(task: str) -> None:
-    mpe2_env = mpe2_scenarios.parallel_env(task)
+    mpe2_env = mpe2_scenarios.parallel_env(get_task(task))
     mpe2_env.reset(seed=3)
     state = mpe2_scenarios.get_state(mpe2_scenarios.world_of(mpe2_env))
     back = vmas_scenarios.get_state(_vmas_twin(task, state))
@@ -152,7 +152,7 @@ def test_state_round_trips(task: str) -> None:
 def _torchrl_env(task: str, num_envs: int = 4) -> VmasEnv:
     spec = TASKS[task]
     return VmasEnv(
-        scenario=vmas_scenarios.make_scenario(task),
+        scenario=vmas_scenarios.make_scenario(get_task(task)),
         num_envs=num_envs,
         continuous_actions=True,
         group_map={"agent": [spec.learner], "opponent": list(spec.opponents)},
@@ -172,7 +172,7 @@ def test_dims_match_the_task_and_mpe2(task: str) -> None:
     assert obs_spec["opponent", "observation"].shape == (4, spec.n_opponents, spec.opponent_obs_dim)
     assert action_spec["agent", "action"].shape == (4, 1, spec.learner_action_dim)
     assert action_spec["opponent", "action"].shape == (4, spec.n_opponents, spec.opponent_action_dim)
-    mpe2_env = mpe2_scenarios.parallel_env(task)
+    mpe2_env = mpe2_scenarios.parallel_env(get_task(task))
     for agent in env._env.agents:
         assert env._env.get_agent_action_size(agent) == mpe2_env.action_space(agent.name).shape[0]
         assert env._env.observation_space[env._env.agents.index(agent)].shape == (
@@ -197,13 +197,13 @@ def test_partial_reset_touches_only_the_reset_env(task: str) -> None:
 
 
 def test_reset_distribution_is_mpe2s(task: str) -> None:
-    env = vmas.make_env(scenario=vmas_scenarios.make_scenario(task), num_envs=256, seed=0)
+    env = vmas.make_env(scenario=vmas_scenarios.make_scenario(get_task(task)), num_envs=256, seed=0)
     agent_pos = torch.stack([a.state.pos for a in env.world.agents])
     landmark_pos = torch.stack([lm.state.pos for lm in env.world.landmarks])
     landmark_range = 0.9 if task == "predator_prey" else 1.0
     assert 0.95 < agent_pos.abs().max() <= 1.0
     assert landmark_range - 0.05 < landmark_pos.abs().max() <= landmark_range
-    mpe2_env = mpe2_scenarios.parallel_env(task)
+    mpe2_env = mpe2_scenarios.parallel_env(get_task(task))
     mpe2_env.reset(seed=0)
     has_goal = mpe2_scenarios.get_state(mpe2_scenarios.world_of(mpe2_env))["goal"] >= 0
     for i, goals in enumerate(env.scenario.goals.T):
@@ -211,6 +211,6 @@ def test_reset_distribution_is_mpe2s(task: str) -> None:
         assert set(goals.tolist()) == ({0, 1, 2} if has_goal[i] else {-1})
 
 
-def test_unknown_task_is_refused() -> None:
+def test_a_task_without_a_scenario_is_refused_at_its_lookup() -> None:
     with pytest.raises(VomError):
-        vmas_scenarios.make_scenario("tag")
+        vmas_scenarios.make_scenario(get_task("tag"))

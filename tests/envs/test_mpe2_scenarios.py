@@ -8,16 +8,16 @@ from mpe2 import simple_speaker_listener_v4, simple_tag_v3
 from pettingzoo.test import parallel_api_test
 
 from vom_torchrl.envs.mpe2_scenarios import SpreadScenario, get_state, parallel_env, set_state, world_of
-from vom_torchrl.tasks import TASKS
+from vom_torchrl.tasks import TASKS, get_task
 
 
 def test_parallel_api(task: str) -> None:
-    parallel_api_test(parallel_env(task), num_cycles=30)
+    parallel_api_test(parallel_env(get_task(task)), num_cycles=30)
 
 
 def test_dims_match_the_registry(task: str) -> None:
     spec = TASKS[task]
-    env = parallel_env(task)
+    env = parallel_env(get_task(task))
     obs, _ = env.reset(seed=0)
     assert obs[spec.learner].shape == (spec.learner_obs_dim,)
     assert all(obs[o].shape == (spec.opponent_obs_dim,) for o in spec.opponents)
@@ -49,7 +49,7 @@ def _compare_with_stock(ours, stock, sizes: dict[str, int], seed: int, steps: in
 
 
 def test_three_symbol_speaker_listener_is_stock() -> None:
-    ours = parallel_env("speaker_listener", n_symbols=3)
+    ours = parallel_env(get_task("speaker_listener"), n_symbols=3)
     stock = simple_speaker_listener_v4.parallel_env(max_cycles=25)
     _compare_with_stock(ours, stock, {"speaker_0": 3, "listener_0": 5}, seed=7)
 
@@ -57,11 +57,11 @@ def test_three_symbol_speaker_listener_is_stock() -> None:
 def test_predator_prey_is_stock_simple_tag() -> None:
     stock = simple_tag_v3.parallel_env(max_cycles=25)
     sizes = {a: 5 for a in stock.possible_agents}
-    _compare_with_stock(parallel_env("predator_prey"), stock, sizes, seed=3)
+    _compare_with_stock(parallel_env(get_task("predator_prey")), stock, sizes, seed=3)
 
 
 def test_spread_reward_is_shared_and_counts_collisions() -> None:
-    env = parallel_env("spread")
+    env = parallel_env(get_task("spread"))
     env.reset(seed=0)
     world = world_of(env)
     state = get_state(world)
@@ -74,10 +74,10 @@ def test_spread_reward_is_shared_and_counts_collisions() -> None:
 
 
 def test_state_round_trip(task: str) -> None:
-    env = parallel_env(task)
+    env = parallel_env(get_task(task))
     env.reset(seed=1)
     state = get_state(world_of(env))
-    other = parallel_env(task)
+    other = parallel_env(get_task(task))
     other.reset(seed=2)
     set_state(world_of(other), state)
     for key, value in get_state(world_of(other)).items():

@@ -71,7 +71,7 @@ def test_keys_are_constructor_arguments() -> None:
 
     pool = OpponentPool.shipped("speaker_listener", "cyclic3")
     sampling = OpponentSampling(pool, opponent_id=1, opponent_id_key="who")
-    env = multi_agent_env("speaker_listener", "vmas", 2, 0, "serial", group_map(pool.task), [sampling])
+    env = multi_agent_env(pool.task, "vmas", 2, 0, "serial", group_map(pool.task), [sampling])
     td = env.rollout(3)
     assert (td["who"] == 1).all() and "opponent_id" not in td.keys()
     assert "who" in env.observation_spec.keys()
@@ -79,8 +79,8 @@ def test_keys_are_constructor_arguments() -> None:
 
 def test_embedding_sizes_come_from_the_encoder() -> None:
     from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
-    from vom_torchrl.modules.opponent_model import encoder_sizes, make_recurrent_encoder
     from vom_torchrl.keys import OBSERVATION
+    from vom_torchrl.modules.opponent_model import encoder_sizes, make_recurrent_encoder
 
     gaussian = make_recurrent_encoder([OBSERVATION], 3, z_dim=6, width=12, depth=4)
     point = make_recurrent_encoder([OBSERVATION], 3, z_dim=5, width=8, point=True)

@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 
 from vom_torchrl.cli import main
+from vom_torchrl.train.run import train
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.loop import train
 
 TINY = dict(pool="cyclic3", depth=2, width=16, num_envs=10, frames_per_batch=100, total_frames=300, warmup_frames=100,
             updates_per_batch=2, batch_size=16, eval_every=300, eval_episodes=6, checkpoint_every=300, progress=False)

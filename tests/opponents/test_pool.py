@@ -15,7 +15,7 @@ from vom_torchrl.envs import make_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponents import OpponentPool
 from vom_torchrl.opponents.pool import SHIPPED_POOLS, write_scripted_pools
-from vom_torchrl.tasks import TASKS
+from vom_torchrl.tasks import TASKS, get_task
 
 
 def _visited_opponent_obs(task: str, steps: int = 50) -> torch.Tensor:
@@ -58,14 +58,14 @@ def test_the_unseen_speaker_is_in_no_other_pool_and_overlaps_the_thesis_ones() -
 def test_subset_of_a_pool() -> None:
     from vom_torchrl.envs.make_env import resolve_pool
 
-    pool = resolve_pool("speaker_listener", "scripted:1,3")
+    pool = resolve_pool(get_task("speaker_listener"), "scripted:1,3")
     assert pool.name == "scripted:1,3" and len(pool) == 2
     assert torch.equal(pool.params["code"], OpponentPool.shipped("speaker_listener").params["code"][[1, 3]])
     assert [m["source_id"] for m in pool.members] == [1, 3]
     with pytest.raises(VomError, match="has members 0..4; cannot take the subset"):
-        resolve_pool("speaker_listener", "scripted:4,5")
+        resolve_pool(get_task("speaker_listener"), "scripted:4,5")
     with pytest.raises(VomError, match="members after ':' must be integers"):
-        resolve_pool("speaker_listener", "scripted:a")
+        resolve_pool(get_task("speaker_listener"), "scripted:a")
 
 
 def test_save_load_round_trip(task: str, tmp_path: Path) -> None:

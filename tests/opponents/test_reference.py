@@ -8,7 +8,11 @@ from tests.opponents.policies import stand_still
 from vom_torchrl.envs import make_env
 from vom_torchrl.opponents import OpponentPool
 from vom_torchrl.opponents.reference import (
-    centroid_listener, code_partner, decoding_listener, fleeing_prey, uncovered_landmark_agent,
+    centroid_listener,
+    code_partner,
+    decoding_listener,
+    fleeing_prey,
+    uncovered_landmark_agent,
 )
 from vom_torchrl.training.evaluate import evaluate
 

@@ -8,10 +8,10 @@ from pathlib import Path
 import pytest
 
 from tests.training.conftest import TINY
+from vom_torchrl.opponent_models.config import OpponentModelConfig
 from vom_torchrl.pipeline.config import PipelineConfig
 from vom_torchrl.pipeline.run import run_pipeline
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.opponent_model import OpponentModelConfig
 
 
 def tiny_pipeline(out: Path, **changes) -> PipelineConfig:

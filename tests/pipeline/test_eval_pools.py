@@ -8,8 +8,8 @@ import json
 from pathlib import Path
 
 import pytest
-from tests.pipeline.conftest import tiny_pipeline
 
+from tests.pipeline.conftest import tiny_pipeline
 from vom_torchrl.config import load_config
 from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.config import PipelineConfig

@@ -13,7 +13,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.config import PipelineConfig
 from vom_torchrl.pipeline.run import arm_config, plan, run_pipeline
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.variants import get_variant
+from vom_torchrl.variants import get_variant
 
 #: integration checks: the tiny pipeline, run once for the package; `pytest -m "not slow"` leaves them out
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("pipeline")]
@@ -58,7 +58,8 @@ def test_a_killed_arm_resumes_to_the_same_numbers(finished: Path, tmp_path: Path
 
     import torch
 
-    from vom_torchrl.training.loop import CHECKPOINT, RESULT, train
+    from vom_torchrl.train.run import train
+    from vom_torchrl.training.loop import CHECKPOINT, RESULT
 
     out = tmp_path / "again"
     shutil.copytree(finished, out)

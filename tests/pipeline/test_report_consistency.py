@@ -19,7 +19,8 @@ import torch
 from tensordict import TensorDict
 
 from tests.pipeline.conftest import tiny_pipeline
-from vom_torchrl.pipeline.stages import iicr_against_agent, iicr_from_rollout, identification_from_rollout, identify
+from vom_torchrl.evaluation.identification import identification_from_rollout
+from vom_torchrl.pipeline.stages import identify, iicr_against_agent, iicr_from_rollout
 
 #: integration checks: the tiny pipeline, run once for the package; `pytest -m "not slow"` leaves them out
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("pipeline")]

@@ -11,7 +11,7 @@ import pytest
 from tests.pipeline.conftest import tiny_pipeline
 from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.run import run_pipeline
-from vom_torchrl.training.variants import VARIANTS
+from vom_torchrl.variants import VARIANTS
 
 #: integration checks: a user's variant through `vom run`; `pytest -m "not slow"` leaves them out
 pytestmark = pytest.mark.slow
@@ -19,7 +19,8 @@ pytestmark = pytest.mark.slow
 MODULE = textwrap.dedent('''
     """A lab's own variant: the opponent id, scaled, as the context (a stand-in for a new model)."""
     from vom_torchrl.modules.context import CONTEXT, OpponentIdOneHot
-    from vom_torchrl.training.variants import Context, Variant, register_variant
+    from vom_torchrl.training.context import Context
+    from vom_torchrl.variants import Variant, register_variant
 
 
     @register_variant
@@ -51,7 +52,7 @@ def test_an_import_that_fails_is_one_line(tmp_path: Path) -> None:
 
 
 def test_a_duplicate_variant_name_is_refused() -> None:
-    from vom_torchrl.training.variants import Variant, register_variant
+    from vom_torchrl.variants import Variant, register_variant
 
     class Tom(Variant):
         name = "tom"

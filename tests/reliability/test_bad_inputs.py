@@ -163,8 +163,8 @@ CASES: list[tuple[str, list[str], str]] = [
 @pytest.fixture(scope="module")
 def finished_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny finished training run; every case that needs one gets its own copy."""
+    from vom_torchrl.train.run import train
     from vom_torchrl.training.config import TrainConfig
-    from vom_torchrl.training.loop import train
 
     run = tmp_path_factory.mktemp("finished") / "run"
     train(TrainConfig(**{**TINY, "run_dir": str(run)}))

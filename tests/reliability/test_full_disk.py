@@ -34,7 +34,7 @@ def test_a_metrics_row_on_a_full_disk_names_the_csv(tmp_path: Path, monkeypatch:
 
     monkeypatch.setattr(Path, "open", full_open)
     with pytest.raises(OSError) as caught:
-        logger.log(100, {"eval/return_mean": 1.0})
+        logger.log_metrics({"eval/return_mean": 1.0}, step=100)
     assert caught.value.filename == str(tmp_path / "metrics.csv")
 
 

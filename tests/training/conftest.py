@@ -10,9 +10,10 @@ import pytest
 
 from vom_torchrl.data.opponent_dataset import collect_opponent_dataset
 from vom_torchrl.envs import make_env
+from vom_torchrl.opponent_models.config import OpponentModelConfig
+from vom_torchrl.opponent_models.train import train_opponent_model
 from vom_torchrl.opponents.reference import centroid_listener
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.opponent_model import OpponentModelConfig, train_opponent_model
 
 TINY = dict(
     num_envs=2, total_frames=400, frames_per_batch=50, warmup_frames=100, updates_per_batch=4,
@@ -40,7 +41,7 @@ def dataset():
 
 @pytest.fixture(scope="session")
 def saved_models(dataset, tmp_path_factory):
-    from vom_torchrl.training.opponent_model import save_opponent_model
+    from vom_torchrl.opponent_models.store import save_opponent_model
 
     folder = tmp_path_factory.mktemp("models")
     paths = {}

@@ -8,10 +8,10 @@ import torch
 from torchrl.collectors import Collector
 from torchrl.envs.utils import RandomPolicy
 
+from vom_torchrl.train.run import learner_setup
 from vom_torchrl.training.checkpoint import run_identity
 from vom_torchrl.training.compile import CompiledLoss
 from vom_torchrl.training.learner import Learner
-from vom_torchrl.training.loop import learner_setup
 
 UPDATES = 20
 #: inductor fuses and reorders the float32 sums of the loss and its backward, so compiled and eager
@@ -73,4 +73,4 @@ def test_a_failing_compiler_says_so_once_and_trains_eager(tiny, monkeypatch, cap
 def test_compile_is_part_of_the_run(tiny) -> None:
     """A run may not resume with ``compile`` flipped: compiled and eager agree to rounding only, and a
     resume is exact or refused (``tests/training/test_resume_keys.py``)."""
-    assert run_identity(tiny(compile=True)) != run_identity(tiny())
+    assert run_identity(tiny(compile=True), None) != run_identity(tiny(), None)

@@ -12,11 +12,11 @@ from __future__ import annotations
 import pytest
 import torch
 
+from tests.training.test_opponent_model import inference
 from vom_torchrl.envs.make_env import check_device
 from vom_torchrl.errors import VomError
+from vom_torchrl.train.run import learner_setup, train
 from vom_torchrl.training.evaluate import evaluate
-from vom_torchrl.training.loop import learner_setup, train
-from tests.training.test_opponent_model import inference
 
 #: integration checks: a training run per variant; `pytest -m "not slow"` leaves them out
 pytestmark = pytest.mark.slow
@@ -101,7 +101,7 @@ def test_every_env_steps_on_the_config_device(task: str, pool: str) -> None:
 
 def test_a_pool_team_trains_on_the_config_device(tiny) -> None:
     """Pool pretraining builds its team where the config says, and updates it there."""
-    from vom_torchrl.training.pretrain_pool import team_setup
+    from vom_torchrl.pretraining.maddpg import team_setup
 
     setup = team_setup(tiny(task="predator_prey"))
     learner = setup.learner
@@ -115,7 +115,7 @@ def test_a_pool_team_trains_on_the_config_device(tiny) -> None:
 
 def test_the_reference_listeners_play_on_the_config_device(tiny) -> None:
     """The floor and ceiling a speaker-listener report draws are played on the run's device."""
-    from vom_torchrl.training.references import reference_returns
+    from vom_torchrl.pretraining.references import reference_returns
 
     with torch.device("meta"):
         returns = reference_returns(tiny(pool="cyclic3"))

@@ -12,9 +12,9 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.modules import GumbelOneHot, GumbelTemperature
+from vom_torchrl.train.run import check_config, train
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.logger import metric_series
-from vom_torchrl.training.loop import check_config, train
 
 
 def test_a_deep_copy_of_the_actor_samples_with_the_same_temperature() -> None:

@@ -104,7 +104,7 @@ def test_oracle_id_learner_beats_the_random_learner_over_three_seeds(tmp_path) -
     listener far past the random learner on ``cyclic3`` for every seed (measured margins 13.7,
     22.7 and 17.3 for seeds 0-2; 18.2, 22.6 and 17.8 at 10k frames): a loop that updated nothing,
     or the wrong sign, would not."""
-    from vom_torchrl.training.loop import train
+    from vom_torchrl.train.run import train
 
     margins = []
     for seed in range(3):

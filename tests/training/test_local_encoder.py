@@ -4,15 +4,14 @@ off; bad settings are refused naming the key."""
 
 from __future__ import annotations
 
-import torch
 import pytest
+import torch
 
 from vom_torchrl.data.random_episodes import random_learner_episodes
-from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import OPPONENT, OPPONENT_ID
+from vom_torchrl.train.run import check_config, learner_setup, resolve, variant_context
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.loop import check_config, learner_setup, variant_context
 
 SMALL = {"width": 32, "decoder_width": 32, "decoder_depth": 2, "lr": 3e-3}
 
@@ -23,9 +22,9 @@ def _config(variant: str = "liam", **settings) -> TrainConfig:
 
 
 def _episodes(config: TrainConfig, episodes: int, seed: int):
-    pool = resolve_pool(config.task, config.pool)
-    transforms = variant_context(config, pool).env_transforms
-    return list(random_learner_episodes(config.task, config.backend, pool, episodes, config.num_envs, transforms,
+    run = resolve(config)
+    transforms = variant_context(run).env_transforms
+    return list(random_learner_episodes(run.task, config.backend, run.pool, episodes, config.num_envs, transforms,
                                         seed=seed))
 
 
@@ -35,7 +34,7 @@ def test_the_acting_policy_reads_no_opponent_data(variant: str) -> None:
     the previous action and reward); the env's own opponents are not the learner's to read."""
     config = _config(variant)
     setup = learner_setup(config)
-    transforms = variant_context(config, resolve_pool(config.task, config.pool)).env_transforms()
+    transforms = variant_context(resolve(config)).env_transforms()
     read = [*setup.policy.in_keys, *(k for t in transforms for k in t.in_keys)]
     opponent = [k for k in read if k == OPPONENT_ID or (isinstance(k, tuple) and k[0] == OPPONENT)]
     assert read and not opponent, opponent

@@ -14,14 +14,15 @@ from pathlib import Path
 import pytest
 import torch
 
+from tests.training.conftest import TINY
 from vom_torchrl.config import load_config
 from vom_torchrl.errors import VomError
 from vom_torchrl.objectives import GumbelTD3Loss
+from vom_torchrl.train.run import resolve, train
 from vom_torchrl.training.checkpoint import load_checkpoint
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.logger import metric_series, read_metrics
-from vom_torchrl.training.loop import CHECKPOINT, train
-from tests.training.conftest import TINY
+from vom_torchrl.training.loop import CHECKPOINT
 
 #: integration checks: training runs, killed, resumed and replayed; `pytest -m "not slow"` leaves them out
 pytestmark = pytest.mark.slow
@@ -88,7 +89,7 @@ def test_metrics_and_checkpoint(tiny) -> None:
     _, clock = metric_series(result.run_dir / "metrics.csv", "timers/wall_clock_s")
     _, evaluating = metric_series(result.run_dir / "metrics.csv", "timers/eval_s")
     assert clock == sorted(clock) and 0 < evaluating[-1] < clock[-1] <= result.wall_clock_s
-    state = load_checkpoint(result.run_dir / CHECKPOINT, run_identity(config))
+    state = load_checkpoint(result.run_dir / CHECKPOINT, run_identity(config, resolve(config).pool))
     assert state["frames"] == 400 and state["updates"] == result.updates
     assert (result.run_dir / "config.yaml").read_text().count("variant: oracle_id") == 1
 
@@ -154,7 +155,7 @@ def test_time_limit_ends_the_run_on_an_evaluation_and_a_longer_one_resumes_it(
     frames, returns = metric_series(stopped.run_dir / "metrics.csv", "eval/return_mean")
     assert frames[-1] == stopped.frames and stopped.final_eval["eval/return_mean"] == pytest.approx(returns[-1])
     assert train_job(config)["frames"] == stopped.frames  # finished: the pipeline does not resume it
-    state = load_checkpoint(stopped.run_dir / CHECKPOINT, run_identity(config))
+    state = load_checkpoint(stopped.run_dir / CHECKPOINT, run_identity(config, resolve(config).pool))
     assert state["frames"] == stopped.frames
 
     longer = train_job(replace(config, time_limit_s=80.0))  # a grown budget resumes the run
@@ -266,7 +267,7 @@ def test_non_finite_loss_stops_and_keeps_the_last_checkpoint(tiny, monkeypatch: 
         train(config)
     from vom_torchrl.training.checkpoint import run_identity
 
-    state = load_checkpoint(Path(config.run_dir) / CHECKPOINT, run_identity(config))
+    state = load_checkpoint(Path(config.run_dir) / CHECKPOINT, run_identity(config, resolve(config).pool))
     assert state["frames"] == 400
     assert all(torch.isfinite(v).all() for v in state["learners"]["policy"]["loss"].values() if v.is_floating_point())
 
@@ -321,8 +322,9 @@ def test_random_variant_trains_nothing_and_draws_flat(tiny) -> None:
 
 
 def test_restore_plays_the_trained_learner(tiny) -> None:
+    from vom_torchrl.train.run import restore
     from vom_torchrl.training.evaluate import evaluate
-    from vom_torchrl.training.loop import EVAL_SEED_OFFSET, read_result, restore
+    from vom_torchrl.training.loop import EVAL_SEED_OFFSET, read_result
 
     config = tiny(variant="oracle_id")
     result = train(config)

@@ -7,7 +7,8 @@ import math
 import pytest
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.training.opponent_model import OpponentModelConfig, train_opponent_model
+from vom_torchrl.opponent_models.config import OpponentModelConfig
+from vom_torchrl.opponent_models.train import train_opponent_model
 
 #: integration checks: opponent models and the variants that read them, trained; `pytest -m "not slow"` leaves them out
 pytestmark = pytest.mark.slow
@@ -46,7 +47,7 @@ def test_unknown_kind(dataset) -> None:
 @pytest.fixture
 def register():
     """Registers kinds for one test and removes them after it."""
-    from vom_torchrl.training.opponent_model_kinds import OPPONENT_MODELS, OpponentModelKind, register_opponent_model
+    from vom_torchrl.opponent_models.kinds import OPPONENT_MODELS, OpponentModelKind, register_opponent_model
 
     added = []
 
@@ -65,8 +66,9 @@ def test_a_registered_kind_trains_saves_and_loads(dataset, register, tmp_path) -
     import torch
 
     from vom_torchrl.objectives import TripletLoss
-    from vom_torchrl.training.opponent_model import embed_last_step, load_opponent_model, save_opponent_model
-    from vom_torchrl.training.opponent_model_kinds import point_encoder
+    from vom_torchrl.opponent_models.kinds import point_encoder
+    from vom_torchrl.opponent_models.store import load_opponent_model, save_opponent_model
+    from vom_torchrl.opponent_models.train import embed_last_step
 
     register("triplet_only", point_encoder, lambda task, config, encoder: [TripletLoss(encoder, config.lam)],
              ("embedding", "z"))
@@ -84,7 +86,7 @@ def test_a_registered_kind_trains_saves_and_loads(dataset, register, tmp_path) -
 
 def test_kind_registry_refuses_a_taken_name_and_clashing_terms(dataset, register) -> None:
     from vom_torchrl.objectives import TripletLoss
-    from vom_torchrl.training.opponent_model_kinds import point_encoder
+    from vom_torchrl.opponent_models.kinds import point_encoder
 
     with pytest.raises(VomError, match="'vae' is registered already"):
         register("vae", point_encoder, lambda task, config, encoder: [], ("embedding", "z"))
@@ -96,7 +98,7 @@ def test_kind_registry_refuses_a_taken_name_and_clashing_terms(dataset, register
 
 @pytest.mark.parametrize("variant", ["tom", "grover"])
 def test_embedding_variants_train(variant: str, saved_models, tiny) -> None:
-    from vom_torchrl.training.loop import train
+    from vom_torchrl.train.run import train
 
     kind = "vae" if variant == "tom" else "grover"
     result = train(tiny(variant=variant, opponent_model=str(saved_models[kind]), total_frames=200))
@@ -104,8 +106,8 @@ def test_embedding_variants_train(variant: str, saved_models, tiny) -> None:
 
 
 def test_embedding_variant_bad_input(saved_models, tiny) -> None:
-    from vom_torchrl.training.loop import train
-    from vom_torchrl.training.opponent_model import load_opponent_model
+    from vom_torchrl.opponent_models.store import load_opponent_model
+    from vom_torchrl.train.run import train
 
     with pytest.raises(VomError, match="needs a trained opponent model: set opponent_model=PATH"):
         train(tiny(variant="tom"))
@@ -124,8 +126,8 @@ def inference(**settings) -> dict:
 
 @pytest.mark.parametrize("inputs", [["observation", "action", "reward"], ["observation"], ["action", "reward"]])
 def test_inference_variant_trains_its_network(inputs: list[str], saved_models, tiny) -> None:
+    from vom_torchrl.train.run import train
     from vom_torchrl.training.logger import read_metrics
-    from vom_torchrl.training.loop import train
 
     result = train(tiny(**inference(inputs=inputs), opponent_model=str(saved_models["vae"]),
                         total_frames=200, warmup_frames=100))
@@ -137,7 +139,7 @@ def test_inference_variant_trains_its_network(inputs: list[str], saved_models, t
 
 
 def test_inference_variant_refuses_opponent_data(saved_models, tiny) -> None:
-    from vom_torchrl.training.loop import train
+    from vom_torchrl.train.run import train
 
     with pytest.raises(VomError, match=r"variant_settings.inference.inputs may hold only observation, action, reward "
                                        r"\(the inference network acts without opponent data\)"):
@@ -147,7 +149,8 @@ def test_inference_variant_refuses_opponent_data(saved_models, tiny) -> None:
 def test_inference_variant_resumes_exactly(saved_models, tiny, tmp_path) -> None:
     import torch
 
-    from vom_torchrl.training.loop import CHECKPOINT, train
+    from vom_torchrl.train.run import train
+    from vom_torchrl.training.loop import CHECKPOINT
 
     def config(run: str, frames: int):
         return tiny(**inference(), opponent_model=str(saved_models["vae"]), total_frames=frames,
@@ -175,9 +178,8 @@ def test_inference_variant_resumes_exactly(saved_models, tiny, tmp_path) -> None
 def test_model_of_another_pool_size_or_embedding_size(dataset, saved_models, tiny, tmp_path) -> None:
     import shutil
 
-    from vom_torchrl.training.loop import restore, train
-
     from vom_torchrl.opponents import OpponentPool
+    from vom_torchrl.train.run import restore, train
 
     # a pool file of the model's pool name, given by path, that has since lost three members
     two = OpponentPool.shipped("speaker_listener").subset([0, 1])
@@ -190,7 +192,9 @@ def test_model_of_another_pool_size_or_embedding_size(dataset, saved_models, tin
     for suffix in (".safetensors", ".json"):
         shutil.copy(saved_models["vae"].with_suffix(suffix), model.with_suffix(suffix))
     result = train(tiny(variant="tom", opponent_model=str(model.with_suffix(".safetensors")), total_frames=200))
-    from vom_torchrl.training.opponent_model import OpponentModelConfig, save_opponent_model, train_opponent_model
+    from vom_torchrl.opponent_models.config import OpponentModelConfig
+    from vom_torchrl.opponent_models.store import save_opponent_model
+    from vom_torchrl.opponent_models.train import train_opponent_model
 
     wider = OpponentModelConfig(steps=2, width=16, z_dim=6)
     save_opponent_model(model, train_opponent_model(dataset, wider), dataset, wider)
@@ -199,7 +203,7 @@ def test_model_of_another_pool_size_or_embedding_size(dataset, saved_models, tin
 
 
 def test_inference_actor_input(saved_models, tiny) -> None:
-    from vom_torchrl.training.loop import train
+    from vom_torchrl.train.run import train
 
     model = str(saved_models["vae"])
     result = train(tiny(**inference(actor_input="inference", batch_episodes=2, target_network=False),
@@ -209,7 +213,7 @@ def test_inference_actor_input(saved_models, tiny) -> None:
         train(tiny(**inference(actor_input="oracle"), opponent_model=model))
     with pytest.raises(VomError, match="inference.batch_episodes must be at least 1, got 0"):
         train(tiny(**inference(batch_episodes=0), opponent_model=model))
-    from vom_torchrl.training.loop import learner_setup
+    from vom_torchrl.train.run import learner_setup
 
     learners = learner_setup(tiny(**inference(update_every=3), opponent_model=model)).learners
     assert [(learner.name, learner.every) for learner in learners] == [("policy", 1), ("inference", 3)]
@@ -221,7 +225,7 @@ def test_inference_actor_input(saved_models, tiny) -> None:
 def test_inference_critic_input(critic_input: str, saved_models, tiny) -> None:
     """The critics read the context ``critic_input`` names, at this step and the next (the TD
     target), whatever the policy acts on; the actor update keeps its own."""
-    from vom_torchrl.training.loop import learner_setup, train
+    from vom_torchrl.train.run import learner_setup, train
 
     config = tiny(**inference(critic_input=critic_input, target_network=False, batch_episodes=2),
                   opponent_model=str(saved_models["vae"]), total_frames=200)
@@ -240,8 +244,9 @@ def test_inference_critic_input(critic_input: str, saved_models, tiny) -> None:
 def test_inference_warm_start(saved_models, tiny, tmp_path) -> None:
     import torch
 
+    from vom_torchrl.train.run import train
     from vom_torchrl.training.logger import read_metrics
-    from vom_torchrl.training.loop import CHECKPOINT, train
+    from vom_torchrl.training.loop import CHECKPOINT
 
     def config(run: str, frames: int, **changes):
         warm = dict(warm_start_episodes=20, warm_start_updates=6)
@@ -279,7 +284,7 @@ def test_inference_warm_start(saved_models, tiny, tmp_path) -> None:
     (dict(warm_start_updates=3), "inference.warm_start_updates needs warm_start_episodes"),
 ])
 def test_inference_warm_start_bad_values(changes: dict, message: str, saved_models, tiny) -> None:
-    from vom_torchrl.training.loop import train
+    from vom_torchrl.train.run import train
 
     with pytest.raises(VomError, match=message):
         train(tiny(**inference(**changes), opponent_model=str(saved_models["vae"])))

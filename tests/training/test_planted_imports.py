@@ -11,7 +11,7 @@ import pytest
 
 from vom_torchrl.cli import main
 from vom_torchrl.pipeline.stages import refuse_changed_run
-from vom_torchrl.training.loop import train
+from vom_torchrl.train.run import train
 
 PLANTED = "planted_by_someone_else"
 

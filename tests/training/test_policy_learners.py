@@ -7,11 +7,11 @@ import torch
 from tensordict import TensorDict
 
 from vom_torchrl.errors import VomError
+from vom_torchrl.pretraining.references import reference_returns
+from vom_torchrl.train.run import learner_setup, train
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.learner import Learner, OptimiserGroup
-from vom_torchrl.training.loop import learner_setup, train
 from vom_torchrl.training.policy_learners import LEARNERS, register_learner
-from vom_torchrl.training.references import reference_returns
 
 
 def test_both_learners_are_registered_and_a_duplicate_is_refused() -> None:

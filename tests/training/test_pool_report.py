@@ -9,9 +9,10 @@ import torch
 
 from vom_torchrl.evaluation.metrics import action_agreement
 from vom_torchrl.opponents import OpponentPool
+from vom_torchrl.pretraining.report import MAX_AGREEMENT, acceptance, pool_agreement
 from vom_torchrl.opponents.scripted import N_COLOURS, OVERLAPPING_CODES
-from vom_torchrl.training import pool_report
-from vom_torchrl.training.pool_report import MAX_AGREEMENT, acceptance, pool_agreement
+from vom_torchrl.pretraining import report as pool_report
+
 
 def _speakers(*codes: tuple[int, int, int]) -> OpponentPool:
     members = [{"id": i, "description": "test speaker"} for i in range(len(codes))]

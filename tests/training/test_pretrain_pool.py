@@ -13,9 +13,9 @@ from vom_torchrl.cli import main
 from vom_torchrl.envs import make_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponents import OpponentPool
+from vom_torchrl.pretraining.maddpg import TEAM, get_team, member_params, pretrain_pool, team_setup
+from vom_torchrl.pretraining.report import acceptance, random_team
 from vom_torchrl.training.loop import run
-from vom_torchrl.training.pool_report import acceptance, random_team
-from vom_torchrl.training.pretrain_pool import TEAM, get_team, member_params, pretrain_pool, team_setup
 
 TASKS = ["double_speaker_listener", "predator_prey", "spread"]
 
@@ -72,7 +72,7 @@ def test_pretrain_pool_judges_and_writes_only_accepted_pools(tiny_team, tmp_path
 def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path,
                                                      monkeypatch: pytest.MonkeyPatch) -> None:
     """The manifest carries the acceptance table, the agreement and each member's frames and wall clock."""
-    from vom_torchrl.training import pretrain_pool as module
+    from vom_torchrl.pretraining import maddpg as module
 
     def accept(task, pool, backend="vmas"):
         return {"members": [1.0] * len(pool), "scripted_mean": 1.0, "random_mean": 0.0, "threshold": 0.5,
@@ -108,7 +108,7 @@ def test_the_embedded_default_is_the_shipped_recipe() -> None:
     """One source of truth: the schedule is written in the packaged YAML only, the repository's
     ``recipes/`` is that folder, and the recipe given again changes nothing."""
     from vom_torchrl.config import RECIPES
-    from vom_torchrl.training.pretrain_pool import POOL_RECIPE, pool_config
+    from vom_torchrl.pretraining.maddpg import POOL_RECIPE, pool_config
 
     assert (Path(__file__).parents[2] / "recipes").resolve() == RECIPES.resolve()
     default = pool_config()

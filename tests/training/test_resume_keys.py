@@ -9,9 +9,10 @@ import pytest
 import torch
 
 from vom_torchrl.errors import VomError
+from vom_torchrl.train.run import train
 from vom_torchrl.training.checkpoint import BUDGET_KEYS, REPORTING_KEYS, RESUMABLE_KEYS
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.loop import CHECKPOINT, train
+from vom_torchrl.training.loop import CHECKPOINT
 
 #: each reporting key, altered on resume (run_dir is the folder resumed, so it cannot differ)
 ALTERED = {"progress": True, "wandb": True, "wandb_project": "another-project", "imports": ["vom_torchrl.keys"]}

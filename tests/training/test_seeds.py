@@ -9,7 +9,8 @@ from pathlib import Path
 import pytest
 
 from vom_torchrl.envs.seeding import LEGACY_LIMIT, fit_seed, segment_seed
-from vom_torchrl.training.loop import RESULT, train
+from vom_torchrl.train.run import train
+from vom_torchrl.training.loop import RESULT
 
 
 def test_a_seed_that_fits_is_kept_and_a_larger_one_hashed() -> None:

@@ -36,9 +36,10 @@ from vom_torchrl.pipeline.executors import executor_settings, make_executor
 from vom_torchrl.pipeline.stages import refuse_changed_run, train_job
 from vom_torchrl.pipeline.steps import Step, StepFailed
 from vom_torchrl.tasks import get_task
+from vom_torchrl.train.run import check_config
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate
-from vom_torchrl.training.loop import EVAL_SEED_OFFSET, check_config
+from vom_torchrl.training.loop import EVAL_SEED_OFFSET, run_dir_of
 
 #: the cross-play episodes coincide with no training or evaluation-curve episode
 CROSS_PLAY_SEED_OFFSET = 3_000_017
@@ -88,7 +89,7 @@ def prepare(config: CrossPlayConfig) -> tuple[OpponentPool, Path, dict[str, Trai
 def play_against_members(run_dir: str, pool_name: str, episodes: int, row_path: str) -> list[float]:
     """A step: the trained agent in ``run_dir`` plays ``episodes`` greedy episodes against each
     member of the whole pool; its mean return per member, written to ``row_path`` (reused if there)."""
-    from vom_torchrl.training.loop import restore
+    from vom_torchrl.train.run import restore
 
     path = Path(row_path)
     made_with = {"run_dir": run_dir, "pool": pool_name, "episodes": episodes}
@@ -99,12 +100,12 @@ def play_against_members(run_dir: str, pool_name: str, episodes: int, row_path: 
     config, setup = restore(run_dir)
     setup.env.close(raise_if_closed=False)
     setup.eval_env.close(raise_if_closed=False)
-    pool = resolve_pool(config.task, pool_name)
-    row = returns_against_members(setup.policy, pool, config.backend, episodes,
-                                  config.seed + EVAL_SEED_OFFSET + CROSS_PLAY_SEED_OFFSET, config.device)
-    atomic_write_text(path, json.dumps({"made_with": made_with, "returns": row}, indent=2) + "\n")
+    pool = resolve_pool(get_task(config.task), pool_name)
+    returns = returns_against_members(setup.policy, pool, config.backend, episodes,
+                                      config.seed + EVAL_SEED_OFFSET + CROSS_PLAY_SEED_OFFSET, config.device)
+    atomic_write_text(path, json.dumps({"made_with": made_with, "returns": returns}, indent=2) + "\n")
     torch.set_num_threads(config.threads)
-    return row
+    return returns
 
 
 def returns_against_members(policy: TensorDictModuleBase | None, pool: OpponentPool, backend: str, episodes: int,
@@ -146,10 +147,11 @@ def run_cross_play(config: CrossPlayConfig) -> Path:
     pool, out, configs = prepare(config)
     members = list(range(len(pool))) if config.members is None else list(config.members)
     logs = out / "logs"
-    steps = [Step(c.run_dir, "best responses", train_job, (c,), log=str(logs / f"{name}.log"), frames=c.total_frames,
-                  run_dir=c.run_dir) for name, c in configs.items()]
+    dirs = {name: str(run_dir_of(c)) for name, c in configs.items()}
+    steps = [Step(dirs[name], "best responses", train_job, (c,), log=str(logs / f"{name}.log"), frames=c.total_frames,
+                  run_dir=dirs[name]) for name, c in configs.items()]
     steps += [Step(str(out / "rows" / f"{name}.json"), "cross-play", play_against_members,
-                   (c.run_dir, config.pool, config.episodes, str(out / "rows" / f"{name}.json")), needs=(c.run_dir,),
+                   (dirs[name], config.pool, config.episodes, str(out / "rows" / f"{name}.json")), needs=(dirs[name],),
                    log=str(logs / f"row-{name}.log")) for name, c in configs.items()]
     executor = make_executor(executor_settings(config, out))
     with folder_lock(out, "cross-play folder"):

@@ -10,7 +10,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import torch
 from safetensors.torch import save_file
@@ -70,7 +70,8 @@ class OpponentDataset:
     # ----------------------------------------------------------------------------------- storage
     def save(self, path: str | Path) -> Path:
         path = Path(path).with_suffix(".safetensors")
-        tensors = {".".join(k) if isinstance(k, tuple) else k: self.episodes.get(k).contiguous() for k in KEYS}
+        tensors = {".".join(cast(tuple[str, ...], k)) if isinstance(k, tuple) else k: self.episodes.get(k).contiguous()
+                   for k in KEYS}
         tensors["held_out"] = self.held_out
         atomic_write(path, lambda p: save_file(tensors, str(p)))
         manifest = {"format": FORMAT, "task": self.task, "pool": self.pool, "pool_size": self.pool_size,

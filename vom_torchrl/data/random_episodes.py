@@ -9,31 +9,30 @@ hundred episodes are one batched rollout.
 from __future__ import annotations
 
 from collections.abc import Callable, Iterator
-from pathlib import Path
 
 import torch
 from tensordict import TensorDictBase
 from torchrl.envs.transforms import Transform
 from torchrl.envs.utils import RandomPolicy
 
-from vom_torchrl.envs.make_env import make_env
+from vom_torchrl.envs.make_env import learner_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.tasks import get_task
+from vom_torchrl.tasks import TaskSpec
 
 #: sub-environments per rollout at most (one VMAS batch; more mpe2 envs than this are slow to build)
 MAX_ROLLOUT_ENVS = 200
 
 
 def random_learner_episodes(
-    task: str,
+    task: TaskSpec,
     backend: str,
-    pool: str | Path | OpponentPool,
+    pool: OpponentPool,
     episodes: int,
     num_envs: int,
     transforms: Callable[[], list[Transform]] = list,
     seed: int = 0,
-    device: str | torch.device = "cpu",
+    device: torch.device = torch.device("cpu"),
 ) -> Iterator[TensorDictBase]:
     """Yields ``[num_envs, k * episode_length]`` chunks: each column is ``k`` whole episodes in a row,
     each starting at ``is_init``, the shape :meth:`EpisodeReplay.extend` takes.
@@ -42,15 +41,16 @@ def random_learner_episodes(
     action and reward), so the episodes hold every entry the variant's losses read.
 
     Examples:
-        >>> chunks = list(random_learner_episodes("speaker_listener", "vmas", "cyclic3", 8, 4))
+        >>> pool = OpponentPool.shipped("speaker_listener", "cyclic3")
+        >>> chunks = list(random_learner_episodes(pool.task, "vmas", pool, 8, 4))
         >>> [list(c.shape) for c in chunks]
         [[4, 50]]
     """
     if episodes < num_envs or episodes % num_envs:
         raise VomError(f"warm-start episodes ({episodes}) must be a positive multiple of num_envs ({num_envs})")
-    length = get_task(task).episode_length
+    length = task.episode_length
     per_rollout = max(m for m in range(num_envs, max(MAX_ROLLOUT_ENVS, num_envs) + 1, num_envs) if episodes % m == 0)
-    env = make_env(task, backend, per_rollout, pool, seed=seed, device=device)
+    env = learner_env(task, backend, per_rollout, pool, seed, device)
     for transform in transforms():
         env.append_transform(transform)
     policy = RandomPolicy(env.full_action_spec)

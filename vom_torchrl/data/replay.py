@@ -13,6 +13,7 @@ cut without a ``done`` (a new collector, an ``env.rollout`` call), which a done 
 from __future__ import annotations
 
 from copy import copy
+from typing import Protocol
 
 import torch
 from tensordict import TensorDictBase
@@ -245,11 +246,26 @@ def make_transition_replay(capacity: int, batch_size: int, device: str | torch.d
     return TransitionReplay(capacity=capacity, batch_size=batch_size, device=device)
 
 
+class Replay(Protocol):
+    """What a learner (:class:`~vom_torchrl.training.learner.Learner`) needs of its replay: the
+    two buffers above have it, and so has :class:`SharedReplay`."""
+
+    def __len__(self) -> int: ...
+
+    def extend(self, data: TensorDictBase, /) -> object: ...
+
+    def sample(self) -> TensorDictBase: ...
+
+    def state_dict(self) -> dict: ...
+
+    def load_state_dict(self, state: dict, /) -> None: ...
+
+
 class SharedReplay:
     """Samples another learner's replay and stores nothing: that learner stores every batch and
     checkpoints the storage, so an auxiliary trained on the same data costs no second copy."""
 
-    def __init__(self, owner: EpisodeReplay | TransitionReplay) -> None:
+    def __init__(self, owner: Replay) -> None:
         self.owner = owner
 
     def __len__(self) -> int:
@@ -258,7 +274,7 @@ class SharedReplay:
     def extend(self, data: object) -> None:
         """Nothing: the owner stored ``data`` already."""
 
-    def sample(self) -> object:
+    def sample(self) -> TensorDictBase:
         return self.owner.sample()
 
     def state_dict(self) -> dict:

@@ -66,7 +66,7 @@ def group_map(task: TaskSpec) -> dict[str, list[str]]:
     return {LEARNER: [task.learner], OPPONENT: list(task.opponents)}
 
 
-def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]], device: torch.device) -> EnvBase:
+def _vmas_env(task: TaskSpec, num_envs: int, seed: int, groups: dict[str, list[str]], device: torch.device) -> EnvBase:
     try:
         from vom_torchrl.envs.vmas_env import VmasEnv
         from vom_torchrl.envs.vmas_scenarios import make_scenario
@@ -82,14 +82,14 @@ def _vmas_env(task: str, num_envs: int, seed: int, groups: dict[str, list[str]],
     )
 
 
-def resolve_pool(task: str | TaskSpec, pool: str | Path | OpponentPool) -> OpponentPool:
-    """A pool object from a pool, the name of a shipped pool, or a manifest path.
+def resolve_pool(task: TaskSpec, pool: str | Path | OpponentPool) -> OpponentPool:
+    """A pool object of ``task`` from a pool, the name of a shipped pool, or a manifest path.
 
     ``NAME:0,2,3`` (or ``PATH:0,2,3``) takes those members only, see :meth:`OpponentPool.subset`.
     """
     if isinstance(pool, OpponentPool):
-        if pool.task.name != get_task(task).name:
-            raise VomError(f"opponent pool {pool.name!r} was made for task {pool.task.name}, not {get_task(task).name}")
+        if pool.task.name != task.name:
+            raise VomError(f"opponent pool {pool.name!r} was made for task {pool.task.name}, not {task.name}")
         return pool
     text = str(pool)
     if ":" in text:
@@ -150,36 +150,52 @@ def make_env(
         raise VomError(f"unknown batching {batching!r}; choose one of {', '.join(BATCHING)}")
     if batching == "none" and num_envs != 1:
         raise VomError(f"batching='none' builds one unbatched env, but num_envs={num_envs}")
-    device = check_device(str(device), backend)
-    opponents = resolve_pool(spec.name, pool).to(device)
-    sampling = OpponentSampling(opponents, opponent_id=opponent_id, probs=opponent_probs, seed=seed,
+    checked = check_device(str(device), backend)
+    return learner_env(spec, backend, num_envs, resolve_pool(spec, pool), seed, checked, batching, opponent_id,
+                       opponent_probs, switch_prob)
+
+
+def learner_env(
+    task: TaskSpec,
+    backend: str,
+    num_envs: int,
+    pool: OpponentPool,
+    seed: int,
+    device: torch.device,
+    batching: str = "vector",
+    opponent_id: int | Sequence[int] | None = None,
+    opponent_probs: Sequence[float] | None = None,
+    switch_prob: float = 0.0,
+) -> TransformedEnv:
+    """:func:`make_env` from objects a caller resolved and checked once (its task, pool and device),
+    looking nothing up again: what the training loop and the commands above it build."""
+    sampling = OpponentSampling(pool.to(device), opponent_id=opponent_id, probs=opponent_probs, seed=seed,
                                 switch_prob=switch_prob)
-    return multi_agent_env(spec.name, backend, num_envs, seed, batching, group_map(spec), [sampling], device)
+    return multi_agent_env(task, backend, num_envs, seed, batching, group_map(task), [sampling], device)
 
 
 def multi_agent_env(
-    task: str,
+    task: TaskSpec,
     backend: str,
     num_envs: int,
     seed: int,
     batching: str,
     groups: dict[str, list[str]],
     transforms: Sequence[Transform] = (),
-    device: str | torch.device = "cpu",
+    device: torch.device = torch.device("cpu"),
 ) -> TransformedEnv:
     """Every agent of ``task`` acting, in ``groups``, with episode flags and ``is_init``; on
-    ``device`` (checked by :func:`check_device`: a GPU for VMAS only)."""
-    spec = get_task(task)
-    device = check_device(str(device), backend)
+    ``device``, which the caller checked (:func:`check_device`: a GPU for VMAS only)."""
+    spec = task
     if backend == "vmas":
-        base = _vmas_env(spec.name, num_envs, seed, groups, device)
+        base = _vmas_env(spec, num_envs, seed, groups, device)
     elif batching == "vector":
-        base = BatchedMpe2Env(spec.name, groups, num_envs)
+        base = BatchedMpe2Env(spec, groups, num_envs)
     elif batching == "none":
-        base = pettingzoo_env(spec.name, groups)
+        base = pettingzoo_env(spec, groups)
     else:
         batched = SerialEnv if batching == "serial" else ParallelEnv
-        base = batched(num_envs, partial(pettingzoo_env, spec.name, groups))
+        base = batched(num_envs, partial(pettingzoo_env, spec, groups))
     steps: list[Transform] = [*transforms, InitTracker()]
     if backend == "mpe2":
         base.set_seed(seed)
@@ -195,6 +211,15 @@ def find_opponent_sampling(env: EnvBase) -> OpponentSampling | None:
         if isinstance(transform, OpponentSampling):
             return transform
     return None
+
+
+def reseed(env: EnvBase, seed: int) -> None:
+    """Seed an env: its simulator (with a seed it takes, :func:`fit_seed`) and, where it has one,
+    its opponent schedule."""
+    env.set_seed(fit_seed(seed))
+    sampling = find_opponent_sampling(env)
+    if sampling is not None:
+        sampling.seed(seed)
 
 
 def opponent_sampling(env: TransformedEnv) -> OpponentSampling:

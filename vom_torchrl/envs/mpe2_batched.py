@@ -23,18 +23,18 @@ from torchrl.envs import EnvBase
 from torchrl.envs.libs.pettingzoo import PettingZooWrapper
 from torchrl.envs.utils import _aggregate_end_of_traj
 
-from vom_torchrl.tasks import get_task
+from vom_torchrl.tasks import TaskSpec
 
 
-def raw_env(task: str) -> Any:
+def raw_env(task: TaskSpec) -> Any:
     """The PettingZoo parallel env of a task, with the task's episode length."""
     # mpe2 (and pygame) load only when an mpe2 env is built
     from vom_torchrl.envs.mpe2_scenarios import parallel_env
 
-    return parallel_env(task, max_cycles=get_task(task).episode_length)
+    return parallel_env(task, max_cycles=task.episode_length)
 
 
-def pettingzoo_env(task: str, groups: dict[str, list[str]]) -> PettingZooWrapper:
+def pettingzoo_env(task: TaskSpec, groups: dict[str, list[str]]) -> PettingZooWrapper:
     """One mpe2 env in TorchRL's ``PettingZooWrapper``: unbatched, and the reference for the specs."""
     with warnings.catch_warnings():
         # TorchRL warns that it was tested with pettingzoo 1.24; mpe2 needs 1.27, which we test here.
@@ -50,12 +50,12 @@ class BatchedMpe2Env(EnvBase):
     a partial reset leaves the other sub-envs' simulators alone.
 
     Args:
-        task: a name from :data:`vom_torchrl.tasks.TASKS`.
+        task: the task's spec (:func:`vom_torchrl.tasks.get_task`).
         groups: TorchRL's ``group_map``: group name -> agent names.
         num_envs: sub-environments.
     """
 
-    def __init__(self, task: str, groups: dict[str, list[str]], num_envs: int) -> None:
+    def __init__(self, task: TaskSpec, groups: dict[str, list[str]], num_envs: int) -> None:
         super().__init__(batch_size=torch.Size([num_envs]))
         reference = pettingzoo_env(task, groups)
         # one wrapper's specs, on cpu and expanded, as TorchRL's batched envs take them
@@ -67,7 +67,7 @@ class BatchedMpe2Env(EnvBase):
             setattr(self, name, specs["input_spec", name])
         if set(self.full_observation_spec.keys(True, True)) != {(g, "observation") for g in groups}:
             # infos, action masks and global state would need copying too; mpe2 has none
-            raise NotImplementedError(f"mpe2 env {task} has entries beyond the observations: "
+            raise NotImplementedError(f"mpe2 env {task.name} has entries beyond the observations: "
                                       f"{list(self.full_observation_spec.keys(True, True))}")
         self.groups = {group: list(agents) for group, agents in groups.items()}
         self.agents = [agent for agents in self.groups.values() for agent in agents]
@@ -138,9 +138,11 @@ class BatchedMpe2Env(EnvBase):
             for group in self.groups
         ]
         observations: dict[str, list[np.ndarray]] = {group: [] for group in self.groups}
-        rewards, terminated, truncated = [], [], []
+        rewards: list[float] = []
+        terminated: list[bool] = []
+        truncated: list[bool] = []
         for row, i in enumerate(indices):
-            step_actions = {}
+            step_actions: dict[str, np.ndarray] = {}
             for agents, action in zip(self.groups.values(), actions):
                 step_actions.update(zip(agents, action[row]))
             obs, reward, term, trunc, _ = self._envs[i].step(step_actions)

@@ -22,7 +22,7 @@ from mpe2.simple_spread.simple_spread import Scenario as _StockSpread
 from mpe2.simple_tag.simple_tag import Scenario as _StockTag
 from pettingzoo.utils.conversions import aec_to_parallel
 
-from vom_torchrl.tasks import EPISODE_LENGTH, THESIS_SYMBOLS, get_task
+from vom_torchrl.tasks import EPISODE_LENGTH, THESIS_SYMBOLS, TaskSpec
 
 
 class _SymbolCount:
@@ -68,9 +68,9 @@ class SpreadScenario(_StockSpread):
         return float(self.global_reward(world)) - float(collisions)
 
 
-def make_scenario(task: str, n_symbols: int = THESIS_SYMBOLS) -> Any:
+def make_scenario(task: TaskSpec, n_symbols: int = THESIS_SYMBOLS) -> Any:
     """The mpe2 scenario object of a task."""
-    name = get_task(task).name
+    name = task.name
     if name == "speaker_listener":
         return SpeakerListenerScenario(n_symbols)
     if name == "double_speaker_listener":
@@ -91,7 +91,7 @@ class ScenarioEnv(SimpleEnv):
 
     def __init__(
         self,
-        task: str,
+        task: TaskSpec,
         n_symbols: int = THESIS_SYMBOLS,
         max_cycles: int = EPISODE_LENGTH,
         render_mode: str | None = None,
@@ -104,14 +104,14 @@ class ScenarioEnv(SimpleEnv):
             max_cycles=max_cycles,
             render_mode=render_mode,
             continuous_actions=True,
-            local_ratio=_LOCAL_RATIO.get(task),
+            local_ratio=_LOCAL_RATIO.get(task.name),
         )
-        self.metadata = {**self.metadata, "name": f"vom_{task}"}
-        self.task = task
+        self.metadata = {**self.metadata, "name": f"vom_{task.name}"}
+        self.task = task.name
 
 
 def parallel_env(
-    task: str,
+    task: TaskSpec,
     n_symbols: int = THESIS_SYMBOLS,
     max_cycles: int = EPISODE_LENGTH,
     render_mode: str | None = None,

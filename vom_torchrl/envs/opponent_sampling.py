@@ -10,6 +10,7 @@ learner's action, as one-hot heads.
 
 from __future__ import annotations
 
+from typing import cast
 from collections.abc import Sequence
 
 import torch
@@ -21,6 +22,7 @@ from torchrl.envs.transforms import Transform
 from vom_torchrl.errors import VomError
 from vom_torchrl.keys import ACTION, OPPONENT_ACTION, OPPONENT_ID, OPPONENT_OBSERVATION
 from vom_torchrl.opponents.pool import OpponentPool
+
 
 def one_hot_spec(heads: Sequence[int], shape: Sequence[int], device: torch.device | None = None) -> TensorSpec:
     """A float one-hot spec for ``heads`` (one head: ``OneHot``; several: ``MultiOneHot``) on ``device``."""
@@ -161,7 +163,7 @@ class OpponentSampling(Transform):
         task = self.pool.task
         actions = input_spec["full_action_spec"]
         # the base env's opponents' action is played by this transform: it leaves the action spec
-        group, *name = self.opponent_action_key
+        group, *name = cast(tuple[str, ...], self.opponent_action_key)
         opponent = actions[group]
         del opponent[tuple(name)]
         if not opponent.keys():

@@ -33,7 +33,8 @@ from vmas.simulator.environment import Environment
 from vmas.simulator.scenario import BaseScenario
 from vmas.simulator.utils import ScenarioUtils, TorchUtils
 
-from vom_torchrl.tasks import MOVE_ACTIONS, THESIS_SYMBOLS, get_task
+from vom_torchrl.registry import Registry
+from vom_torchrl.tasks import MOVE_ACTIONS, THESIS_SYMBOLS, TaskSpec
 
 #: mpe2's action sensitivity (force per unit action) for agents whose ``accel`` is None.
 DEFAULT_ACCEL = 5.0
@@ -360,8 +361,8 @@ class PredatorPreyScenario(TwinScenario):
         predators = [a for a in self.world.agents if a.adversary]
         prey = [a for a in self.world.agents if not a.adversary]
         if agent.adversary:
-            return 10.0 * sum(_is_collision(p, a).float() for p in prey for a in predators)
-        caught = sum(_is_collision(a, agent).float() for a in predators)
+            return 10.0 * torch.stack([_is_collision(p, a).float() for p in prey for a in predators]).sum(0)
+        caught = torch.stack([_is_collision(a, agent).float() for a in predators]).sum(0)
         return -10.0 * caught - _bound_penalty(agent.state.pos.abs()).sum(dim=-1)
 
 
@@ -393,17 +394,17 @@ class SpreadScenario(TwinScenario):
         return -dists.min(dim=1).values.sum(dim=-1) - collisions
 
 
-_SCENARIOS: dict[str, type[TwinScenario]] = {
+_SCENARIOS: Registry[type[TwinScenario]] = Registry.of("VMAS scenario", {
     "speaker_listener": SpeakerListenerScenario,
     "double_speaker_listener": DoubleSpeakerListenerScenario,
     "predator_prey": PredatorPreyScenario,
     "spread": SpreadScenario,
-}
+})
 
 
-def make_scenario(task: str, n_symbols: int = THESIS_SYMBOLS) -> BaseScenario:
+def make_scenario(task: TaskSpec, n_symbols: int = THESIS_SYMBOLS) -> BaseScenario:
     """The VMAS twin of a task's mpe2 scenario (``n_symbols`` only matters where agents speak)."""
-    return _SCENARIOS[get_task(task).name](n_symbols)
+    return _SCENARIOS.lookup(task.name)(n_symbols)
 
 
 def get_state(env: Environment, env_index: int = 0) -> dict[str, np.ndarray]:

@@ -19,12 +19,14 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.eval.config import EvalConfig
 from vom_torchrl.evaluation.curves import mean_and_2se
 from vom_torchrl.io import atomic_write_text, read_manifest
-from vom_torchrl.pipeline.stages import identification_from_rollout
+from vom_torchrl.evaluation.identification import identification_from_rollout
 from vom_torchrl.provenance import code_version
+from vom_torchrl.train.run import restore
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import play_greedy
-from vom_torchrl.training.loop import CHECKPOINT, EVAL_SEED_OFFSET, restore
-from vom_torchrl.training.variants import get_variant
+from vom_torchrl.training.loop import CHECKPOINT, EVAL_SEED_OFFSET
+from vom_torchrl.variants import get_variant
+from vom_torchrl.tasks import get_task
 
 #: the episodes of ``vom eval`` coincide with no training or evaluation-curve episode
 EVAL_RUN_SEED_OFFSET = 4_000_037
@@ -37,8 +39,8 @@ def evaluate_run(config: EvalConfig) -> tuple[Path, dict]:
         raise VomError(f"no {CHECKPOINT} in {run_dir}: give a vom train run folder or a vom run arm folder "
                        "(RUN/arms/ARM-sSEED) of a learning variant")
     trained = load_saved_config(TrainConfig(), run_dir / "config.yaml")
-    own_pool = resolve_pool(trained.task, trained.pool)
-    pool = resolve_pool(trained.task, config.pool or trained.pool)  # a pool of another task is refused here
+    own_pool = resolve_pool(get_task(trained.task), trained.pool)
+    pool = resolve_pool(get_task(trained.task), config.pool or trained.pool)  # a pool of another task is refused here
     variant = get_variant(trained)
     if trained.variant == "oracle_id" and len(pool) != len(own_pool):
         raise VomError(f"oracle_id reads the playing member's id among its pool's {len(own_pool)}; pool "

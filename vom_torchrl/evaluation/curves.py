@@ -12,7 +12,6 @@ import torch  # noqa: E402
 
 from vom_torchrl.io import atomic_write  # noqa: E402
 
-
 Series = tuple[list[int], list[float]]
 
 

@@ -71,7 +71,8 @@ class GumbelOneHot(nn.Module):
         parts = []
         for head in logits.split(self.heads, dim=-1):
             if sample:
-                parts.append(F.gumbel_softmax(head, tau=self.temperature.value, hard=True))
+                # torch types tau as a float; it only divides by it, and a 0-d tensor divides the same
+                parts.append(F.gumbel_softmax(head, tau=self.temperature.value, hard=True))  # type: ignore[arg-type]
             else:
                 parts.append(F.one_hot(head.argmax(-1), head.shape[-1]).to(head.dtype))
         return torch.cat(parts, dim=-1)

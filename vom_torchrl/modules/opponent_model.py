@@ -8,6 +8,8 @@ and over whole ``[B, T]`` episodes under ``set_recurrent_mode(True)``.
 
 from __future__ import annotations
 
+from typing import cast
+
 import torch
 import torch.nn.functional as F
 from tensordict import TensorDict, TensorDictBase
@@ -54,10 +56,10 @@ def encoder_sizes(encoder: TensorDictModuleBase) -> tuple[int, int]:
 def heads_cross_entropy(logits: torch.Tensor, target: torch.Tensor, heads: list[int]) -> torch.Tensor:
     """Summed cross-entropy of one-hot ``target`` heads, repeated per agent along the last dim."""
     per_agent = heads * (target.shape[-1] // sum(heads))
-    return sum(
+    return cast(torch.Tensor, sum(  # of at least one head
         F.cross_entropy(lg.reshape(-1, n), tg.reshape(-1, n).argmax(-1))
         for lg, tg, n in zip(logits.split(per_agent, -1), target.split(per_agent, -1), per_agent)
-    )
+    ))
 
 
 class _Flatten(nn.Module):
@@ -115,7 +117,7 @@ def make_recurrent_encoder(
     return TensorDictSequential(flatten, features, lstm, head, sample)
 
 
-def encode_episodes(encoder: TensorDictSequential, tensordict: TensorDictBase) -> TensorDictBase:
+def encode_episodes(encoder: TensorDictModuleBase, tensordict: TensorDictBase) -> TensorDictBase:
     """A :func:`make_recurrent_encoder` encoder over ``[B, T]`` sequences from a zero state.
 
     Where the sequences start at an episode start (``is_init`` at ``t = 0``) and hold no other,
@@ -126,7 +128,7 @@ def encode_episodes(encoder: TensorDictSequential, tensordict: TensorDictBase) -
     Returns what the encoder writes under its prefix (``loc``, ``scale``, ``z``), ``[B, T, ...]``.
     """
     is_init = tensordict.get("is_init")
-    flatten, features, lstm, head, *sample = encoder.module
+    flatten, features, lstm, head, sample = _layers(encoder)
     if not bool(is_init[:, 0].all()) or bool(is_init[:, 1:].any()):
         states = [k for k in encoder.in_keys if k not in data_in_keys(encoder)]
         with set_recurrent_mode(True):
@@ -140,13 +142,13 @@ def encode_episodes(encoder: TensorDictSequential, tensordict: TensorDictBase) -
     return TensorDict(outputs, batch_size=tensordict.batch_size)
 
 
-def encode_step(encoder: TensorDictSequential, tensordict: TensorDictBase, h: torch.Tensor,
+def encode_step(encoder: TensorDictModuleBase, tensordict: TensorDictBase, h: torch.Tensor,
                 c: torch.Tensor) -> tuple[dict[NestedKey, torch.Tensor], torch.Tensor, torch.Tensor]:
     """One step of a :func:`make_recurrent_encoder` encoder on ``[*B]`` inputs from the LSTM state
     ``(h, c)`` (``[*B, 1, width]``, zeroed where ``is_init``), as plain torch calls: the numbers of
     the modules in sequential mode (a test holds them equal), for an encoder that runs in the env at
     every step. Returns what it writes under its prefix (``loc``, ``scale``, ``z``) and the next state."""
-    flatten, features, lstm, head, *sample = encoder.module
+    flatten, features, lstm, head, sample = _layers(encoder)
     reset = tensordict.get("is_init").reshape(*h.shape[:-2], 1, 1)
     h, c = (torch.where(reset, torch.zeros_like(state), state) for state in (h, c))
     x = features.module(flatten.module(*(tensordict.get(k) for k in flatten.in_keys)))
@@ -157,6 +159,16 @@ def encode_step(encoder: TensorDictSequential, tensordict: TensorDictBase, h: to
     for module in sample:
         outputs.update(zip(module.out_keys, _as_tuple(module.module(*(outputs[k] for k in module.in_keys)))))
     return outputs, h_next.reshape(*batch, 1, -1), c_next.reshape(*batch, 1, -1)
+
+
+_Layers = tuple[TensorDictModule, TensorDictModule, LSTMModule, TensorDictModule, list[TensorDictModule]]
+
+
+def _layers(encoder: TensorDictModuleBase) -> _Layers:
+    """A :func:`make_recurrent_encoder` encoder's flatten, features, LSTM and head modules, and its
+    sample module (a Gaussian encoder's; none for a point one)."""
+    flatten, features, lstm, head, *sample = cast(TensorDictSequential, encoder).module
+    return cast(_Layers, (flatten, features, lstm, head, sample))
 
 
 def _as_tuple(value: torch.Tensor | tuple[torch.Tensor, ...]) -> tuple[torch.Tensor, ...]:

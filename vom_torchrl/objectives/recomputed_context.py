@@ -4,6 +4,7 @@ critics and the actor update of a variant whose context network is still trainin
 from __future__ import annotations
 
 import contextlib
+from typing import Any, cast
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
@@ -39,7 +40,10 @@ class RecomputedContext:
 
     def _run(self, sequence: TensorDictBase, target: bool) -> torch.Tensor:
         grad = torch.enable_grad() if self.with_grad and not target else torch.no_grad()
-        params = self.target_params.to_module(self.network) if target else contextlib.nullcontext()
+        params: contextlib.AbstractContextManager[Any] = contextlib.nullcontext()
+        if target:
+            assert self.target_params is not None  # __call__ runs the target only where it has its params
+            params = self.target_params.to_module(self.network)
         with grad, params:
             return encode_episodes(self.network, sequence).get(self.z_key)
 
@@ -62,4 +66,4 @@ class RecomputedContext:
 
 
 def _tuple(key: NestedKey) -> tuple[str, ...]:
-    return (key,) if isinstance(key, str) else tuple(key)
+    return (key,) if isinstance(key, str) else cast(tuple[str, ...], tuple(key))

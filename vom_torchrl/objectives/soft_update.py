@@ -10,6 +10,9 @@ from a checkpoint is always the one moved.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+from typing import cast
+
 import torch
 from torchrl.objectives import SoftUpdate
 
@@ -37,10 +40,11 @@ class ForeachSoftUpdate(SoftUpdate):
     def step(self) -> None:
         if not self.initialized:
             raise RuntimeError(f"{type(self).__name__} must be initialized (init_()) before step()")
-        sources, targets = [], []
-        for source, target in soft_update_pairs(self):
-            sources += source.values(True, True)
-            targets += target.values(True, True)
+        sources: list[torch.Tensor] = []
+        targets: list[torch.Tensor] = []
+        for source, target in soft_update_pairs(self):  # their leaves: tensors
+            sources += cast(Iterable[torch.Tensor], source.values(True, True))
+            targets += cast(Iterable[torch.Tensor], target.values(True, True))
         if any(t.requires_grad for t in targets):
             raise RuntimeError("a target parameter is part of a graph")
         foreach_lerp_(targets, sources, 1 - self.eps)

@@ -10,7 +10,9 @@ the squared-logit regulariser of eq. 5.2, and rewards may be normalised per batc
 from __future__ import annotations
 
 import copy
+from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import cast
 
 import torch
 from tensordict import TensorDict, TensorDictBase, TensorDictParams
@@ -98,8 +100,8 @@ class GumbelTD3Loss(LossModule):
     default_value_estimator = ValueEstimators.TD0
     out_keys = ["loss_actor", "loss_qvalue", "logit_penalty", "state_action_value_actor", "pred_value", "target_value"]
 
-    actor_network: TensorDictModule
-    qvalue_network: TensorDictModule
+    actor_network: TensorDictModuleBase
+    qvalue_network: TensorDictModuleBase
     actor_network_params: TensorDictParams
     qvalue_network_params: TensorDictParams
     target_actor_network_params: TensorDictParams
@@ -107,8 +109,8 @@ class GumbelTD3Loss(LossModule):
 
     def __init__(
         self,
-        actor_network: TensorDictModule,
-        qvalue_network: TensorDictModule,
+        actor_network: TensorDictModuleBase,
+        qvalue_network: TensorDictModuleBase,
         *,
         num_qvalue_nets: int = 2,
         logit_regularization: float = 1e-3,
@@ -118,7 +120,7 @@ class GumbelTD3Loss(LossModule):
         delay_qvalue: bool = True,
     ) -> None:
         super().__init__()
-        self._in_keys = None
+        self._in_keys: list[NestedKey] | None = None
         self.delay_actor = delay_actor
         self.delay_qvalue = delay_qvalue
         self.convert_to_functional(actor_network, "actor_network", create_target_params=delay_actor)
@@ -222,7 +224,8 @@ class GumbelTD3Loss(LossModule):
                 for module in front:
                     td = module(td)
             inputs = [td.get(k) for k in network.in_keys]
-            return network.module.forward_stacked(params.get(key), *inputs).squeeze(-1)
+            # _stacked_critic checked that the module has forward_stacked
+            return getattr(network.module, "forward_stacked")(params.get(key), *inputs).squeeze(-1)
         td = tensordict.select(*self.qvalue_network.in_keys, strict=False)
         td = td.expand(params.batch_size[0], *td.batch_size)
         return self._vmap_qvalue(td, params).get(self.tensor_keys.state_action_value).squeeze(-1)
@@ -236,7 +239,7 @@ class GumbelTD3Loss(LossModule):
             with params.to_module(self.actor_network):
                 return self.actor_network(td)
 
-    def _actor_holding(self, params: TensorDictParams) -> TensorDictModule | None:
+    def _actor_holding(self, params: TensorDictParams) -> TensorDictModuleBase | None:
         """An actor module whose own tensors are ``params``: the actor itself for its parameters
         (``convert_to_functional`` leaves a single network holding them), a copy bound once to the
         target parameters for those; None for others, which are swapped in. Swapping parameters in
@@ -346,7 +349,7 @@ def _stacked_critic(
     key: tuple[str, ...] = ("module",)
     last = network
     if isinstance(network, TensorDictSequential):
-        *front, last = network.module
+        *front, last = cast(Iterable[TensorDictModuleBase], network.module)
         if any(True for module in front for _ in module.parameters()):
             return None
         key = ("module", str(len(front)), "module")

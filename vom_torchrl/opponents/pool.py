@@ -17,9 +17,14 @@ from typing import Any
 import torch
 from safetensors.torch import save_file
 
+from vom_torchrl.registry import Registry
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import (
-    atomic_write, atomic_write_text, check_plain_name, read_manifest_and_tensors, require_fields,
+    atomic_write,
+    atomic_write_text,
+    check_plain_name,
+    read_manifest_and_tensors,
+    require_fields,
 )
 from vom_torchrl.opponents.learned import LEARNED_KINDS
 from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_families
@@ -37,7 +42,7 @@ POOL_ALIASES: dict[str, dict[str, str]] = {
                "predator_prey": "maddpg", "spread": "maddpg"},
 }
 #: every policy kind a manifest may name: functions of this package, never code from the file
-POLICY_KINDS = {**SCRIPTED_KINDS, **LEARNED_KINDS}
+POLICY_KINDS = Registry.of("opponent policy kind", {**SCRIPTED_KINDS, **LEARNED_KINDS})
 
 
 class OpponentPool:
@@ -202,7 +207,7 @@ class OpponentPool:
         return manifest
 
     @classmethod
-    def load(cls, path: str | Path, task: str | None = None) -> OpponentPool:
+    def load(cls, path: str | Path, task: str | TaskSpec | None = None) -> OpponentPool:
         """Load a pool from its manifest path (``.json``; the ``.safetensors`` beside it).
 
         With ``task`` given, a pool made for another task, or with other dims, is refused.
@@ -222,7 +227,7 @@ class OpponentPool:
         )
 
     @classmethod
-    def shipped(cls, task: str, name: str = "scripted") -> OpponentPool:
+    def shipped(cls, task: str | TaskSpec, name: str = "scripted") -> OpponentPool:
         """A pool that ships with the package (``vom_torchrl/opponents/pools/TASK/NAME``).
 
         ``name`` may be an alias of :data:`POOL_ALIASES`: ``thesis`` is the pool of the thesis's own
@@ -259,7 +264,7 @@ MANIFEST_FIELDS: dict[str, type | tuple[type, int, int]] = {
 }
 
 
-def _check_manifest(manifest: Any, path: Path, task: str | None) -> None:
+def _check_manifest(manifest: Any, path: Path, task: str | TaskSpec | None) -> None:
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise VomError(f"{path} is not an opponent pool manifest (format must be {FORMAT!r})")
     require_fields(manifest, MANIFEST_FIELDS, "opponent pool", path)

@@ -30,6 +30,8 @@ class _Centroid(nn.Module):
 
 
 class _Decoding(nn.Module):
+    decode: torch.Tensor  # a buffer
+
     def __init__(self, pool: OpponentPool) -> None:
         super().__init__()
         self.register_buffer("decode", decoders(pool.params["code"]))
@@ -84,6 +86,9 @@ class _UncoveredLandmark(nn.Module):
 
 class _CodePartner(nn.Module):
     """Double speaker-listener agent_0 that knows the partner's code (told the opponent id)."""
+
+    codes: torch.Tensor  # buffers
+    decode: torch.Tensor
 
     def __init__(self, codes: torch.Tensor) -> None:
         super().__init__()

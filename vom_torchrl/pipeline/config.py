@@ -3,8 +3,9 @@
 The embedded default is the README's quick start: speaker-listener against the three cyclic-code
 speakers (``cyclic3``), small networks and a data-rich schedule (many frames, few updates), so that
 the whole pipeline (dataset, VAE, random / NOM / TOM / inference over three seeds, evaluation,
-report) finishes in under 10 minutes on 2 cores. ``recipes/run_quick.yaml`` spells it out;
-``recipes/run_results.yaml`` plays the five-member pools with Grover's baseline added.
+report) finishes in under 10 minutes on 2 cores. ``recipes/run_quick.yaml`` holds what it changes
+from :class:`PipelineConfig`'s defaults; ``recipes/run_results.yaml`` plays the five-member pools
+with Grover's baseline added; ``recipes/arms.yaml`` defines the shipped arms.
 """
 
 from __future__ import annotations
@@ -13,43 +14,38 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, ClassVar
 
+import yaml
+
 from vom_torchrl.config import COUNT, FRACTION, NON_NEGATIVE, RECIPES, Interval, load_config
 from vom_torchrl.errors import VomError
+from vom_torchrl.opponent_models.config import OpponentModelConfig
 from vom_torchrl.pipeline.executors import EXECUTORS, SlurmSettings
+from vom_torchrl.registry import Registry
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.opponent_model import OpponentModelConfig
-
 
 #: the quick start's pool per task; a smaller problem than the five-member pool, see ``vom pools``
 QUICK_POOLS = {"speaker_listener": "cyclic3"}
 
-#: arm name -> the TrainConfig keys it changes; ``variant`` is the one line that swaps the wiring
-ARMS: dict[str, dict[str, Any]] = {
-    "random": {"variant": "random"},
-    "nom": {"variant": "nom"},
-    "oracle_id": {"variant": "oracle_id"},
-    "tom": {"variant": "tom"},
-    "grover": {"variant": "grover"},
-    "inference": {"variant": "inference"},
-    # the inference replay started with random-learner episodes (not the thesis's protocol)
-    "inference_warm": {"variant": "inference", "variant_settings": {"inference": {
-        "warm_start_episodes": 10_000, "warm_start_updates": 10_000}}},
-    # the critics read the VAE embedding, as TOM's do (training only; not the thesis's algorithm 2)
-    "inference_vae_critics": {"variant": "inference", "variant_settings": {"inference": {
-        "critic_input": "embedding", "target_network": False}}},
-    # the ablation of figure 5.5: what the inference network reads
-    "inference_oa": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["observation", "action"]}}},
-    "inference_o": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["observation"]}}},
-    "inference_ar": {"variant": "inference", "variant_settings": {"inference": {"inputs": ["action", "reward"]}}},
-    # a local encoder trained end to end, no pretrained model (the thesis's future work 2)
-    "liam": {"variant": "liam"},
-    "one_step": {"variant": "one_step"},
-}
+#: the shipped arms: name -> the TrainConfig keys it changes (``variant`` is the one line that swaps
+#: the wiring)
+ARMS_FILE = RECIPES / "arms.yaml"
+
+
+def _shipped_arms() -> Registry[dict[str, Any]]:
+    """The arms of ``recipes/arms.yaml``, by name: TrainConfig keys over the pipeline's ``train``."""
+    arms: Registry[dict[str, Any]] = Registry("arm")
+    for name, keys in yaml.safe_load(ARMS_FILE.read_text()).items():
+        arms.register(name)(keys)
+    return arms
+
+
+ARMS = _shipped_arms()
 
 
 @dataclass
 class PipelineConfig:
-    """Every key ``vom run`` reads (``recipes/run_*.yaml`` comment each one)."""
+    """Every key ``vom run`` reads, with its default and its comment (``recipes/run_quick.yaml``, the
+    embedded default, changes some of them)."""
 
     imports: list[str] = field(default_factory=list)  # user modules that register variants or learners
     task: str = "speaker_listener"
@@ -64,7 +60,7 @@ class PipelineConfig:
     slurm: SlurmSettings = field(default_factory=SlurmSettings)  # executor slurm (submitit)
     # stage 1: the opponents' trajectories, played against the task's reference learner
     dataset_episodes: int = 100  # per pool member
-    held_out_fraction: float = 0.2
+    held_out_fraction: float = 0.2  # the last episodes of each member: IICR and PCA read these only
     # stage 2: the embedding networks (the kind is chosen per arm: vae for tom/inference, grover)
     opponent_model: OpponentModelConfig = field(default_factory=OpponentModelConfig)
     # true: every learner seed s trains against its own embedding networks, trained with seed s
@@ -119,7 +115,7 @@ class PipelineConfig:
         return f"{name}:{kept}", [*self.eval_pools, f"{name}:{self.holdout}"]
 
 
-#: the main job's embedded default, the README's quick start: the one place its values are written
+#: the main job's embedded default, the README's quick start: what it changes of PipelineConfig's defaults
 QUICK_DEFAULT = RECIPES / "run_quick.yaml"
 
 

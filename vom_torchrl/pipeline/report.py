@@ -13,6 +13,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any, cast
 
 import torch
 
@@ -22,7 +23,8 @@ from vom_torchrl.evaluation.metrics import gap_share, pca_2d
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import PipelineConfig
-from vom_torchrl.pipeline.stages import AgainstAgent, Identification, Job, ModelSummary
+from vom_torchrl.evaluation.identification import Identification
+from vom_torchrl.pipeline.stages import AgainstAgent, Job, ModelSummary
 from vom_torchrl.training.logger import metric_series
 
 #: thesis table 5.3 (IICR of the embedding network, held-out trajectories)
@@ -66,7 +68,7 @@ def _arm_seeds(results: PipelineResults) -> dict[str, list[Job]]:
 
 def _data_notes(results: PipelineResults) -> str:
     """What extra data an arm trained on that its frame count does not say (each variant's note)."""
-    notes = {}
+    notes: dict[str, list[str]] = {}
     for job in results.jobs:
         note = job.variant.report_note()
         if note:
@@ -81,7 +83,7 @@ def _share_of(stats: dict[str, tuple[float, float]], floor: str, ceiling: str) -
     if floor not in stats or ceiling not in stats:
         return None
     shares = {arm: gap_share(mean, stats[floor], stats[ceiling]) for arm, (mean, _) in stats.items()}
-    return None if None in shares.values() else shares
+    return None if None in shares.values() else cast(dict[str, float], shares)
 
 
 def returns_table(results: PipelineResults) -> tuple[str, dict]:
@@ -117,8 +119,8 @@ def embedding_table(results: PipelineResults) -> tuple[str, dict]:
     table = {}
     for kind, models in by_kind.items():
         held_out = mean_and_2se([m.iicr_held_out for m in models])
-        row = {"models": len(models), "held_out": {"mean": held_out[0], "two_se": held_out[1],
-                                                   "per_model": [m.iicr_held_out for m in models]}}
+        row: dict[str, Any] = {"models": len(models), "held_out": {"mean": held_out[0], "two_se": held_out[1],
+                                                                   "per_model": [m.iicr_held_out for m in models]}}
         sample = mean = ""
         if kind == "vae" and against:
             for name, values in (("against_agent_sample", [a.iicr_sample for a in against]),
@@ -133,8 +135,12 @@ def embedding_table(results: PipelineResults) -> tuple[str, dict]:
     return "\n".join(lines) + "\n", table
 
 
-def _last(run_dir: str, metric: str) -> float:
-    _, values = metric_series(Path(run_dir) / "metrics.csv", metric)
+def _run_dir(job: Job) -> Path:
+    return Path(job.run_dir)
+
+
+def _last(run_dir: Path, metric: str) -> float:
+    _, values = metric_series(run_dir / "metrics.csv", metric)
     return values[-1] if values else float("nan")
 
 
@@ -146,7 +152,8 @@ def identification_table(results: PipelineResults) -> tuple[str, dict]:
     for job in results.jobs:
         if job.name in results.identified:
             by_arm.setdefault(job.arm, []).append(job)
-    thesis = _pm(*(100 * v for v in THESIS_IDENTIFICATION[task]), digits=1) + "%"
+    thesis_mean, thesis_se = THESIS_IDENTIFICATION[task]
+    thesis = _pm(100 * thesis_mean, 100 * thesis_se, digits=1) + "%"
     lines = [f"| inference arm | agreement with the embedding network's k-means cluster (table 5.4's measure; mean ± "
              f"s.e., {results.config.identification_episodes} episodes per seed) | true-id accuracy, clusters matched "
              f"to members (Hungarian) | seeds | chance (1/k) | thesis, table 5.4 | final KL on replay / on fresh "
@@ -156,12 +163,13 @@ def identification_table(results: PipelineResults) -> tuple[str, dict]:
         values = [results.identified[j.name].accuracy for j in jobs]
         true_values = [results.identified[j.name].true_id_accuracy for j in jobs]
         true_mean, true_two_se = mean_and_2se(true_values)
-        row = {"per_seed": values, "true_id": {"mean": true_mean, "se": true_two_se / 2, "per_seed": true_values}}
+        row: dict[str, Any] = {"per_seed": values,
+                               "true_id": {"mean": true_mean, "se": true_two_se / 2, "per_seed": true_values}}
         agreement = kl = ""
         if None not in values:  # an arm without an embedding network has no table 5.4 agreement and no KL to it
-            mean, two_se = mean_and_2se(values)
-            trained = sum(_last(j.config.run_dir, "inference/kl") for j in jobs) / len(jobs)
-            fresh = sum(_last(j.config.run_dir, "inference/kl_collected") for j in jobs) / len(jobs)
+            mean, two_se = mean_and_2se(cast(list[float], values))
+            trained = sum(_last(_run_dir(j), "inference/kl") for j in jobs) / len(jobs)
+            fresh = sum(_last(_run_dir(j), "inference/kl_collected") for j in jobs) / len(jobs)
             row.update({"mean": mean, "se": two_se / 2, "kl_replay": trained, "kl_fresh": fresh})
             agreement, kl = f"{_pm(100 * mean, 50 * two_se, 1)}%", f"{trained:.2f} / {fresh:.2f}"
         table[arm] = row
@@ -174,7 +182,8 @@ def eval_pool_tables(results: PipelineResults) -> tuple[str, dict]:
     """Stage 5: one table per eval pool, every arm's greedy return there (the mean over seeds of
     each seed's mean) beside its return against its own pool; the true-id accuracy for arms that
     infer their opponent, where the pool has two members or more to tell apart."""
-    arms, blocks, table = _arm_seeds(results), [], {}
+    arms, blocks = _arm_seeds(results), []
+    table: dict[str, dict[str, dict[str, Any]]] = {}
     for name, games in results.evaluated.items():
         members = next(iter(games.values()))["members"] if games else 0
         lines = [f"**Against `{name}`** ({members} member{'s' if members != 1 else ''}, "
@@ -201,10 +210,10 @@ def eval_pool_tables(results: PipelineResults) -> tuple[str, dict]:
 
 
 def _figures(results: PipelineResults) -> list[tuple[str, Path]]:
-    from vom_torchrl.training.references import reference_returns
+    from vom_torchrl.pretraining.references import reference_returns
 
     arms = _arm_seeds(results)
-    curves = {arm: [metric_series(Path(j.config.run_dir) / "metrics.csv", "eval/return_mean") for j in jobs]
+    curves = {arm: [metric_series(_run_dir(j) / "metrics.csv", "eval/return_mean") for j in jobs]
               for arm, jobs in arms.items()}
     references = reference_returns(results.jobs[0].config)
     figures_dir = results.out / "figures"
@@ -230,8 +239,8 @@ def _figures(results: PipelineResults) -> list[tuple[str, Path]]:
                                figures_dir / f"pca_{kind}.png",
                                f"Figure 5.2: {kind} embeddings of held-out episodes (PCA)")
         made.append((f"PCA of the {kind} embeddings (held-out episodes, last step)", path))
-    for name, found in list(results.against_agent.items())[:1]:
-        path = plot_embeddings(pca_2d(found.samples), found.labels, figures_dir / "pca_against_agent.png",
+    for name, agent in list(results.against_agent.items())[:1]:
+        path = plot_embeddings(pca_2d(agent.samples), agent.labels, figures_dir / "pca_against_agent.png",
                                f"Figure 5.2: VAE samples against the trained {name} agent (PCA)")
         made.append((f"PCA of the VAE's last-step samples against the trained {name} agent (figure 5.2's protocol)",
                      path))
@@ -248,24 +257,17 @@ def _figures(results: PipelineResults) -> list[tuple[str, Path]]:
 
 
 def write_report(results: PipelineResults) -> Path:
+    """``report.md`` (what a reader opens) and ``results.json`` (what ``vom results`` reads), from
+    the same tables."""
     config, out = results.config, results.out
     task = results.pool.task.name
     returns_md, returns = returns_table(results)
     embedding_md, embeddings = embedding_table(results)
     identification_md, identification = identification_table(results)
     evaluated_md, evaluated = eval_pool_tables(results)
-    figures = _figures(results)
     train = config.train
     lines = [
-        f"# {task}: variational opponent modelling, every variant side by side",
-        "",
-        f"Pool `{results.pool.name}` ({len(results.pool)} members, kind `{results.pool.kind}`), backend "
-        f"`{train.backend}`, seeds {list(config.seeds)}, {train.total_frames} frames per run, networks "
-        f"{train.depth}×{train.width}, {train.updates_per_batch} updates per {train.frames_per_batch} frames, "
-        f"batch {train.batch_size}. Dataset: {results.dataset.episodes.shape[0]} episodes against the "
-        f"{results.dataset.learner} ({int(results.dataset.held_out.sum())} held out).{_data_notes(results)} "
-        "The resolved config is `pipeline.yaml`; running the same `vom run` again reuses everything here.",
-        "",
+        *_header(results),
         "## Returns",
         "",
         returns_md,
@@ -296,6 +298,37 @@ def write_report(results: PipelineResults) -> Path:
             "Each trained agent as it is (its networks, its embedding and inference networks) against members "
             "it may not have met (`eval_pools`, `holdout`; `vom eval` plays one run the same way). The file of "
             "each game is `eval_pools/POOL/ARM-sSEED.json`.", ""] if results.evaluated else []),
+        *_closing(results),
+    ]
+    summary = {"task": task, "pool": results.pool.name, "returns": returns, "iicr": embeddings,
+               "identification": identification, **({"eval_pools": evaluated} if evaluated else {}),
+               "wall_clock_s": results.stages}
+    atomic_write_text(out / "results.json", json.dumps(summary, indent=2) + "\n")
+    return Path(atomic_write_text(out / "report.md", "\n".join(lines)))
+
+
+def _header(results: PipelineResults) -> list[str]:
+    """The report's title and the paragraph that says what was run."""
+    config = results.config
+    task, train = results.pool.task.name, config.train
+    return [
+        f"# {task}: variational opponent modelling, every variant side by side",
+        "",
+        f"Pool `{results.pool.name}` ({len(results.pool)} members, kind `{results.pool.kind}`), backend "
+        f"`{train.backend}`, seeds {list(config.seeds)}, {train.total_frames} frames per run, networks "
+        f"{train.depth}×{train.width}, {train.updates_per_batch} updates per {train.frames_per_batch} frames, "
+        f"batch {train.batch_size}. Dataset: {results.dataset.episodes.shape[0]} episodes against the "
+        f"{results.dataset.learner} ({int(results.dataset.held_out.sum())} held out).{_data_notes(results)} "
+        "The resolved config is `pipeline.yaml`; running the same `vom run` again reuses everything here.",
+        "",
+    ]
+
+
+def _closing(results: PipelineResults) -> list[str]:
+    """The figures and the wall clock."""
+    config, out = results.config, results.out
+    figures = _figures(results)
+    return [
         "## Figures",
         "",
         *[f"**{title}**\n\n![{title}]({path.relative_to(out)})\n" for title, path in figures],
@@ -309,8 +342,3 @@ def write_report(results: PipelineResults) -> Path:
         f"(each its own `result.json`), {config.jobs} at a time.",
         "",
     ]
-    summary = {"task": task, "pool": results.pool.name, "returns": returns, "iicr": embeddings,
-               "identification": identification, **({"eval_pools": evaluated} if evaluated else {}),
-               "wall_clock_s": results.stages}
-    atomic_write_text(out / "results.json", json.dumps(summary, indent=2) + "\n")
-    return Path(atomic_write_text(out / "report.md", "\n".join(lines)))

@@ -20,8 +20,8 @@ from __future__ import annotations
 import json
 import re
 import signal
-import time
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass, replace
@@ -37,28 +37,39 @@ from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.eval.config import EvalConfig
 from vom_torchrl.eval.run import eval_job
 from vom_torchrl.io import atomic_write_text, check_plain_name, folder_lock, read_manifest, require_keys
+from vom_torchrl.opponent_models.config import OpponentModelConfig
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.config import ARMS, PipelineConfig
-from vom_torchrl.provenance import code_version, invoked_command
-from vom_torchrl.pipeline.report import PipelineResults, write_report
 from vom_torchrl.pipeline.executors import executor_settings, make_executor
+from vom_torchrl.pipeline.report import PipelineResults, write_report
 from vom_torchrl.pipeline.stages import (
-    DATASET, Job, dataset_job, dataset_settings, dataset_stage, identify, iicr_against_agent, model_job, model_name,
-    model_settings, model_stage, refuse_changed_run, refuse_changed_stages, train_job,
+    DATASET,
+    Job,
+    dataset_job,
+    dataset_settings,
+    dataset_stage,
+    identify,
+    iicr_against_agent,
+    model_job,
+    model_name,
+    model_settings,
+    model_stage,
+    refuse_changed_run,
+    refuse_changed_stages,
+    train_job,
 )
 from vom_torchrl.pipeline.steps import GraphResult, Step, StepFailed, timed
+from vom_torchrl.provenance import code_version, invoked_command
 from vom_torchrl.tasks import get_task
+from vom_torchrl.train.run import check_config
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.loop import check_config
-from vom_torchrl.training.opponent_model import OpponentModelConfig
-from vom_torchrl.training.variants import get_variant
-
+from vom_torchrl.variants import get_variant
 
 PROVENANCE = "provenance.json"
 
 
 def arm_config(config: PipelineConfig, arm: str) -> TrainConfig:
-    """``config.train`` changed by the arm's keys (from ``define_arms``, else :data:`ARMS`)."""
+    """``config.train`` changed by the arm's keys (from ``define_arms``, else ``recipes/arms.yaml``)."""
     definitions = {**ARMS, **config.define_arms}
     if arm not in definitions:
         raise VomError(f"unknown arm {arm!r}; known arms: {', '.join(definitions)} (add one under define_arms)")
@@ -195,8 +206,9 @@ class Pipeline:
     models: dict[str, OpponentModelConfig]  # model name -> its config
     eval_pools: dict[str, OpponentPool]  # stage 5: pool name -> the pool every arm plays after training
 
-    def evaluations(self) -> list[tuple[str, Job, EvalConfig]]:
-        """Stage 5's games: (pool, job, its ``vom eval`` config) for every arm that can play the pool.
+    def evaluations(self) -> list[tuple[str, Job, EvalConfig, str]]:
+        """Stage 5's games: (pool, job, its ``vom eval`` config, the file it writes) for every arm
+        that can play the pool.
         ``oracle_id`` reads its own pool's member ids, so it plays only pools of that size."""
         games = []
         for name, pool in self.eval_pools.items():
@@ -204,8 +216,8 @@ class Pipeline:
                 if job.config.variant == "oracle_id" and len(pool) != len(self.pool):
                     continue
                 out = self.out / "eval_pools" / pool_folder(name) / f"{job.name}.json"
-                games.append((name, job, EvalConfig(run_dir=job.config.run_dir, pool=name,
-                                                    episodes=self.config.eval_pool_episodes, out=str(out))))
+                games.append((name, job, EvalConfig(run_dir=job.run_dir, pool=name,
+                                                    episodes=self.config.eval_pool_episodes, out=str(out)), str(out)))
         return games
 
     def dataset_settings(self) -> dict:
@@ -231,19 +243,19 @@ class Pipeline:
                        (self.out, self.pool.task.name, self.pool.name, c, name), needs=(dataset.key,),
                        log=str(logs / f"model-{name}.log")) for name, c in self.models.items()]
         longest_first = sorted(self.jobs, key=lambda j: -j.variant.relative_cost)  # no worker idles at the end
-        arms = [Step(job.config.run_dir, "variants", train_job, (job.config,),
+        arms = [Step(job.run_dir, "variants", train_job, (job.config,),
                      needs=(self.key("models", job.model),) if job.model else (),
-                     log=str(logs / f"{job.name}.log"), frames=job.config.total_frames, run_dir=job.config.run_dir)
+                     log=str(logs / f"{job.name}.log"), frames=job.config.total_frames, run_dir=job.run_dir)
                 for job in longest_first]
         identify_steps = [Step(self.key("identification", job.name), "identification", identify, (
-            Path(job.config.run_dir), config.identification_episodes, len(self.pool)), needs=(job.config.run_dir,),
+            Path(job.run_dir), config.identification_episodes, len(self.pool)), needs=(job.run_dir,),
             log=str(logs / f"identification-{job.name}.log")) for job in self.jobs if job.variant.identifies]
         iicr_steps = [Step(self.key("iicr", job.name), "IICR against the agents", iicr_against_agent, (
-            Path(job.config.run_dir), config.iicr_episodes), needs=(job.config.run_dir,),
+            Path(job.run_dir), config.iicr_episodes), needs=(job.run_dir,),
             log=str(logs / f"iicr-{job.name}.log")) for job in self.jobs if job.arm == config.iicr_arm]
-        evaluations = [Step(c.out, "against other pools", eval_job, (c,), needs=(job.config.run_dir,),
-                            log=str(logs / f"eval-{Path(c.out).parent.name}-{job.name}.log"))
-                       for _, job, c in self.evaluations()]
+        evaluations = [Step(out, "against other pools", eval_job, (c,), needs=(job.run_dir,),
+                            log=str(logs / f"eval-{Path(out).parent.name}-{job.name}.log"))
+                       for _, job, c, out in self.evaluations()]
         return [dataset, *models, *arms, *identify_steps, *iicr_steps, *evaluations]
 
     def finish(self, result: GraphResult) -> Path:
@@ -257,13 +269,13 @@ class Pipeline:
             self.out, self.pool, self.config.train.backend, self.config.dataset_episodes,
             self.config.held_out_fraction))
         models = {name: model_stage(self.out, dataset, c, name) for name, c in self.models.items()}
-        runs = {j.name: result.value(j.config.run_dir) for j in self.jobs}
+        runs = {j.name: result.value(j.run_dir) for j in self.jobs}
         identified = {j.name: result.value(self.key("identification", j.name))
                       for j in self.jobs if j.variant.identifies}
         against = {j.name: result.value(self.key("iicr", j.name)) for j in self.jobs if j.arm == self.config.iicr_arm}
         evaluated: dict[str, dict[str, dict]] = {name: {} for name in self.eval_pools}
-        for name, job, c in self.evaluations():
-            evaluated[name][job.name] = result.value(c.out)
+        for name, job, _, out in self.evaluations():
+            evaluated[name][job.name] = result.value(out)
         results = PipelineResults(self.config, self.out, self.pool, dataset, models, self.jobs, runs, identified,
                                   against, stages, evaluated)
         return timed(stages, "report", lambda: write_report(results))

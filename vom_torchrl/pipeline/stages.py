@@ -21,23 +21,24 @@ from typing import Any
 
 import torch
 from tensordict import TensorDictBase
-from tensordict.utils import NestedKey
 
 from vom_torchrl.config import load_saved_config
 from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_dataset
 from vom_torchrl.envs.make_env import make_env
 from vom_torchrl.errors import VomError
-from vom_torchrl.evaluation.metrics import cluster_agreement, iicr, kmeans_clusters, true_id_accuracy
+from vom_torchrl.evaluation.identification import Identification, identification_from_rollout
+from vom_torchrl.evaluation.metrics import iicr
 from vom_torchrl.io import atomic_write_text, read_manifest
+from vom_torchrl.opponent_models.config import OpponentModelConfig
+from vom_torchrl.opponent_models.store import load_opponent_model, save_opponent_model
+from vom_torchrl.opponent_models.train import embed_last_step, train_opponent_model
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import reference_learner, reference_name
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.checkpoint import identity_changes, run_identity
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.variants import Variant, get_variant
-from vom_torchrl.training.opponent_model import (
-    OpponentModelConfig, embed_last_step, load_opponent_model, save_opponent_model, train_opponent_model,
-)
+from vom_torchrl.training.loop import run_dir_of
+from vom_torchrl.variants import Variant, get_variant
 
 DATASET = "dataset"
 
@@ -146,18 +147,28 @@ class Job:
     def name(self) -> str:
         return f"{self.arm}-s{self.seed}"
 
+    @property
+    def run_dir(self) -> str:
+        """Its run folder, which the pipeline always sets (``arms/ARM-sSEED``)."""
+        assert self.config.run_dir is not None, "a pipeline job's config names its run folder"
+        return self.config.run_dir
+
 
 def train_job(config: TrainConfig) -> dict:
     """One arm x seed (a step): resumed if a checkpoint is there, skipped if finished."""
-    from vom_torchrl.training.loop import CHECKPOINT, read_result, spent_budget, train
+    from vom_torchrl.train.run import train
+    from vom_torchrl.training.loop import CHECKPOINT, read_result, spent_budget
 
     logging.getLogger("torchrl").setLevel(logging.WARNING)  # a storage notice per replay would drown the bar
 
-    done = read_result(config.run_dir)
+    run_dir = run_dir_of(config)
+    done = read_result(run_dir)
     if done is not None and spent_budget(done, config):
         return done
-    train(config, resume=(Path(config.run_dir) / CHECKPOINT).is_file())
-    return read_result(config.run_dir)
+    train(config, resume=(run_dir / CHECKPOINT).is_file())
+    finished = read_result(run_dir)
+    assert finished is not None, "train writes result.json as it ends"
+    return finished
 
 
 def refuse_changed_run(config: TrainConfig) -> None:
@@ -177,32 +188,24 @@ def changed_settings(config: TrainConfig) -> dict[str, tuple]:
     pipeline sets and whose weights are compared by digest when the run resumes; a budget may grow
     (the run resumes) but not shrink.
     """
-    saved_path = Path(config.run_dir) / "config.yaml"
+    saved_path = run_dir_of(config) / "config.yaml"
     if not saved_path.is_file():
         return {}
     then = load_saved_config(TrainConfig(), saved_path)
-    changed = identity_changes(run_identity(then, digest=False), run_identity(config, digest=False))
+    changed = identity_changes(run_identity(then, None, digest=False), run_identity(config, None, digest=False))
     if config.total_frames < then.total_frames:
         changed["total_frames"] = (then.total_frames, config.total_frames)
     return changed
 
 
 # ------------------------------------------------------------------------------------- stage 4
-@dataclass
-class Identification:
-    accuracy: float | None  # table 5.4: agreement with the embedding network's k-means cluster (None without one)
-    true_id_accuracy: float  # the inference embedding's cluster, matched to members (Hungarian), against the id
-    embeddings: torch.Tensor  # [N, z] the embedding network's, at each episode's last step
-    inferred: torch.Tensor  # [N, z] the inference network's
-    labels: torch.Tensor  # [N] the opponent ids
-
-
 def greedy_rollout(run_dir: Path, episodes: int, seed_offset: int) -> tuple[TensorDictBase, int]:
     """``[episodes, T]`` greedy episodes of the trained agent in ``run_dir`` (one per sub-environment
     of its evaluation env, opponents spread evenly), seeded apart from the evaluation curve's by
     ``seed_offset``; and the run's seed."""
+    from vom_torchrl.train.run import restore
     from vom_torchrl.training.evaluate import play_greedy
-    from vom_torchrl.training.loop import EVAL_SEED_OFFSET, restore
+    from vom_torchrl.training.loop import EVAL_SEED_OFFSET
 
     config, setup = restore(run_dir, eval_episodes=episodes)
     setup.env.close(raise_if_closed=False)
@@ -220,24 +223,6 @@ def identify(run_dir: Path, episodes: int, pool_size: int) -> Identification:
     variant = get_variant(load_saved_config(TrainConfig(), run_dir / "config.yaml"))
     rollout, seed = greedy_rollout(run_dir, episodes, seed_offset=1)  # not the curve's evaluation episodes
     return identification_from_rollout(rollout, pool_size, seed, *variant.identification_keys)
-
-
-def identification_from_rollout(rollout: TensorDictBase, pool_size: int, seed: int,
-                                embedding_key: NestedKey | None = ("embedding", "loc"),
-                                inferred_key: NestedKey = ("inference", "loc")) -> Identification:
-    """Table 5.4 from ``[episodes, T]`` rollouts: both networks' means after the *last* step of
-    each episode (``("next", ...)`` at ``t = T - 1``), when the whole trajectory has been seen.
-
-    Without an embedding network (``embedding_key`` None: a local encoder trained end to end)
-    k-means is fitted on the inferred embeddings themselves; table 5.4's agreement is then not
-    defined (None) and the true-id accuracy reads those clusters."""
-    last = rollout[:, -1]["next"]
-    inferred = last[inferred_key]
-    embeddings = last[embedding_key] if embedding_key is not None else inferred
-    labels = rollout[:, 0]["opponent_id"].flatten()
-    truth, guessed = kmeans_clusters(embeddings, inferred, pool_size, seed)
-    agreement = cluster_agreement(truth, guessed) if embedding_key is not None else None
-    return Identification(agreement, true_id_accuracy(guessed, labels, pool_size), embeddings, inferred, labels)
 
 
 #: the seed of the embedding samples drawn for the IICR, apart from every training stream

@@ -3,7 +3,7 @@
 #   vom train --config recipes/inference.yaml opponent_model=PATH variant_settings.inference.inputs=[observation]
 base: tom.yaml
 variant: inference
-variant_settings:         # the variant's own keys: training/variants.py, InferenceSettings
+variant_settings:         # the variant's own keys: variants/, InferenceSettings
   inference:
     inputs: [observation, action, reward]  # the ablation of figure 5.5 changes this line
     actor_input: embedding  # what the actor update reads: embedding (thesis 4.5) | inference

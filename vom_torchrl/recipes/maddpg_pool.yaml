@@ -6,8 +6,7 @@
 # the thesis built on). One update per 4 frames starved MADDPG of data for hours; this trains a
 # predator team in minutes.
 
-variant: maddpg           # the team's own wiring (training/pretrain_pool.py), not a learner variant
-backend: vmas             # vectorised: 100 sub-environments step as one
+variant: maddpg           # the team's own wiring (pretraining/maddpg.py), not a learner variant
 num_envs: 100
 total_frames: 1500000     # 60,000 episodes of 25 steps
 frames_per_batch: 2500    # one episode of every sub-environment per batch
@@ -16,17 +15,10 @@ updates_per_batch: 25     # one update per 100 frames: frames are cheap, updates
 batch_size: 1024
 replay_capacity: 1000000
 gamma: 0.95               # 25-step episodes: a shorter horizon learns faster and loses nothing
-tau: 0.01
 lr_actor: 1.0e-2
 lr_critic: 1.0e-2
 depth: 2                  # 2 layers of 64, as the original MADDPG; small pool files
 width: 64
-grad_clip: 0.5
-logit_regularization: 1.0e-3
-normalize_rewards: true
 eval_every: 50000
-eval_episodes: 100
 checkpoint_every: 250000  # a checkpoint holds the replay: few, large ones
-threads: 1
-compile: false            # the policy's loss through torch.compile: 10-20% slower on the 2-core CPU measured
 progress: false

@@ -14,7 +14,6 @@ train:
   num_envs: 10
   frames_per_batch: 250
   warmup_frames: 2500
-  updates_per_batch: 125
   replay_capacity: 30000
   eval_every: 2500
   checkpoint_every: 5000

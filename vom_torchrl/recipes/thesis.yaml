@@ -6,57 +6,42 @@
 # Running the same command again resumes (every arm from its last checkpoint). Where the thesis is
 # silent the choice is said on its line; docs/replication.md gives the budget per task.
 
-imports: []
-task: speaker_listener
 pool: thesis              # overlapping speakers for speaker-listener, learned MADDPG teams elsewhere (vom pools)
-seeds: [0, 1, 2]          # learner seeds; figures 5.3/5.4 show mean ± 2 s.e. (the thesis: its seed count is not given)
-out: null
-jobs: 2
-progress: true
+# A key that the thesis fixes and that the defaults already hold is not restated (one place per
+# default), but named in a comment where it belongs: seeds [0, 1, 2] (figures 5.3/5.4 show mean ±
+# 2 s.e.; the thesis does not give its seed count), 20% of each member's episodes held out.
 
 # stage 1: opponent trajectories against the task's near-optimal reference learner (thesis 5.3.2:
 # "trained only on opponent trajectories that were generated against optimal or near-optimal agents")
 dataset_episodes: 200     # per member (not given in the thesis)
-held_out_fraction: 0.2
 
 # stage 2: the embedding networks; one VAE (and one Grover model) per learner seed, trained with
 # that seed, so that table 5.3 is a mean ± 2 s.e. over three VAE seeds
 opponent_model_per_seed: true
-opponent_model:
+opponent_model:           # the defaults are table 5.2's: beta 0.01, lambda 1, z 10 (5.2.2), layers of 100
   steps: 2000             # not given in the thesis
-  rounds_per_batch: 4
-  lr: 1.0e-3
-  beta: 0.01              # table 5.2
-  lam: 1.0                # table 5.2
-  z_dim: 10               # thesis 5.2.2
-  width: 100              # table 5.2: layer size embedding 100
 
 # stage 3: the arms. `inference` is the thesis's arm (its replay holds the run's own episodes only);
 # `inference_warm` starts its replay with 10,000 random-learner episodes, reported as its own arm
 arms: [random, nom, tom, grover, inference, inference_warm]
-define_arms: {}
 train:
-  backend: vmas
   # table 5.2's "update frequency 50" read as one gradient step per 50 collected frames (the
   # maddpg-pytorch code the thesis built on updates every steps_per_update env steps), with
-  # frames collected 50 sub-environments at a time: 50 updates after every 2,500 frames
+  # frames collected 50 sub-environments at a time: 50 updates after every 2,500 frames (the
+  # quick default's frames_per_batch); tau 0.01 for every target network, lr_critic 1e-3, gradient
+  # clipping 0.5 for actor and critic, the actor regulariser 1e-3 and the actor stepped at every
+  # update (algorithm 2) are table 5.2's, and the defaults of training/config.py; rewards are
+  # normalised as eq. 5.1
   num_envs: 50
-  frames_per_batch: 2500
   updates_per_batch: 50
   total_frames: 1000000   # the budget (not given in the thesis): 20,000 updates, see docs/replication.md
   warmup_frames: 10000    # uniformly random actions first (not given in the thesis)
   batch_size: 100         # table 5.2
   replay_capacity: 1000000
-  actor_update_every: 1   # the thesis steps the actor at every update (algorithm 2)
   depth: 4                # table 5.2: 4 layers of 200 for actor and critics
   width: 200
   gamma: 0.99             # table 5.2
-  tau: 0.01               # table 5.2, for every target network (critics, actor, inference)
   lr_actor: 1.0e-4        # table 5.2
-  lr_critic: 1.0e-3
-  grad_clip: 0.5          # table 5.2: clipping actor 0.5, critic 0.5
-  logit_regularization: 1.0e-3  # table 5.2: actor regulariser
-  normalize_rewards: true # eq. 5.1
   variant_settings:
     inference:
       depth: 4            # table 5.2: 4 layers of 200 (input layer, LSTM, hidden layer, (loc, scale) head)
@@ -75,8 +60,5 @@ train:
   eval_episodes: 100
   checkpoint_every: 100000
 
-# stage 4: table 5.4 (1,000 episodes, k-means on the embedding network's last-step embeddings) and
-# table 5.3 against each seed's trained TOM agent (500 greedy episodes, last-step samples)
-identification_episodes: 1000
-iicr_arm: tom
-iicr_episodes: 500
+# stage 4, by the defaults: table 5.4 (1,000 episodes, k-means on the embedding network's last-step
+# embeddings) and table 5.3 against each seed's trained TOM agent (500 greedy episodes, last-step samples)

@@ -2,4 +2,4 @@
 #   vom train --config recipes/tom.yaml opponent_model=runs/models/speaker_listener-vae.safetensors
 base: nom.yaml
 variant: tom
-opponent_model: null      # required: a model trained on this task and pool (vae kind)
+# opponent_model (default null) is required: a model trained on this task and pool, of the vae kind

@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import yaml
 from omegaconf import OmegaConf
@@ -60,7 +60,7 @@ def _yaml(path: Path) -> dict[str, Any]:
         raise VomError(f"malformed results file {path}: {first_line(err)}") from None
     if not isinstance(loaded, dict):
         raise VomError(f"malformed results file {path}: it holds a {type(loaded).__name__}, not a mapping")
-    return loaded
+    return cast(dict[str, Any], loaded)  # a YAML file's mapping: its keys are text
 
 
 def _number(value: Any, path: Path, key: str) -> float:

@@ -26,17 +26,17 @@ import shutil
 from contextlib import ExitStack
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, cast
 
 import yaml
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from vom_torchrl.errors import VomError, first_line
+from vom_torchrl.extras import require
 from vom_torchrl.io import atomic_write_text, folder_lock, read_manifest
 from vom_torchrl.pipeline.config import pipeline_config
 from vom_torchrl.pipeline.executors import executor_settings, make_executor
-from vom_torchrl.extras import require
 from vom_torchrl.pipeline.run import Pipeline, prepare
 from vom_torchrl.pipeline.stages import DATASET
 from vom_torchrl.pipeline.steps import GraphResult, Step, StepFailed
@@ -129,7 +129,7 @@ def _refuse_changed_sweep(out: Path, config: SweepConfig) -> None:
                        "kept)") from None
     if not isinstance(then, dict):
         raise VomError(f"damaged sweep file {path}: it holds a {type(then).__name__}, not the sweep's keys; delete it")
-    now = OmegaConf.to_container(OmegaConf.structured(config))
+    now = cast(dict[str, Any], OmegaConf.to_container(OmegaConf.structured(config)))  # a dataclass's: a dict
     changed = [k for k in ("recipe", "overrides", "method", "objective_arm", "direction", "space", "sampler_seed",
                            "share_stages") if then.get(k) != now.get(k)]
     if changed:
@@ -166,7 +166,9 @@ def _ask_optuna(config: SweepConfig, space: Space, rows: dict[str, dict]) -> lis
     distributions = space.optuna_distributions()
     # seeded by the history's length: the same finished trials ask the same next ones
     sampler = optuna.samplers.TPESampler(seed=config.sampler_seed + len(done))
-    study = optuna.create_study(direction=config.direction, sampler=sampler)
+    # SweepConfig checks it is one of the two (an OmegaConf structured config cannot hold a Literal)
+    direction = cast(Literal["minimize", "maximize"], config.direction)
+    study = optuna.create_study(direction=direction, sampler=sampler)
     for r in done:
         params = space.assignment_of(r)
         state = optuna.trial.TrialState.COMPLETE if r["status"] == "ok" else optuna.trial.TrialState.FAIL
@@ -274,8 +276,8 @@ def _row(trial: Trial, result: GraphResult, arm: str, space: Space) -> dict[str,
         trial.pipeline.finish(result)
     except StepFailed as err:
         return {**row, "status": "failed", "objective": "", "error": str(err)}
-    returns = [result.value(j.config.run_dir)["final_eval"]["eval/return_mean"] for j in trial.pipeline.jobs
-               if j.arm == arm]
+    returns = [result.value(cast(str, j.config.run_dir))["final_eval"]["eval/return_mean"]  # a job's: set
+               for j in trial.pipeline.jobs if j.arm == arm]
     return {**row, "status": "ok", "objective": f"{sum(returns) / len(returns):.6g}", "error": ""}
 
 

@@ -43,6 +43,12 @@ class Dimension:
     def is_range(self) -> bool:
         return self.low is not None
 
+    @property
+    def ends(self) -> tuple[float, float]:
+        """A range's low and high."""
+        assert self.low is not None and self.high is not None, f"{self.name} is not a range"
+        return self.low, self.high
+
     def keys(self, label: Label) -> dict[str, Any]:
         """The pipeline keys this dimension sets at ``label``."""
         if self.groups is not None:
@@ -96,9 +102,9 @@ class Space:
     def probes(self) -> Iterator[dict[str, Label]]:
         """Assignments that between them give every listed value, and each range's two ends, with
         the other dimensions at their first: what a sweep checks before it writes anything."""
-        first = {d.name: d.labels[0] if not d.is_range else d.low for d in self.dimensions}
+        first = {d.name: d.labels[0] if not d.is_range else d.ends[0] for d in self.dimensions}
         for d in self.dimensions:
-            for value in (d.labels if not d.is_range else (d.low, d.high)):
+            for value in (d.labels if not d.is_range else d.ends):
                 yield {**first, d.name: value}
 
     def assignment_of(self, row: dict[str, Any]) -> dict[str, Label]:
@@ -142,7 +148,7 @@ class Space:
             elif isinstance(d.low, int) and isinstance(d.high, int) and not d.log:
                 out[d.name] = od.IntDistribution(d.low, d.high, step=int(d.step or 1))
             else:
-                out[d.name] = od.FloatDistribution(float(d.low), float(d.high), log=d.log, step=d.step)
+                out[d.name] = od.FloatDistribution(float(d.ends[0]), float(d.ends[1]), log=d.log, step=d.step)
         return out
 
 

@@ -15,9 +15,9 @@ from typing import Any
 
 import torch
 
-from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write
+from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.training.config import TrainConfig
 
 FORMAT_VERSION = 5  # 5: the payload's digest; 4: the pool by digest; 3: the whole run identity
@@ -41,13 +41,14 @@ RESUMABLE_KEYS = ("eval_episodes", "lr_actor", "lr_critic", "grad_clip",
                   "variant_settings.lr", "variant_settings.grad_clip")
 
 
-def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
+def run_identity(config: Any, pool: OpponentPool | None, digest: bool = True) -> dict[str, Any]:
     """What makes two configs the same run: every key but the reporting ones and the budget (the
     one rule both a resumed checkpoint and a pipeline reusing a run folder apply).
 
-    The opponent model and the pool are named by digests of their weights rather than by their
-    paths, so that a moved run folder or pool file still resumes and a different model or pool at
-    the same path does not; without ``digest`` the pool keeps its name and the model is left out,
+    The opponent model and ``pool`` (the one the run plays, as its caller resolved it; None for a
+    run against no pool, a pretraining team) are named by digests of their weights rather than by
+    their paths, so that a moved run folder or pool file still resumes and a different model or pool
+    at the same path does not; without ``digest`` the pool keeps its name and the model is left out,
     for a caller (the pipeline) that places the files itself and checks them by digest.
     """
     identity = {k: v for k, v in asdict(config).items() if k not in REPORTING_KEYS and k not in BUDGET_KEYS}
@@ -57,7 +58,7 @@ def run_identity(config: Any, digest: bool = True) -> dict[str, Any]:
     if not digest:
         identity.pop("opponent_model", None)
         return identity
-    identity["pool"] = resolve_pool(config.task, config.pool).digest()
+    identity["pool"] = pool.digest() if pool is not None else None
     if identity.get("opponent_model") is not None:
         weights = Path(identity["opponent_model"]).with_suffix(".safetensors")
         if not weights.is_file():

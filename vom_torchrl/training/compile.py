@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import sys
 from collections.abc import Callable
+from typing import Any
 
 import torch
 from tensordict import TensorDictBase
@@ -21,7 +22,7 @@ LossFunction = Callable[[TensorDictBase], TensorDictBase]
 
 #: inductor's options: ``fallback_random`` draws the loss's noise (the Gumbel sample, SAC's
 #: actions) from eager's generator, so that a compiled run draws the numbers an eager one does
-OPTIONS = {"fallback_random": True}
+OPTIONS: dict[str, Any] = {"fallback_random": True}
 
 
 def loss_function(loss: LossModule, compile: bool) -> LossFunction:

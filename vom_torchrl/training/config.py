@@ -11,7 +11,8 @@ from vom_torchrl.envs.make_env import Backend
 
 @dataclass
 class TrainConfig:
-    """Every key a training recipe may set (``recipes/*.yaml`` comment each one)."""
+    """Every key a training recipe may set, with its default and its comment: the one place each
+    default is written (a recipe carries only what it changes, ``tests/test_recipes.py``)."""
 
     # what to train
     imports: list[str] = field(default_factory=list)  # user modules that register variants or learners
@@ -25,7 +26,7 @@ class TrainConfig:
     switch_prob: float = 0.0
     opponent_model: str | None = None  # a trained opponent model (.safetensors) for tom / grover / inference
     # each variant's own settings, by variant name: e.g. {inference: {inputs: [observation]}} (the
-    # settings class of each variant in training/variants.py says which keys and their defaults)
+    # settings class of each variant in variants/ says which keys and their defaults)
     variant_settings: dict[str, Any] = field(default_factory=dict)
     seed: int = 0
     # collection: one batch is frames_per_batch frames over num_envs sub-environments

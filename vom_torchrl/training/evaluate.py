@@ -9,18 +9,8 @@ from tensordict.utils import NestedKey
 from torchrl.envs import EnvBase
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from vom_torchrl.envs.make_env import find_opponent_sampling
-from vom_torchrl.envs.seeding import fit_seed
+from vom_torchrl.envs.make_env import reseed
 from vom_torchrl.keys import OPPONENT_ID, REWARD
-
-
-def reseed(env: EnvBase, seed: int) -> None:
-    """Seed an env: its simulator (with a seed it takes, :func:`fit_seed`) and, where it has one,
-    its opponent schedule."""
-    env.set_seed(fit_seed(seed))
-    sampling = find_opponent_sampling(env)
-    if sampling is not None:
-        sampling.seed(seed)
 
 
 def play_greedy(env: EnvBase, policy: TensorDictModuleBase, episode_length: int, seed: int) -> TensorDictBase:

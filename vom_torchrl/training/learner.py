@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from typing import cast
 
 import torch
 from tensordict import TensorDict, TensorDictBase
@@ -25,6 +26,7 @@ from torch import nn
 from torch.nn.utils import clip_grad_norm_
 from torchrl.objectives import LossModule, SoftUpdate
 
+from vom_torchrl.data.replay import Replay
 from vom_torchrl.errors import VomError
 
 
@@ -91,7 +93,7 @@ class Learner:
     name: str
     loss: LossModule
     groups: list[OptimiserGroup]
-    replay: object
+    replay: Replay
     ready: Callable[[int], bool]
     target_updater: SoftUpdate | None = None
     keys: list[NestedKey] | None = None
@@ -141,6 +143,7 @@ class Learner:
         """One gradient step on ``batch`` (default: a sample of the replay); returns the loss's
         detached scalar outputs."""
         batch = self.replay.sample() if batch is None else batch
+        assert self.compute_loss is not None  # __post_init__ sets it
         out = self.compute_loss(self.prepare(batch) if self.prepare is not None else batch)
         terms = self.check_terms(out)
         for group in self.groups:
@@ -169,7 +172,7 @@ class Learner:
         metrics = {f"{self.name}/warm_start_episodes": float(episodes)}
         if self.warm_start_updates:
             outs = [self.update(i) for i in range(self.warm_start_updates)]
-            tail = mean_outputs(torch.stack(outs[-min(100, len(outs)):]), self.name)
+            tail = mean_outputs(TensorDict.stack(outs[-min(100, len(outs)):]), self.name)  # = torch.stack
             metrics.update({f"{k}_warm_start": v for k, v in tail.items()})
         return metrics
 
@@ -196,8 +199,8 @@ class Learner:
 def mean_outputs(stacked: TensorDictBase, prefix: str) -> dict[str, float]:
     """The mean of each scalar output over a batch of updates (``torch.stack`` of their outputs),
     read once: one sync per batch, not one per update."""
-    means = stacked.apply(lambda v: v.float().mean(0), batch_size=[])
-    return {f"{prefix}/{k}": v.item() for k, v in means.items()}
+    means = cast(TensorDictBase, stacked.apply(lambda v: v.float().mean(0), batch_size=[]))
+    return {f"{prefix}/{k}": cast(torch.Tensor, v).item() for k, v in means.items()}
 
 
 def first_non_finite(stacked: TensorDictBase, updates: list[int]) -> tuple[str, int, float] | None:

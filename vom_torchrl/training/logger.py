@@ -12,6 +12,8 @@ import csv
 from pathlib import Path
 from typing import Any
 
+from torchrl.record.loggers import Logger
+
 from vom_torchrl.errors import VomError
 from vom_torchrl.extras import require
 from vom_torchrl.io import atomic_write_text, with_filename
@@ -19,14 +21,16 @@ from vom_torchrl.io import atomic_write_text, with_filename
 FIELDS = ("frames", "metric", "value")
 
 
-class MetricsLogger:
-    """Appends ``frames, metric, value`` rows to ``run_dir/metrics.csv`` (long format)."""
+class MetricsLogger(Logger):
+    """A TorchRL :class:`~torchrl.record.loggers.Logger` that appends ``frames, metric, value`` rows
+    to ``run_dir/metrics.csv`` (long format), with TorchRL's offline ``WandbLogger`` beside it when
+    asked; ``step`` is the run's frame count. It logs scalars only: a run's videos and histograms
+    have no place in the table the report reads."""
 
     def __init__(self, run_dir: Path, config: dict[str, Any], use_wandb: bool = False,
                  project: str = "vom-torchrl") -> None:
         self.path = run_dir / "metrics.csv"
-        if not self.path.exists():
-            atomic_write_text(self.path, ",".join(FIELDS) + "\n")
+        super().__init__(exp_name=run_dir.name, log_dir=str(run_dir))
         self._wandb = None
         if use_wandb:
             require("wandb", "wandb", "wandb: true")  # TorchRL's logger needs it: say which extra is missing
@@ -36,7 +40,19 @@ class MetricsLogger:
                                       id=run_dir.name.replace("/", "-"), project=project, config=config,
                                       log_env_packages=False)
 
-    def log(self, frames: int, metrics: dict[str, float]) -> None:
+    def _create_experiment(self) -> Path:
+        """The CSV itself, its header written once."""
+        if not self.path.exists():
+            atomic_write_text(self.path, ",".join(FIELDS) + "\n")
+        return self.path
+
+    def log_scalar(self, name: str, value: float, step: int | None = None) -> None:
+        self.log_metrics({name: value}, step)
+
+    def log_metrics(self, metrics: dict[str, Any], step: int | None = None, *,
+                    keys_sep: str = "/") -> dict[str, Any]:
+        """One row per metric at frame ``step``, in one append (TorchRL's default logs one scalar at a time)."""
+        frames = 0 if step is None else step
         try:
             with self.path.open("a", newline="") as f:
                 writer = csv.writer(f, lineterminator="\n")
@@ -46,6 +62,21 @@ class MetricsLogger:
             raise with_filename(err, self.path) from None
         if self._wandb is not None:
             self._wandb.log_metrics(metrics, step=frames)
+        return metrics
+
+    def log_hparams(self, cfg: Any) -> None:
+        """To wandb, where there is one; the CSV's run keeps its config in ``config.yaml``."""
+        if self._wandb is not None:
+            self._wandb.log_hparams(cfg)
+
+    def log_video(self, name: str, video: Any, step: int | None = None, **kwargs: Any) -> None:
+        raise NotImplementedError("metrics.csv holds scalars; log videos with TorchRL's WandbLogger or CSVLogger")
+
+    def log_histogram(self, name: str, data: Any, **kwargs: Any) -> None:
+        raise NotImplementedError("metrics.csv holds scalars; log histograms with TorchRL's WandbLogger")
+
+    def __repr__(self) -> str:
+        return f"MetricsLogger({self.path})"
 
     def reset(self) -> None:
         """Only the header: a run that starts from frame 0 replaces whatever an earlier attempt logged."""
@@ -55,9 +86,10 @@ class MetricsLogger:
         """Drop rows past ``frames``: what a killed run logged after its last checkpoint."""
         atomic_write_text(self.path, metrics_text([r for r in read_metrics(self.path) if int(r["frames"]) <= frames]))
 
-    def close(self) -> None:
+    def shutdown(self, timeout: float | None = None) -> None:
         if self._wandb is not None:
             self._wandb.experiment.finish()
+            self._wandb = None
 
 
 #: characters wandb refuses in a run id (the run folder's name is the id)

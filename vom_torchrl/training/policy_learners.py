@@ -16,6 +16,7 @@ Register another with :func:`register_learner`; ``learner: NAME`` then selects i
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import cast
 
 import torch
 from tensordict import TensorDictBase
@@ -27,6 +28,7 @@ from tensordict.nn import (
 )
 from tensordict.utils import NestedKey
 from torch import nn
+from torchrl.data import TensorDictReplayBuffer
 from torchrl.modules import OneHotCategorical, ProbabilisticActor
 from torchrl.objectives import DiscreteSACLoss, LossModule
 
@@ -41,8 +43,8 @@ from vom_torchrl.registry import Registry
 from vom_torchrl.tasks import TaskSpec, get_task
 from vom_torchrl.training.compile import loss_function
 from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.context import Context
 from vom_torchrl.training.learner import Learner, OptimiserGroup
-from vom_torchrl.training.variants import Context
 
 #: the policy learner's name in checkpoints; its metrics are logged as ``train/...``
 POLICY = "policy"
@@ -117,7 +119,8 @@ def td3_learner(config: TrainConfig, actor: TensorDictModuleBase, critic: Tensor
     return transition_learner(config, loss, actor_critic_groups(config, loss), context)
 
 
-def with_context(context: Context, actor: TensorDictModuleBase, critic: TensorDictModuleBase):
+def with_context(context: Context, actor: TensorDictSequential, critic: TensorDictModule
+                 ) -> tuple[TensorDictSequential, TensorDictSequential, TensorDictModule]:
     """``(policy, actor, critic)`` with the variant's context computed in front of each: the
     policy acts on ``context.module``'s context, the actor update and the critics may read others."""
     if context.module is None:
@@ -191,6 +194,7 @@ def discrete_sac(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple
     loss.make_value_estimator(gamma=config.gamma)
     alpha = OptimiserGroup("alpha", ("loss_alpha",), [loss.log_alpha], config.lr_actor, config.grad_clip)
     learner = transition_learner(config, loss, [*actor_critic_groups(config, loss), alpha], context)
-    learner.replay.append_transform(_AgentFlags())
+    # transition_learner's replays are TensorDictReplayBuffers
+    cast(TensorDictReplayBuffer, learner.replay).append_transform(_AgentFlags())
     return policy, learner
 

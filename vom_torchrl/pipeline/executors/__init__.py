@@ -7,9 +7,14 @@ Each executor is one class registered in :data:`EXECUTORS`; a user's module (nam
 
 from __future__ import annotations
 
-from vom_torchrl.pipeline.executors.base import (
-    EXECUTORS, Executor, ExecutorSettings, SlurmSettings, executor_settings, make_executor,
-)
 from vom_torchrl.pipeline.executors import local, ray, slurm  # noqa: F401  (each registers itself)
+from vom_torchrl.pipeline.executors.base import (
+    EXECUTORS,
+    Executor,
+    ExecutorSettings,
+    SlurmSettings,
+    executor_settings,
+    make_executor,
+)
 
 __all__ = ["EXECUTORS", "Executor", "ExecutorSettings", "SlurmSettings", "executor_settings", "make_executor"]

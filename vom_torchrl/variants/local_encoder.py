@@ -1,5 +1,5 @@
-"""Variants that model the opponent from local information, trained end to end with the policy
-(the thesis's future work 2): ``liam`` (Papoudakis et al. 2021) and ``one_step``.
+"""What the variants that model the opponent from local information, trained end to end with the policy
+(the thesis's future work 2) share: ``liam`` (Papoudakis et al. 2021) and ``one_step``.
 
 Neither needs a pretrained model. A recurrent encoder over the learner's own
 ``(o, a_{t-1}, r_{t-1})`` runs in the env and gives the policy its context at every step; a
@@ -19,13 +19,14 @@ from tensordict.nn import TensorDictModuleBase
 
 from vom_torchrl.config import COUNT, NON_NEGATIVE, POSITIVE, Interval
 from vom_torchrl.modules.context import CONTEXT, EmbeddingContext
-from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.objectives.reconstruction import ReconstructionLoss
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.tasks import TaskSpec, get_task
+from vom_torchrl.tasks import TaskSpec
 from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.context import Context
 from vom_torchrl.training.learner import Learner, OptimiserGroup
-from vom_torchrl.training.variants import INFERENCE_INPUTS, Context, Variant, check_local_inputs, register_variant
+from vom_torchrl.variants.base import Variant
+from vom_torchrl.variants.local_inputs import INFERENCE_INPUTS, check_local_inputs
 
 
 @dataclass
@@ -57,21 +58,7 @@ class LocalEncoderSettings:
         check_local_inputs(self.inputs, "the encoder")
 
 
-@dataclass
-class LiamSettings(LocalEncoderSettings):
-    observation_weight: float = 1.0  # of the squared error on the opponents' observations
-
-    limits: ClassVar[dict[str, Interval]] = {**LocalEncoderSettings.limits, "observation_weight": NON_NEGATIVE}
-
-
-@dataclass
-class OneStepSettings(LocalEncoderSettings):
-    beta: float = 1.0  # of KL(q(z | o, a, r) || N(0, I)), the ELBO's prior term
-
-    limits: ClassVar[dict[str, Interval]] = {**LocalEncoderSettings.limits, "beta": NON_NEGATIVE}
-
-
-class _LocalEncoder(Variant):
+class LocalEncoderVariant(Variant):
     """The shared wiring; a subclass says how the encoder's embedding is decoded."""
 
     identifies = True
@@ -79,6 +66,18 @@ class _LocalEncoder(Variant):
     #: a deterministic embedding (LIAM's) or a Gaussian one sampled when exploring (the ELBO's)
     point: ClassVar[bool]
     settings: LocalEncoderSettings
+
+    def __init_subclass__(cls, *, name: str | None = None, point: bool | None = None,
+                          settings_class: type[LocalEncoderSettings] | None = None, **kwargs) -> None:
+        """A local-encoder variant is declared in its class line (``class Liam(LocalEncoderVariant,
+        name="liam", point=True, settings_class=LiamSettings)``) or its body, as any variant; what
+        it leaves out it inherits. Table 5.4 reads the encoder's own embedding (there is no
+        embedding network), under the variant's name: its point ``z``, or the mean of a Gaussian one."""
+        super().__init_subclass__(**kwargs)
+        for key, value in (("name", name), ("point", point), ("settings_class", settings_class)):
+            if value is not None:
+                setattr(cls, key, value)
+        cls.identification_keys = (None, (cls.name, "z" if cls.point else "loc"))
 
     def reconstruction_loss(self, encoder: TensorDictModuleBase, spec: TaskSpec) -> ReconstructionLoss:
         """The decoders over ``encoder``'s embedding and their loss (each subclass's own)."""
@@ -92,7 +91,7 @@ class _LocalEncoder(Variant):
         from vom_torchrl.objectives.recomputed_context import RecomputedContext
 
         settings = self.settings
-        spec = get_task(config.task)
+        spec = pool.task
         widths = {"observation": spec.learner_obs_dim, "action": spec.learner_action_dim, "reward": 1}
         encoder = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in settings.inputs],
                                          sum(widths[n] for n in settings.inputs), settings.z_dim, settings.width,
@@ -121,43 +120,3 @@ class _LocalEncoder(Variant):
             replay_keys=tuple(loss.in_keys),
             policy_groups=policy_groups,
         )
-
-
-@register_variant
-class Liam(_LocalEncoder):
-    """LIAM: decoders from the embedding to every opponent's observation and action (no prior)."""
-
-    name = "liam"
-    point = True
-    identification_keys = (None, ("liam", "z"))
-    settings_class = LiamSettings
-    settings: LiamSettings
-
-    def reconstruction_loss(self, encoder: TensorDictModuleBase, spec: TaskSpec) -> ReconstructionLoss:
-        settings, n = self.settings, spec.n_opponents
-        observation = ConcatMLP(settings.z_dim, n * spec.opponent_obs_dim, settings.decoder_depth,
-                                settings.decoder_width)
-        action = ConcatMLP(settings.z_dim, n * spec.opponent_action_dim, settings.decoder_depth, settings.decoder_width)
-        return ReconstructionLoss(encoder, list(spec.opponent_action_heads), observation, action,
-                                  observation_weight=settings.observation_weight, action_weight=settings.action_weight)
-
-
-@register_variant
-class OneStep(_LocalEncoder):
-    """The thesis's one-step inference: q(z | o, a, r) with the decoder p(a_opp | o_opp, z) and a KL
-    to N(0, I), weighted by ``beta``."""
-
-    name = "one_step"
-    point = False
-    identification_keys = (None, ("one_step", "loc"))
-    settings_class = OneStepSettings
-    settings: OneStepSettings
-
-    def reconstruction_loss(self, encoder: TensorDictModuleBase, spec: TaskSpec) -> ReconstructionLoss:
-        settings, n = self.settings, spec.n_opponents
-        action = ConcatMLP(settings.z_dim + n * spec.opponent_obs_dim, n * spec.opponent_action_dim,
-                           settings.decoder_depth, settings.decoder_width)
-        return ReconstructionLoss(encoder, list(spec.opponent_action_heads), None, action,
-                                  action_reads_observation=True, action_weight=settings.action_weight,
-                                  beta=settings.beta)
-

@@ -3,14 +3,14 @@
 A kind is what differs between the thesis's VAE and Grover et al.'s baseline: the encoder, the
 losses that train it and which of its outputs is the embedding. The rest of the stage (algorithm
 1's triplet batches, the optimiser, the IICR, the files) is shared, so a new kind is one entry
-here and no branch in :func:`vom_torchrl.training.opponent_model.train_opponent_model`.
+here and no branch in :func:`vom_torchrl.opponent_models.train.train_opponent_model`.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from tensordict import TensorDictBase
 from tensordict.nn import TensorDictModuleBase
@@ -22,11 +22,19 @@ from vom_torchrl.objectives import GroverLoss, TripletLoss, VAELoss
 from vom_torchrl.registry import Registry
 from vom_torchrl.tasks import TaskSpec
 
-if TYPE_CHECKING:
-    from vom_torchrl.training.opponent_model import OpponentModelConfig
 
-EncoderFactory = Callable[[TaskSpec, "OpponentModelConfig"], TensorDictModuleBase]
-LossesFactory = Callable[[TaskSpec, "OpponentModelConfig", TensorDictModuleBase], Sequence[nn.Module]]
+class KindSettings(Protocol):
+    """What a kind's factories read of the stage's settings (``OpponentModelConfig`` has them); a
+    protocol, so that the registry needs nothing of the stage that looks it up."""
+
+    z_dim: int
+    width: int
+    beta: float
+    lam: float
+
+
+EncoderFactory = Callable[[TaskSpec, KindSettings], TensorDictModuleBase]
+LossesFactory = Callable[[TaskSpec, KindSettings, TensorDictModuleBase], Sequence[nn.Module]]
 
 
 @dataclass(frozen=True)
@@ -74,17 +82,17 @@ class ReferenceEpisodes(nn.Module):
         return self.loss(triplets[:, 0])
 
 
-def gaussian_encoder(task: TaskSpec, config: OpponentModelConfig) -> TensorDictModuleBase:
+def gaussian_encoder(task: TaskSpec, config: KindSettings) -> TensorDictModuleBase:
     """The thesis's embedding network: ``loc``, ``scale`` and a sample ``z`` per step."""
     return make_opponent_encoder(task, config.z_dim, config.width)
 
 
-def point_encoder(task: TaskSpec, config: OpponentModelConfig) -> TensorDictModuleBase:
+def point_encoder(task: TaskSpec, config: KindSettings) -> TensorDictModuleBase:
     """Grover et al.'s deterministic embedding: ``z`` only."""
     return make_opponent_encoder(task, config.z_dim, config.width, point=True)
 
 
-def vae_losses(task: TaskSpec, config: OpponentModelConfig, encoder: TensorDictModuleBase) -> list[nn.Module]:
+def vae_losses(task: TaskSpec, config: KindSettings, encoder: TensorDictModuleBase) -> list[nn.Module]:
     """Reconstruction + beta * KL on the reference episodes, lambda * triplet on the sampled ``z``
     of all three (thesis eq. 4.5)."""
     # drawn before the observation decoder, as it always was: a seed still gives the model it gave
@@ -94,7 +102,7 @@ def vae_losses(task: TaskSpec, config: OpponentModelConfig, encoder: TensorDictM
     return [ReferenceEpisodes(vae), TripletLoss(encoder, config.lam)]
 
 
-def grover_losses(task: TaskSpec, config: OpponentModelConfig, encoder: TensorDictModuleBase) -> list[nn.Module]:
+def grover_losses(task: TaskSpec, config: KindSettings, encoder: TensorDictModuleBase) -> list[nn.Module]:
     """Imitation + lambda * triplet (Grover et al. 2018)."""
     policy_decoder = ActionDecoder(task, config.z_dim, config.width)
     return [GroverLoss(encoder, policy_decoder, task.opponent_action_heads, config.lam)]

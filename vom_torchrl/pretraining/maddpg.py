@@ -11,7 +11,7 @@ centralised twin critic over every team member's observation and action (MADDPG,
 * spread: all three agents learn to cover the landmarks; agents 1-2 become the opponent team.
 
 A pool is accepted only if every member is competent against the task's reference learner and the
-members differ (:mod:`vom_torchrl.training.pool_report` says what both mean).
+members differ (:mod:`vom_torchrl.pretraining.report` says what both mean).
 """
 
 from __future__ import annotations
@@ -24,26 +24,27 @@ import torch
 from tensordict.nn import TensorDictModule, TensorDictModuleBase, TensorDictSequential
 from torch import nn
 
+from vom_torchrl.registry import Registry
 from vom_torchrl.config import RECIPES, SEED, load_config
 from vom_torchrl.envs.make_env import multi_agent_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.modules.actor import GumbelOneHot
 from vom_torchrl.modules.agentwise import AgentwiseMLP, CentralCritic
 from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.pretraining.report import acceptance, pool_agreement
 from vom_torchrl.opponents.reference import fleeing_prey
 from vom_torchrl.opponents.scripted import N_COLOURS, overlapping_codes, speak_code
 from vom_torchrl.tasks import MOVE_ACTIONS, THESIS_SYMBOLS, get_task
+from vom_torchrl.training.checkpoint import read_checkpoint
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.loop import CHECKPOINT, Setup, run
-from vom_torchrl.training.checkpoint import read_checkpoint
 from vom_torchrl.training.policy_learners import POLICY, td3_learner
-from vom_torchrl.training.pool_report import acceptance, pool_agreement
 
 TEAM, PARTNER = "team", "partner"
 POOL_NAME = "maddpg"
 
 
-#: the embedded pretraining default (the original MADDPG schedule): the one place its values are written
+#: the embedded pretraining default (the original MADDPG schedule): what it changes of TrainConfig's defaults
 POOL_RECIPE = RECIPES / "maddpg_pool.yaml"
 
 
@@ -62,11 +63,11 @@ class Team:
     speaks_code: bool = False
 
 
-TEAMS = {
+TEAMS: Registry[Team] = Registry.of("team", {
     "double_speaker_listener": Team(("agent_0", "agent_1"), slice(1, 2), speaks_code=True),
     "predator_prey": Team(("adversary_0", "adversary_1", "adversary_2"), slice(0, 3), partner=("agent_0",)),
     "spread": Team(("agent_0", "agent_1", "agent_2"), slice(1, 3)),
-}
+})
 
 
 def get_team(task: str) -> Team:
@@ -79,6 +80,8 @@ def get_team(task: str) -> Team:
 
 class _CodeSpeaker(nn.Module):
     """Appends the symbol that a fixed code gives each agent's observed colour (obs 8:11)."""
+
+    code: torch.Tensor
 
     def __init__(self, code: torch.Tensor) -> None:
         super().__init__()
@@ -129,10 +132,10 @@ def team_setup(config: TrainConfig) -> Setup:
                               state_action_value=(TEAM, "state_action_value"), reward=(TEAM, "reward"))
 
     def env(num_envs: int):
-        return multi_agent_env(spec.name, config.backend, num_envs, config.seed, "vector", groups,
-                               device=config.device)
+        return multi_agent_env(spec, config.backend, num_envs, config.seed, "vector", groups,
+                               device=torch.device(config.device))
 
-    return Setup(env(config.num_envs), env(config.eval_episodes), policy, [learner],
+    return Setup(env(config.num_envs), env(config.eval_episodes), policy, [learner], spec.name, spec.episode_length,
                  reward_key=(TEAM, "reward"), id_key=None)
 
 
@@ -155,7 +158,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     """Train one MADDPG team per seed (resuming finished or killed runs), judge, and write the pool.
 
     The pool is written (to ``pool_dir/TASK/maddpg.*``) only if every member is competent and no two
-    members act alike (:mod:`vom_torchrl.training.pool_report`); the verdict says why either way and
+    members act alike (:mod:`vom_torchrl.pretraining.report`); the verdict says why either way and
     lands in the manifest's ``report`` beside the command that regenerates the pool.
     """
     spec = get_task(config.task)
@@ -164,10 +167,12 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     if bad or len(set(seeds)) != len(seeds):
         raise VomError(f"--seeds must be distinct, each {SEED}, got {' '.join(map(str, seeds))}")
     command = pretrain_command(spec.name, seeds, config)
-    members, params = [], []
+    members: list[dict[str, Any]] = []
+    params: list[dict[str, torch.Tensor]] = []
     for seed in seeds:
-        run_config = replace(config, seed=seed, variant="maddpg", run_dir=str(out_dir / f"{spec.name}-s{seed}"))
-        checkpoint = Path(run_config.run_dir) / CHECKPOINT
+        run_dir = out_dir / f"{spec.name}-s{seed}"
+        run_config = replace(config, seed=seed, variant="maddpg", run_dir=str(run_dir))
+        checkpoint = run_dir / CHECKPOINT
         result = run(run_config, team_setup, resume=checkpoint.exists())
         params.append(member_params(result.run_dir, spec.name, seed))
         members.append({
@@ -185,7 +190,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
         member["acceptance_team_return"] = value
     pool.report = {"acceptance": {k: v for k, v in verdict.items() if k not in ("agreement", "written")},
                    "agreement": agreement}
-    if verdict["written"]:
+    if verdict["written"] and pool_dir is not None:  # written implies a folder to write to
         pool.save(pool_dir / spec.name)
     return verdict
 

@@ -17,7 +17,7 @@ def reference_returns(config: Any) -> dict[str, float]:
     Played on the run's evaluation env with its seed, so the numbers line up with its curve.
     """
     spec = get_task(config.task)
-    pool = resolve_pool(spec.name, config.pool)
+    pool = resolve_pool(spec, config.pool)
     if spec.name != "speaker_listener" or pool.kind != "speaker_code":
         return {}
     env = make_eval_env(config, pool)

@@ -1,0 +1,23 @@
+# The shipped arms of `vom run`: each is the pipeline's `train:` changed by these TrainConfig keys.
+# `arms: [...]` picks from here; a recipe's `define_arms: {NAME: {...}}` adds arms or replaces these.
+random: {variant: random}
+nom: {variant: nom}
+oracle_id: {variant: oracle_id}
+tom: {variant: tom}
+grover: {variant: grover}
+inference: {variant: inference}
+# the inference replay started with random-learner episodes (not the thesis's protocol)
+inference_warm:
+  variant: inference
+  variant_settings: {inference: {warm_start_episodes: 10000, warm_start_updates: 10000}}
+# the critics read the VAE embedding, as TOM's do (training only; not the thesis's algorithm 2)
+inference_vae_critics:
+  variant: inference
+  variant_settings: {inference: {critic_input: embedding, target_network: false}}
+# the ablation of figure 5.5: what the inference network reads
+inference_oa: {variant: inference, variant_settings: {inference: {inputs: [observation, action]}}}
+inference_o: {variant: inference, variant_settings: {inference: {inputs: [observation]}}}
+inference_ar: {variant: inference, variant_settings: {inference: {inputs: [action, reward]}}}
+# a local encoder trained end to end, no pretrained model (the thesis's future work 2)
+liam: {variant: liam}
+one_step: {variant: one_step}
