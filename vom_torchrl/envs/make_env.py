@@ -186,22 +186,21 @@ def multi_agent_env(
 ) -> TransformedEnv:
     """Every agent of ``task`` acting, in ``groups``, with episode flags and ``is_init``; on
     ``device``, which the caller checked (:func:`check_device`: a GPU for VMAS only)."""
-    spec = task
     if backend == "vmas":
-        base = _vmas_env(spec, num_envs, seed, groups, device)
+        base = _vmas_env(task, num_envs, seed, groups, device)
     elif batching == "vector":
-        base = BatchedMpe2Env(spec, groups, num_envs)
+        base = BatchedMpe2Env(task, groups, num_envs)
     elif batching == "none":
-        base = pettingzoo_env(spec, groups)
+        base = pettingzoo_env(task, groups)
     else:
         batched = SerialEnv if batching == "serial" else ParallelEnv
-        base = batched(num_envs, partial(pettingzoo_env, spec, groups))
+        base = batched(num_envs, partial(pettingzoo_env, task, groups))
     steps: list[Transform] = [*transforms, InitTracker()]
     if backend == "mpe2":
         base.set_seed(seed)
     else:
         # VMAS has no horizon of its own here: the step counter truncates episodes as mpe2 does.
-        steps.insert(0, StepCounter(max_steps=spec.episode_length))
+        steps.insert(0, StepCounter(max_steps=task.episode_length))
     return TransformedEnv(base, Compose(*steps))
 
 
