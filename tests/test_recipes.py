@@ -50,13 +50,13 @@ def test_every_shipped_recipe_loads(path: Path) -> None:
 def test_every_value_of_every_shipped_sweep_makes_a_pipeline_that_can_run(path: Path, tmp_path: Path) -> None:
     """Each listed value, and each range's two ends, prepared as ``vom sweep`` prepares a trial
     (every arm's config checked), before anything would be submitted."""
-    from vom_torchrl.sweep.run import _trial
     from vom_torchrl.sweep.space import Space
+    from vom_torchrl.sweep.trial import prepare_trial
 
-    sweep = sweep_config(path)
+    sweep = sweep_config(path, [f"out={tmp_path / 'sweep'}"])
     space = Space(sweep.space)
     for number, assignment in enumerate(space.probes()):
-        _trial(sweep, space, number, assignment, tmp_path / "sweep")
+        prepare_trial(sweep, space, number, assignment)
     assert not (tmp_path / "sweep").exists()
 
 

@@ -119,7 +119,7 @@ def test_sbatch_options_reach_submitit(tmp_path: Path, monkeypatch: pytest.Monke
     seen = {}
 
     class Recording:
-        def __init__(self, folder, cluster):
+        def __init__(self, folder, cluster, **kwargs):
             seen["cluster"] = cluster
 
         def update_parameters(self, **parameters):

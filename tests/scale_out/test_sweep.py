@@ -14,7 +14,8 @@ from tests.scale_out.conftest import tiny_recipe
 from vom_torchrl.cli import main
 from vom_torchrl.errors import VomError
 from vom_torchrl.sweep.config import SweepConfig, sweep_config
-from vom_torchrl.sweep.run import _ask_optuna, run_sweep
+from vom_torchrl.sweep.engines.batched import ask_optuna as _ask_optuna
+from vom_torchrl.sweep.run import run_sweep
 from vom_torchrl.sweep.space import Space, trial_id
 
 #: integration checks: sweeps on every engine; `pytest -m "not slow"` leaves them out
@@ -180,12 +181,31 @@ def test_a_finished_sweep_runs_no_trial_again(local_sweep: Path) -> None:
     assert result.stat().st_mtime_ns == written and (local_sweep / "trials.csv").read_text() == table
 
 
-def test_the_sweep_on_ray_gives_the_local_numbers(ray_cluster: None, local_sweep: Path, tmp_path: Path) -> None:
-    """Ray only: a sweep hands its graph to the executor as a pipeline does, and
-    tests/scale_out/test_executors.py runs that graph on every engine (SLURM's included)."""
-    run_sweep(sweep_config(_sweep_file(tmp_path), ["executor=ray"]))
-    mine = [(r["id"], r["objective"]) for r in _rows(tmp_path / "sweep")]
-    assert mine == [(r["id"], r["objective"]) for r in _rows(local_sweep)]
+def test_a_grid_on_ray_tune_gives_the_local_numbers_and_a_rerun_retrains_nothing_finished(
+        ray_cluster: None, local_sweep: Path, tmp_path: Path) -> None:
+    path = _sweep_file(tmp_path)
+    run_sweep(sweep_config(path, ["executor=ray", "trials=2"]))
+    first = _result_times(tmp_path / "sweep")
+    assert len(first) == 2
+    (tmp_path / "sweep" / "trials.csv").unlink()  # a driver killed before it wrote the table
+    run_sweep(sweep_config(path, ["executor=ray"]))
+    after = _result_times(tmp_path / "sweep")
+    assert {k: after[k] for k in first} == first  # the finished trials were not trained again
+    mine = [(r["trial"], r["id"], r["status"], r["objective"]) for r in _rows(tmp_path / "sweep")]
+    assert mine == [(r["trial"], r["id"], r["status"], r["objective"]) for r in _rows(local_sweep)]
+
+
+def test_a_grid_on_slurm_is_job_arrays_and_gives_the_local_numbers(local_sweep: Path, tmp_path: Path) -> None:
+    """Through submitit's local executor; ``max_array_size`` splits the four trials in two arrays."""
+    run_sweep(sweep_config(_sweep_file(tmp_path), ["executor=slurm", "slurm.cluster=local", "slurm.max_array_size=3"]))
+    mine = [(r["id"], r["status"], r["objective"]) for r in _rows(tmp_path / "sweep")]
+    assert mine == [(r["id"], r["status"], r["objective"]) for r in _rows(local_sweep)]
+    calls = json.loads((tmp_path / "sweep" / "slurm_jobs.json").read_text())["calls"]
+    assert [len(array) for array in calls[-1]["arrays"]] == [3, 1]
+
+
+def _result_times(out: Path) -> dict[str, int]:
+    return {p.parents[2].name: p.stat().st_mtime_ns for p in (out / "trials").glob("*/arms/*/result.json")}
 
 
 def test_a_changed_sweep_in_the_same_folder_is_refused(local_sweep: Path) -> None:

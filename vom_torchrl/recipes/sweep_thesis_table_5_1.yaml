@@ -18,7 +18,7 @@ overrides:
 out: runs/sweep_thesis_table_5_1
 method: grid
 trials: null
-parallel_trials: 32
+parallel_trials: 32        # on one machine or Ray; on SLURM, jobs= tasks of one array run at once
 sampler_seed: 0
 objective_arm: inference
 direction: maximize

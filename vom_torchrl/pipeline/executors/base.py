@@ -10,10 +10,12 @@ the failures together, each with its log.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+import math
+import time
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, ClassVar, Protocol
+from typing import Any, ClassVar, Protocol, cast
 
 from tqdm import tqdm
 
@@ -35,8 +37,14 @@ class SlurmSettings:
     cluster: str | None = None  # None: SLURM (submitit finds sbatch); local: submitit's local executor
     # sbatch options submitit has no key of its own for, e.g. {account: proj1, qos: low, constraint: avx2}
     additional_parameters: dict[str, Any] = field(default_factory=dict)
+    # vom sweep: the array tasks (or Optuna workers) running at once; None: jobs
+    array_parallelism: int | None = None
+    # vom sweep: the longest job array submitted at once, a bigger grid is several arrays; None: the
+    # cluster's MaxArraySize (scontrol show config), 1001 (SLURM's default) where it cannot be read
+    max_array_size: int | None = None
 
-    limits: ClassVar[dict[str, Interval]] = {"time_min": COUNT, "cpus_per_job": COUNT, "mem_gb": COUNT}
+    limits: ClassVar[dict[str, Interval]] = {"time_min": COUNT, "cpus_per_job": COUNT, "mem_gb": COUNT,
+                                            "array_parallelism": COUNT, "max_array_size": Interval(2)}
 
     def check(self) -> None:
         if self.cluster not in (None, "slurm", "local", "debug"):
@@ -141,27 +149,49 @@ class PollingExecutor(Executor):
         """Free what :meth:`run` started."""
 
 
+#: the live progress bar reads at most POLL_FILES running jobs' metrics every POLL_S seconds
+POLL_S = 5.0
+POLL_FILES = 32
+
+
 class Progress:
     """One bar over the frames of every training step (the live ones read from their metrics.csv),
-    the other steps counted as they finish."""
+    the other steps counted as they finish.
+
+    Reading the live runs costs file reads on a shared file system, so it is rate-limited
+    independently of the number of jobs: at most :data:`POLL_FILES` files every :data:`POLL_S`
+    seconds, in turn; with ``progress=false`` nothing is read at all."""
 
     def __init__(self, steps: list[Step], enabled: bool) -> None:
+        self.enabled = enabled
         self.total = sum(s.frames for s in steps)
         self.jobs, self.done_jobs, self.done_frames = len(steps), 0, 0
         self.bar = tqdm(total=self.total or self.jobs, unit="frame" if self.total else "job", desc="jobs",
                         disable=not enabled)
         self.frames_of = {s.key: s.frames for s in steps}
+        self.live: dict[str, int] = {}  # a running step's frames, as last read
+        self.polled, self.turn = -math.inf, 0
 
     def finished(self, outcome: StepOutcome) -> None:
         self.done_jobs += 1
         self.done_frames += self.frames_of[outcome.key]
-        self.bar.set_postfix_str(f"{self.done_jobs}/{self.jobs} jobs, last {Path(outcome.key).name}"
-                                 + ("" if outcome.ok else " FAILED"))
+        self.live.pop(outcome.key, None)
+        if self.enabled:
+            self.bar.set_postfix_str(f"{self.done_jobs}/{self.jobs} jobs, last {Path(outcome.key).name}"
+                                     + ("" if outcome.ok else " FAILED"))
 
-    def show(self, running) -> None:
+    def show(self, running: Iterable[Step]) -> None:
+        if not self.enabled:
+            return
         if self.total:
-            live = sum(min(frames_logged(s.run_dir), s.frames) for s in running if s.run_dir)
-            self.bar.n = self.done_frames + live
+            live = [s for s in running if s.run_dir]
+            if live and time.monotonic() - self.polled >= POLL_S:
+                self.polled = time.monotonic()
+                for i in range(min(POLL_FILES, len(live))):
+                    step = live[(self.turn + i) % len(live)]
+                    self.live[step.key] = min(frames_logged(cast(str, step.run_dir)), step.frames)
+                self.turn += POLL_FILES
+            self.bar.n = self.done_frames + sum(self.live.get(s.key, 0) for s in live)
         else:
             self.bar.n = self.done_jobs
         self.bar.refresh()

@@ -10,7 +10,7 @@ from typing import Any
 
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.extras import require
-from vom_torchrl.pipeline.executors.base import EXECUTORS, Executor, Progress
+from vom_torchrl.pipeline.executors.base import EXECUTORS, Executor, ExecutorSettings, Progress
 from vom_torchrl.pipeline.steps import GraphResult, Step, StepOutcome, check_graph, run_step
 
 
@@ -33,9 +33,7 @@ class RayExecutor(Executor):
         ray = require("ray", "ray", "executor 'ray'")
         steps = list(steps)
         check_graph(steps)
-        started_here = not ray.is_initialized()
-        if started_here:
-            self._connect(ray)
+        started_here = connect(ray, self.settings)
         task = ray.remote(run_after)
         refs: dict[str, Any] = {}
         for step in steps:  # a step's needs come before it (check_graph)
@@ -67,17 +65,23 @@ class RayExecutor(Executor):
                 ray.shutdown()
         return result
 
-    def _connect(self, ray) -> None:
-        address = self.settings.ray_address
-        local = address is None and "RAY_ADDRESS" not in os.environ
-        # a Ray started here runs its workers from this interpreter's import path (user modules)
-        runtime_env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}} if local else None
-        # Ray runs its workers at nice 15, to keep its own daemons responsive; the jobs started here
-        # run at the priority the local executor's workers have, or anything else on the machine
-        # would starve them
-        system = {"worker_niceness": 0} if local else None
-        try:
-            ray.init(address=address, runtime_env=runtime_env, include_dashboard=False, log_to_driver=False,
-                     num_cpus=self.settings.jobs if local else None, _system_config=system)
-        except (ConnectionError, RuntimeError, ValueError) as err:
-            raise VomError(f"cannot reach the Ray cluster at {address or 'RAY_ADDRESS'}: {first_line(err)}") from None
+
+def connect(ray: Any, settings: ExecutorSettings) -> bool:
+    """Ray initialised for ``settings.ray_address``; True where this call started it (and so
+    should shut it down), False where this process had it already (a notebook, a test)."""
+    if ray.is_initialized():
+        return False
+    address = settings.ray_address
+    local = address is None and "RAY_ADDRESS" not in os.environ
+    # a Ray started here runs its workers from this interpreter's import path (user modules)
+    runtime_env = {"env_vars": {"PYTHONPATH": os.pathsep.join(p for p in sys.path if p)}} if local else None
+    # Ray runs its workers at nice 15, to keep its own daemons responsive; the jobs started here
+    # run at the priority the local executor's workers have, or anything else on the machine
+    # would starve them
+    system = {"worker_niceness": 0} if local else None
+    try:
+        ray.init(address=address, runtime_env=runtime_env, include_dashboard=False, log_to_driver=False,
+                 num_cpus=settings.jobs if local else None, _system_config=system)
+    except (ConnectionError, RuntimeError, ValueError) as err:
+        raise VomError(f"cannot reach the Ray cluster at {address or 'RAY_ADDRESS'}: {first_line(err)}") from None
+    return True

@@ -10,7 +10,7 @@ from typing import Any
 
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.extras import require
-from vom_torchrl.pipeline.executors.base import EXECUTORS, PollingExecutor
+from vom_torchrl.pipeline.executors.base import EXECUTORS, ExecutorSettings, PollingExecutor
 from vom_torchrl.pipeline.steps import Step, StepOutcome, run_step
 
 
@@ -32,15 +32,7 @@ class SlurmExecutor(PollingExecutor):
 
     def _engine(self) -> Any:
         if getattr(self, "_executor", None) is None:
-            submitit = require("submitit", "slurm", "executor 'slurm'")
-            slurm = self.settings.slurm
-            folder = slurm.folder or str(self.settings.folder / "submitit")
-            cluster = "slurm" if slurm.cluster is None else slurm.cluster  # never submitit's silent local fallback
-            executor = submitit.AutoExecutor(folder=f"{folder}/%j", cluster=cluster)
-            executor.update_parameters(timeout_min=slurm.time_min, cpus_per_task=slurm.cpus_per_job,
-                                       mem_gb=slurm.mem_gb, slurm_partition=slurm.partition,
-                                       slurm_additional_parameters=dict(slurm.additional_parameters))
-            self._executor = executor
+            self._executor = submitit_executor(self.settings)
         return self._executor
 
     def submit(self, step: Step, imports: list[str]) -> Any:
@@ -66,3 +58,19 @@ class SlurmExecutor(PollingExecutor):
     def cancel(self, handles: list[Any]) -> None:
         for job in handles:
             job.cancel(check=False)
+
+
+def submitit_executor(settings: ExecutorSettings, max_num_timeout: int = 0) -> Any:
+    """submitit's executor for the ``slurm`` keys: its files in ``slurm.folder`` (default
+    ``OUT/submitit``), a job timed out or preempted requeued up to ``max_num_timeout`` times where
+    what it runs can checkpoint."""
+    submitit = require("submitit", "slurm", "executor 'slurm'")
+    slurm = settings.slurm
+    folder = slurm.folder or str(settings.folder / "submitit")
+    cluster = "slurm" if slurm.cluster is None else slurm.cluster  # never submitit's silent local fallback
+    executor = submitit.AutoExecutor(folder=f"{folder}/%j", cluster=cluster, slurm_max_num_timeout=max_num_timeout,
+                                      local_max_num_timeout=max_num_timeout)
+    executor.update_parameters(timeout_min=slurm.time_min, cpus_per_task=slurm.cpus_per_job,
+                               mem_gb=slurm.mem_gb, slurm_partition=slurm.partition,
+                               slurm_additional_parameters=dict(slurm.additional_parameters))
+    return executor

@@ -1,0 +1,137 @@
+"""The sweep engines without a driver barrier: Ray Tune (Optuna, ASHA, retries) on a local Ray
+instance, and SLURM (an Optuna study as journal-sharing workers, requeue) through submitit's local
+executor. A grid on each, with the local numbers, is in test_sweep.py."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+
+from tests.scale_out import sweep_trainables
+from tests.scale_out.conftest import tiny_recipe
+from vom_torchrl.cli import main
+from vom_torchrl.sweep.config import sweep_config
+from vom_torchrl.sweep.engines.tune import TuneEngine
+from vom_torchrl.sweep.run import run_sweep
+
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("scale_out")]
+
+SPACE = {"train.lr_actor": [1.0e-3, 3.0e-4],
+         "schedule": {"slow": {"train.updates_per_batch": 2},
+                      "fast": {"train.updates_per_batch": 4, "train.batch_size": 16}}}
+RANGE = {"train.lr_actor": {"low": 1.0e-4, "high": 2.0e-3, "log": True}}
+
+
+def _sweep_file(folder: Path, **keys) -> Path:
+    recipe = tiny_recipe(folder)
+    sweep = {"recipe": recipe.name, "overrides": ["arms=[nom]", "train.total_frames=200"], "out": str(folder / "sweep"),
+             "parallel_trials": 2, "objective_arm": "nom", "space": SPACE, **keys}
+    path = folder / "sweep.yaml"
+    path.write_text(json.dumps(sweep))
+    return path
+
+
+def _rows(out: Path) -> list[dict]:
+    return list(csv.DictReader((out / "trials.csv").open()))
+
+
+# ---- Ray Tune -------------------------------------------------------------------------------------
+
+def test_ray_tune_asha_stops_a_trial_bad_from_its_first_evaluations(ray_cluster: None, tmp_path: Path,
+                                                                    monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(TuneEngine, "trainable", staticmethod(sweep_trainables.last_trial_bad_early))
+    path = _sweep_file(tmp_path, scheduler="asha", grace_period=1, reduction_factor=2, parallel_trials=1,
+                       share_stages=False)
+    run_sweep(sweep_config(path, ["executor=ray"]))
+    rows = _rows(tmp_path / "sweep")
+    assert [r["status"] for r in rows] == ["ok", "ok", "ok", "stopped"]
+    assert "stopped by asha after 1 evaluations" in rows[3]["error"]
+    run_sweep(sweep_config(path, ["executor=ray"]))  # a stopped trial is not retried
+    assert [r["status"] for r in _rows(tmp_path / "sweep")] == ["ok", "ok", "ok", "stopped"]
+
+
+def test_ray_tune_retries_a_failed_trial_max_failures_times(ray_cluster: None, tmp_path: Path,
+                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(TuneEngine, "trainable", staticmethod(sweep_trainables.fails_once))
+    path = _sweep_file(tmp_path, trials=2, share_stages=False)
+    run_sweep(sweep_config(path, ["executor=ray"]))
+    assert [r["status"] for r in _rows(tmp_path / "sweep")] == ["failed", "failed"]
+    for marker in (tmp_path / "sweep").glob("attempted-*"):
+        marker.unlink()
+    run_sweep(sweep_config(path, ["executor=ray", "max_failures=1"]))  # the failed trials again, each retried once
+    assert [r["status"] for r in _rows(tmp_path / "sweep")] == ["ok", "ok"]
+
+
+def test_ray_tune_optuna_finishes_its_study_and_a_rerun_tells_it_the_finished_trials(
+        ray_cluster: None, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(TuneEngine, "trainable", staticmethod(sweep_trainables.quadratic))
+    path = _sweep_file(tmp_path, method="optuna", trials=3, space=RANGE)
+    run_sweep(sweep_config(path, ["executor=ray"]))
+    rows = _rows(tmp_path / "sweep")
+    assert [r["trial"] for r in rows] == ["0", "1", "2"] and {r["status"] for r in rows} == {"ok"}
+    assert all(1.0e-4 <= float(r["train.lr_actor"]) <= 2.0e-3 for r in rows)
+    run_sweep(sweep_config(path, ["executor=ray", "trials=5"]))
+    again = _rows(tmp_path / "sweep")
+    assert [r["trial"] for r in again] == ["0", "1", "2", "3", "4"] and again[:3] == rows
+
+
+# ---- SLURM, through submitit's local executor ----------------------------------------------------------
+
+def test_an_optuna_study_on_slurm_is_workers_sharing_one_journal(tmp_path: Path) -> None:
+    import optuna
+
+    path = _sweep_file(tmp_path, method="optuna", trials=3, space=RANGE)
+    run_sweep(sweep_config(path, ["executor=slurm", "slurm.cluster=local"]))
+    rows = _rows(tmp_path / "sweep")
+    assert [r["trial"] for r in rows] == ["0", "1", "2"] and {r["status"] for r in rows} == {"ok"}
+    storage = optuna.storages.JournalStorage(
+        optuna.storages.journal.JournalFileBackend(str(tmp_path / "sweep" / "optuna.journal")))
+    study = optuna.load_study(study_name="vom-sweep", storage=storage)
+    told = {t.number: t.value for t in study.trials}
+    assert told == {int(r["trial"]): pytest.approx(float(r["objective"]), rel=1e-5) for r in rows}
+
+
+def test_a_requeued_trial_task_submits_the_same_call() -> None:
+    from vom_torchrl.sweep.engines.slurm import TrialTask
+
+    task = TrialTask()
+    again = task.checkpoint("config", 3, {"x": 1}, 2)
+    assert again.function is task and again.args == ("config", 3, {"x": 1}, 2)
+
+
+def test_a_requeued_journal_worker_takes_up_the_trial_it_was_on(tmp_path: Path) -> None:
+    from vom_torchrl.sweep.config import SweepConfig
+    from vom_torchrl.sweep.engines.journal import _ask, _resumed, study
+    from vom_torchrl.sweep.space import Space
+
+    config = SweepConfig(method="optuna", trials=2, out=str(tmp_path), space=RANGE)
+    distributions = Space(config.space).optuna_distributions()
+    note = tmp_path / "workers" / "0.json"
+    first = _ask(study(config, 0), config, distributions, note)
+    resumed = _resumed(study(config, 0), note)  # a requeued worker reads the same journal again
+    assert resumed.number == first.number and resumed.params == first.params
+    study(config, 0).tell(first.number, 1.0)
+    assert _resumed(study(config, 0), note) is None and not note.exists()  # finished elsewhere: asks anew
+    _ask(study(config, 1), config, distributions, tmp_path / "workers" / "1.json")
+    assert _ask(study(config, 0), config, distributions, note) is None  # the study has its two trials
+
+
+# ---- bad input --------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("keys, overrides, expected", [
+    ({"scheduler": "hyperband"}, ["executor=ray"], "scheduler must be one of none, asha, median, got 'hyperband'"),
+    ({"resources_per_trial": {"cpu": 8}}, ["executor=ray", "jobs=2"],
+     "resources_per_trial.cpu=8 is more than the local Ray instance's 2 CPUs"),
+    ({"method": "optuna", "trials": 2, "space": RANGE, "journal": "/dev/null/study.journal"},
+     ["executor=slurm", "slurm.cluster=local"], "journal /dev/null/study.journal is not writable"),
+])
+def test_bad_engine_keys_are_one_line_before_anything_is_written(keys: dict, overrides: list[str], expected: str,
+                                                                   tmp_path: Path,
+                                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["sweep", str(_sweep_file(tmp_path, **keys)), *overrides]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and expected in err, err
+    assert not (tmp_path / "sweep").exists()
