@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import csv
 import json
+import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -92,6 +94,37 @@ def test_an_optuna_study_on_slurm_is_workers_sharing_one_journal(tmp_path: Path)
     study = optuna.load_study(study_name="vom-sweep", storage=storage)
     told = {t.number: t.value for t in study.trials}
     assert told == {int(r["trial"]): pytest.approx(float(r["objective"]), rel=1e-5) for r in rows}
+
+
+def test_a_preempted_array_task_is_requeued_and_finishes_its_trial(tmp_path: Path) -> None:
+    """submitit's local job receives the preemption signal SLURM would send once the trial's run
+    has a checkpoint; the task is requeued and its pipeline resumes in the same folder."""
+    import time
+
+    from vom_torchrl.pipeline.executors import ExecutorSettings, SlurmSettings
+    from vom_torchrl.pipeline.executors.slurm import submitit_executor
+    from vom_torchrl.sweep.engines.slurm import TrialTask
+    from vom_torchrl.sweep.space import Space, trial_id
+
+    config = sweep_config(_sweep_file(tmp_path, trials=1), ["train.total_frames=3000"])
+    point = next(Space(config.space).grid())
+    engine = submitit_executor(ExecutorSettings("slurm", slurm=SlurmSettings(cluster="local"), folder=tmp_path),
+                               max_num_timeout=1)
+    job = engine.submit(TrialTask(), config, 0, point, 1)
+    folder = tmp_path / "sweep" / "trials" / trial_id(point)
+    deadline = time.monotonic() + 240
+    while not (folder / "arms" / "nom-s0" / "checkpoint.pt").is_file():
+        assert time.monotonic() < deadline and not job.done(), "the trial made no checkpoint"
+        time.sleep(0.2)
+    for task in _children(job._process.pid):  # the task under submitit's local controller
+        os.kill(task, signal.SIGUSR2)  # as SLURM signals a job before preempting it or at its time limit
+    row = job.result()
+    assert row["status"] == "ok" and json.loads((folder / "trial.json").read_text())["status"] == "ok"
+    assert len(json.loads((folder / "provenance.json").read_text())["calls"]) == 2  # started, then requeued
+
+
+def _children(pid: int) -> list[int]:
+    return [int(p) for p in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
 
 
 def test_a_requeued_trial_task_submits_the_same_call() -> None:
