@@ -36,7 +36,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import torch
-from omegaconf import OmegaConf
 from torchrl.collectors import Collector
 from torchrl.envs.utils import RandomPolicy
 
@@ -44,6 +43,8 @@ from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.opponent_models.config import OpponentModelConfig
 from vom_torchrl.opponent_models.store import save_opponent_model
 from vom_torchrl.opponent_models.train import train_opponent_model
+from vom_torchrl.pipeline.config import pipeline_config
+from vom_torchrl.pipeline.run import arm_config
 from vom_torchrl.pipeline.stages import dataset_stage
 from vom_torchrl.tasks import get_task
 from vom_torchrl.train.run import learner_setup
@@ -53,10 +54,11 @@ from vom_torchrl.training.loop import Setup
 
 
 def train_config(recipe: Path, task: str) -> TrainConfig:
-    """The recipe's train section for ``task``, against the recipe's pool where it names one."""
-    loaded = OmegaConf.load(recipe)
-    pool = {"pool": loaded.pool} if "pool" in loaded else {}
-    return TrainConfig(**{**OmegaConf.to_container(loaded.train), **pool, "task": task, "progress": False})
+    """NOM's train config for ``task`` as ``vom run --config RECIPE`` resolves it: the recipe layered
+    on the embedded default, against the recipe's pool (a recipe's train section alone would miss
+    the default's schedule)."""
+    config = pipeline_config(recipe, [f"task={task}"])
+    return replace(arm_config(config, "nom"), task=get_task(config.task).name, pool=config.pool, progress=False)
 
 
 def small_vae(folder: Path, config: TrainConfig) -> Path:

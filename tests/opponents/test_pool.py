@@ -55,6 +55,20 @@ def test_the_unseen_speaker_is_in_no_other_pool_and_overlaps_the_thesis_ones() -
     assert all((thesis[:, colour] == unseen[0, colour]).any() for colour in range(3))  # each symbol one they use
 
 
+def test_the_many_speakers_are_twenty_codes_whose_symbols_hide_the_goal() -> None:
+    """``pool: many``: the thesis's five speakers and fifteen more, every code injective and
+    different, the unseen speaker not among them, each (colour, symbol) used by 3 to 5 members."""
+    from collections import Counter
+
+    many = OpponentPool.shipped("speaker_listener", "many").params["code"].tolist()
+    thesis = OpponentPool.shipped("speaker_listener", "thesis").params["code"].tolist()
+    assert len(many) == 20 and many[:5] == thesis and len({tuple(c) for c in many}) == 20
+    assert all(len(set(code)) == 3 for code in many)
+    assert OpponentPool.shipped("speaker_listener", "unseen").params["code"].tolist()[0] not in many
+    uses = Counter((colour, symbol) for code in many for colour, symbol in enumerate(code))
+    assert len(uses) == 15 and set(uses.values()) <= {3, 4, 5}
+
+
 def test_subset_of_a_pool() -> None:
     from vom_torchrl.envs.make_env import resolve_pool
 

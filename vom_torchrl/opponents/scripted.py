@@ -10,7 +10,9 @@ that hold different members are handled in one vectorised call.
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -50,6 +52,31 @@ OVERLAPPING_CODES = ((0, 1, 2), (0, 1, 3), (0, 2, 1), (1, 0, 2), (3, 1, 2))
 #: met: it overlaps the thesis's speakers as they overlap each other (red -> 0 as members 0-2 say,
 #: green -> 2 as member 2, blue -> 3 as member 1) yet equals none of them, nor any cyclic code.
 UNSEEN_CODE = (0, 2, 3)
+
+
+#: The size of the ``many`` pools (issue: pools of 20), against the five of the thesis's.
+MANY = 20
+
+
+def many_codes(n_members: int = MANY) -> torch.Tensor:
+    """``n_members`` injective codes over the five symbols (``pool: many``): the thesis's five
+    overlapping codes first, then, one at a time, the code that keeps each (colour, symbol) pair's
+    use most even (ties broken in lexicographic order), never :data:`UNSEEN_CODE`. At twenty members
+    each symbol means each colour to three to five of them, so a symbol alone says little of the
+    goal and knowing the speaker is worth the more."""
+    chosen = list(OVERLAPPING_CODES)
+    left = [c for c in itertools.permutations(range(THESIS_SYMBOLS), N_COLOURS)
+            if c not in chosen and c != UNSEEN_CODE]
+
+    def spread(codes: list[tuple[int, ...]]) -> tuple[int, int]:
+        uses = Counter((colour, symbol) for code in codes for colour, symbol in enumerate(code))
+        return max(uses.values()), sum(n * n for n in uses.values())
+
+    while len(chosen) < n_members:
+        best = min(left, key=lambda c: (spread([*chosen, c]), c))
+        chosen.append(best)
+        left.remove(best)
+    return torch.tensor(chosen)
 
 
 def overlapping_codes() -> torch.Tensor:
@@ -200,6 +227,9 @@ def scripted_families(task: str) -> dict[str, ScriptedFamily]:
             f"speaker with the overlapping code (red, green, blue) -> {code}" for code in OVERLAPPING_CODES))
         families["unseen"] = ScriptedFamily(name, "speaker_code", {"code": torch.tensor([UNSEEN_CODE])}, (
             f"speaker never met in training: code (red, green, blue) -> {UNSEEN_CODE}",))
+        families["many"] = ScriptedFamily(name, "speaker_code", {"code": many_codes()}, tuple(
+            f"speaker {m} of {MANY}, code (red, green, blue) -> {tuple(code)}"
+            for m, code in enumerate(many_codes().tolist())))
         # the quick start's problem: three codes to learn, and still no symbol that gives the goal away
         families["cyclic3"] = ScriptedFamily(name, "speaker_code", {"code": cyclic_codes(3, N_COLOURS)}, tuple(
             f"speaker with code colour c -> symbol (c + {m}) mod 3" for m in range(3)))
