@@ -96,6 +96,21 @@ def test_an_optuna_study_on_slurm_is_workers_sharing_one_journal(tmp_path: Path)
     assert told == {int(r["trial"]): pytest.approx(float(r["objective"]), rel=1e-5) for r in rows}
 
 
+def test_two_drivers_given_one_journal_share_one_study(tmp_path: Path) -> None:
+    """Two sweep folders, one journal: the second driver's study of three trials already holds the
+    first driver's two, so its workers train the third alone (each folder records its own)."""
+    journal = tmp_path / "shared" / "study.journal"
+    first, second = tmp_path / "a", tmp_path / "b"
+    first.mkdir()
+    second.mkdir()
+    run_sweep(sweep_config(_sweep_file(first, method="optuna", trials=2, space=RANGE, journal=str(journal)),
+                           ["executor=slurm", "slurm.cluster=local"]))
+    run_sweep(sweep_config(_sweep_file(second, method="optuna", trials=3, space=RANGE, journal=str(journal)),
+                           ["executor=slurm", "slurm.cluster=local"]))
+    assert [(r["trial"], r["status"]) for r in _rows(first / "sweep")] == [("0", "ok"), ("1", "ok")]
+    assert [(r["trial"], r["status"]) for r in _rows(second / "sweep")] == [("2", "ok")]
+
+
 def test_a_preempted_array_task_is_requeued_and_finishes_its_trial(tmp_path: Path) -> None:
     """submitit's local job receives the preemption signal SLURM would send once the trial's run
     has a checkpoint; the task is requeued and its pipeline resumes in the same folder."""
