@@ -68,6 +68,8 @@ def test_a_tiny_cross_play_runs_end_to_end_and_is_reused(tmp_path: Path, capsys)
     assert main(["cross-play", "speaker_listener", f"out={out}", *TINY]) == 0
     assert {p: p.stat().st_mtime_ns for p in (out / "rows").iterdir()} == stamps  # every row reused
     assert json.loads((out / "cross_play.json").read_text()) == matrix
+    calls = json.loads((out / "provenance.json").read_text())["calls"]
+    assert len(calls) == 2 and {"command", "commit"} <= set(calls[0])  # each call's command and commit
 
 
 @pytest.mark.parametrize(("overrides", "message"), [

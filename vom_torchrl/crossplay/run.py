@@ -33,6 +33,7 @@ from vom_torchrl.evaluation.curves import mean_and_2se, plot_matrix
 from vom_torchrl.io import atomic_write_text, folder_lock, read_manifest
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.executors import executor_settings, make_executor
+from vom_torchrl.pipeline.run import record_invocation
 from vom_torchrl.pipeline.stages import refuse_changed_run, train_job
 from vom_torchrl.pipeline.steps import Step, StepFailed
 from vom_torchrl.tasks import get_task
@@ -156,6 +157,7 @@ def run_cross_play(config: CrossPlayConfig) -> Path:
     executor = make_executor(executor_settings(config, out))
     with folder_lock(out, "cross-play folder"):
         atomic_write_text(out / "cross_play.yaml", OmegaConf.to_yaml(OmegaConf.structured(config)))
+        record_invocation(out)  # provenance.json: the command and the commit, as a pipeline's folder has
         result = executor.run(steps, list(config.imports))
         failed = [result.outcomes[s.key] for s in steps if not result.outcomes[s.key].ok]
         if failed:

@@ -64,7 +64,7 @@ def many_codes(n_members: int = MANY) -> torch.Tensor:
     use most even (ties broken in lexicographic order), never :data:`UNSEEN_CODE`. At twenty members
     each symbol means each colour to three to five of them, so a symbol alone says little of the
     goal and knowing the speaker is worth the more."""
-    chosen = list(OVERLAPPING_CODES)
+    chosen: list[tuple[int, ...]] = list(OVERLAPPING_CODES)
     left = [c for c in itertools.permutations(range(THESIS_SYMBOLS), N_COLOURS)
             if c not in chosen and c != UNSEEN_CODE]
 
