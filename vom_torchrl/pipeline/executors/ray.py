@@ -4,8 +4,12 @@ when they are done), scheduled by the cluster. Needs the ``ray`` extra."""
 
 from __future__ import annotations
 
+import contextlib
+import logging
 import os
 import sys
+import warnings
+from collections.abc import Iterator
 from typing import Any
 
 from vom_torchrl.errors import VomError, first_line
@@ -66,6 +70,19 @@ class RayExecutor(Executor):
         return result
 
 
+@contextlib.contextmanager
+def quiet_logger(name: str) -> Iterator[None]:
+    """The logger ``name`` at WARNING for the block: Ray's INFO notices would run over the
+    driver's own lines."""
+    logger = logging.getLogger(name)
+    level = logger.level
+    logger.setLevel(logging.WARNING)
+    try:
+        yield
+    finally:
+        logger.setLevel(level)
+
+
 def connect(ray: Any, settings: ExecutorSettings) -> bool:
     """Ray initialised for ``settings.ray_address``; True where this call started it (and so
     should shut it down), False where this process had it already (a notebook, a test)."""
@@ -80,8 +97,11 @@ def connect(ray: Any, settings: ExecutorSettings) -> bool:
     # would starve them
     system = {"worker_niceness": 0} if local else None
     try:
-        ray.init(address=address, runtime_env=runtime_env, include_dashboard=False, log_to_driver=False,
-                 num_cpus=settings.jobs if local else None, _system_config=system)
+        # Ray Client logs and warns before it raises; the one line below says it
+        with warnings.catch_warnings(), quiet_logger("ray.client_builder"):
+            warnings.simplefilter("ignore")
+            ray.init(address=address, runtime_env=runtime_env, include_dashboard=False, log_to_driver=False,
+                     num_cpus=settings.jobs if local else None, _system_config=system)
     except (ConnectionError, RuntimeError, ValueError) as err:
         raise VomError(f"cannot reach the Ray cluster at {address or 'RAY_ADDRESS'}: {first_line(err)}") from None
     return True

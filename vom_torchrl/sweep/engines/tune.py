@@ -15,10 +15,8 @@ from __future__ import annotations
 
 import contextlib
 import json
-import logging
 import os
 import threading
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -26,7 +24,7 @@ from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.extras import require
 from vom_torchrl.io import atomic_write_text, read_manifest
 from vom_torchrl.pipeline.executors import executor_settings
-from vom_torchrl.pipeline.executors.ray import RayExecutor, connect
+from vom_torchrl.pipeline.executors.ray import RayExecutor, connect, quiet_logger
 from vom_torchrl.sweep.config import SweepConfig
 from vom_torchrl.sweep.engines.base import SWEEP_ENGINES, SweepEngine
 from vom_torchrl.sweep.records import RECORD, is_finished, read_records, write_record
@@ -42,17 +40,6 @@ METRIC = "eval_return"
 NUMBERS = "tune_numbers.json"
 #: how often a trial reads its runs' metrics for new evaluations
 POLL_S = 5.0
-
-
-@contextlib.contextmanager
-def _quiet(name: str) -> Iterator[None]:
-    logger = logging.getLogger(name)
-    level = logger.level
-    logger.setLevel(logging.WARNING)
-    try:
-        yield
-    finally:
-        logger.setLevel(level)
 
 
 def trial_point(space: Space, params: dict[str, Any], out: Path, offset: int) -> tuple[int, dict[str, Label]]:
@@ -193,7 +180,7 @@ class TuneEngine(SweepEngine):
                                         max_concurrent_trials=self.config.parallel_trials),
             run_config=tune.RunConfig(name="tune", storage_path=str(self.out.resolve()), verbose=0,
                                       failure_config=tune.FailureConfig(max_failures=self.config.max_failures)))
-        with (self.out / "tune.log").open("a") as log, contextlib.redirect_stdout(log), _quiet("ray.tune"):
+        with (self.out / "tune.log").open("a") as log, contextlib.redirect_stdout(log), quiet_logger("ray.tune"):
             results = tuner.fit()  # Tune's tables and notices go to OUT/tune.log, not over the driver's lines
         found = read_records(self.out, self.space.names)
         for index in range(len(results)):
