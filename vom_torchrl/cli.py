@@ -116,13 +116,16 @@ def _cmd_pool_report(args: argparse.Namespace) -> None:
 
     from vom_torchrl.io import atomic_write_text
     from vom_torchrl.pretraining.report import shipped_pools_report
+    from vom_torchrl.results.cross_play import POOL_MATRICES, cross_play_section, render_cross_play
+    from vom_torchrl.results.doc_blocks import update_blocks
 
     text = shipped_pools_report(args.episodes)
-    if args.out:
-        atomic_write_text(Path(args.out), text)
+    if args.out:  # the acceptance tables, then the committed cross-play matrices' generated block
+        atomic_write_text(Path(args.out), text + cross_play_section())
+        update_blocks(Path(args.out))
         print(f"wrote {args.out}")
     else:
-        print(text, end="")
+        print(text + (render_cross_play(Path(POOL_MATRICES)) if Path(POOL_MATRICES).is_dir() else ""), end="")
 
 
 def _cmd_plot(args: argparse.Namespace) -> None:

@@ -70,6 +70,13 @@ def test_a_tiny_cross_play_runs_end_to_end_and_is_reused(tmp_path: Path, capsys)
     assert json.loads((out / "cross_play.json").read_text()) == matrix
     calls = json.loads((out / "provenance.json").read_text())["calls"]
     assert len(calls) == 2 and {"command", "commit"} <= set(calls[0])  # each call's command and commit
+    committed = tmp_path / "results" / "pools" / "speaker_listener-cyclic3"
+    assert main(["results", "collect", str(out), str(committed)]) == 0  # the small files, no checkpoint
+    assert not list(committed.rglob("*.pt")) and (committed / "best_responses" / "m0-s0" / "curve.csv").is_file()
+    capsys.readouterr()
+    assert main(["results", "table", str(committed.parent)]) == 0
+    table = capsys.readouterr().out
+    assert "### Cross-play: speaker_listener, pool `cyclic3`" in table and "modelling gap" in table
 
 
 @pytest.mark.parametrize(("overrides", "message"), [

@@ -34,6 +34,7 @@ from vom_torchrl.io import atomic_write_text, folder_lock, read_manifest
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.pipeline.executors import executor_settings, make_executor
 from vom_torchrl.pipeline.run import record_invocation
+from vom_torchrl.results.cross_play import cross_play_markdown
 from vom_torchrl.pipeline.stages import refuse_changed_run, train_job
 from vom_torchrl.pipeline.steps import Step, StepFailed
 from vom_torchrl.tasks import get_task
@@ -173,27 +174,4 @@ def run_cross_play(config: CrossPlayConfig) -> Path:
         atomic_write_text(out / "cross_play.json", json.dumps(matrix, indent=2) + "\n")
         plot_matrix(torch.tensor(matrix["mean"]), torch.tensor(matrix["two_se"]), out / "cross_play.png",
                     f"{pool.task.name}, pool {pool.name}: cross-play")
-        return Path(atomic_write_text(out / "cross_play.md", matrix_markdown(matrix)))
-
-
-def matrix_markdown(matrix: dict) -> str:
-    members = matrix["members"]
-    pm = lambda m, e: f"{m:.2f} ± {e:.2f}"  # noqa: E731
-    lines = [f"# Cross-play: {matrix['task']}, pool `{matrix['pool']}`", "",
-             f"Rows: NOM trained against one member alone; columns: the member it plays ({matrix['episodes']} greedy "
-             f"episodes per cell); mean ± 2 s.e. over seeds {matrix['seeds']}.", "",
-             "| best response to | " + " | ".join(f"member {m}" for m in members) + " |",
-             "|---|" + "---:|" * len(members)]
-    for i, m in enumerate(members):
-        cells = [("**" + pm(matrix["mean"][i][j], matrix["two_se"][i][j]) + "**") if i == j
-                 else pm(matrix["mean"][i][j], matrix["two_se"][i][j]) for j in range(len(members))]
-        lines.append(f"| member {m} | " + " | ".join(cells) + " |")
-    lines.append("| whole pool (NOM) | " + " | ".join(f"{v:.2f}" for v in matrix["whole_pool"]["per_member"]) + " |")
-    lines.append("| random | " + " | ".join(f"{v:.2f}" for v in matrix["random"]["per_member"]) + " |")
-    gap, err = matrix["modelling_gap"]
-    share = matrix["gap_share_of_random_to_whole_pool"]
-    lines += ["", f"Diagonal {pm(*matrix['diagonal'])}, off-diagonal {pm(*matrix['off_diagonal'])}: "
-              f"**modelling gap {pm(gap, err)}**. Whole-pool NOM {pm(*matrix['whole_pool']['return'])}, random "
-              f"{matrix['random']['return']:.2f}" + ("" if share is None else
-                                                      f"; the gap is {share:.0%} of random → whole-pool NOM") + ".", ""]
-    return "\n".join(lines)
+        return Path(atomic_write_text(out / "cross_play.md", cross_play_markdown(matrix)))

@@ -13,6 +13,7 @@ from pathlib import Path
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text
+from vom_torchrl.results.cross_play import collect_cross_play, is_cross_play
 from vom_torchrl.training.logger import metrics_text, read_metrics
 
 FOLDER_FILES = ("results.json", "report.md", "pipeline.yaml", "provenance.json")
@@ -22,7 +23,10 @@ CURVE = "curve.csv"
 
 def collect_results(run_folder: Path, dest: Path) -> list[Path]:
     """Write ``dest`` from ``run_folder`` (a finished pipeline: every file above present); an arm
-    in ``dest`` that the run folder no longer has is removed, so ``dest`` is that folder's image."""
+    in ``dest`` that the run folder no longer has is removed, so ``dest`` is that folder's image. A
+    ``vom cross-play`` folder is collected as one (:func:`collect_cross_play`)."""
+    if is_cross_play(run_folder):
+        return collect_cross_play(run_folder, dest)
     missing = [name for name in FOLDER_FILES if not (run_folder / name).is_file()]
     if missing:
         raise VomError(f"{run_folder} lacks {', '.join(missing)}: is it a finished vom run folder?")

@@ -15,6 +15,7 @@ from pathlib import Path
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se
 from vom_torchrl.evaluation.metrics import gap, gap_is_open, gap_share
+from vom_torchrl.results.cross_play import is_cross_play, render_cross_play
 from vom_torchrl.results.read import TaskResults, read_task_results
 from vom_torchrl.tasks import TASKS
 
@@ -147,7 +148,10 @@ def render_arguments(args: argparse.Namespace) -> str:
 
 def render(folder: Path, summary: bool = False, allow_mixed_commits: bool = False, more: Path | None = None) -> str:
     """What ``vom results table`` prints; the docs' generated blocks hold exactly this. ``more``:
-    a folder whose tasks add their arms to the same tasks of ``folder`` (:func:`merged`)."""
+    a folder whose tasks add their arms to the same tasks of ``folder`` (:func:`merged`). A folder of
+    cross-play matrices (``results/pools``) prints those."""
+    if is_cross_play(folder) or (folder.is_dir() and any(is_cross_play(p) for p in folder.iterdir())):
+        return render_cross_play(folder)
     tasks = [read_task_results(f) for f in task_folders(folder)]
     if more is not None:
         extra = {t.task: t for t in (read_task_results(f) for f in task_folders(more))}
