@@ -182,8 +182,11 @@ def _cmd_results_collect(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     from vom_torchrl.results.collect import collect_results
+    from vom_torchrl.results.cross_play import collect_cross_play, is_cross_play
 
-    written = collect_results(Path(args.run_folder), Path(args.dest))
+    # a vom cross-play folder, or a vom run one
+    collect = collect_cross_play if is_cross_play(Path(args.run_folder)) else collect_results
+    written = collect(Path(args.run_folder), Path(args.dest))
     print(f"wrote {len(written)} files under {args.dest}")
 
 

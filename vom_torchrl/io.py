@@ -101,6 +101,18 @@ def folder_lock(folder: str | Path, what: str) -> Iterator[None]:
         handle.close()
 
 
+@contextmanager
+def waiting_lock(path: str | Path) -> Iterator[None]:
+    """Wait for, then hold, an exclusive ``flock`` on ``path`` for the block: for a small shared
+    file that writers on several nodes update in turn (unlike :func:`folder_lock`, which refuses a
+    second holder)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with path.open("a+") as handle:
+        fcntl.flock(handle, fcntl.LOCK_EX)
+        yield
+
+
 def atomic_write_text(path: str | Path, text: str) -> Path:
     return atomic_write(path, lambda p: p.write_text(text))
 

@@ -3,6 +3,8 @@ the executor and sweep tests run on every engine."""
 
 from __future__ import annotations
 
+import csv
+import json
 import os
 import sys
 from collections.abc import Iterator
@@ -31,6 +33,28 @@ def engine(request: pytest.FixtureRequest) -> str:
     if request.param == "ray":
         request.getfixturevalue("ray_cluster")
     return request.param
+
+
+#: the sweep tests' space: two values of one key, two named choices of several
+SWEEP_SPACE = {"train.lr_actor": [1.0e-3, 3.0e-4],
+               "schedule": {"slow": {"train.updates_per_batch": 2},
+                            "fast": {"train.updates_per_batch": 4, "train.batch_size": 16}}}
+
+
+def sweep_file(folder: Path, **keys) -> Path:
+    """A sweep of NOM on the tiny recipe over :data:`SWEEP_SPACE`, writing to ``folder/sweep``;
+    ``keys`` change the sweep's keys."""
+    recipe = tiny_recipe(folder)
+    sweep = {"recipe": recipe.name, "overrides": ["arms=[nom]", "train.total_frames=200"], "out": str(folder / "sweep"),
+             "parallel_trials": 4, "objective_arm": "nom", "space": SWEEP_SPACE, **keys}
+    path = folder / "sweep.yaml"
+    path.write_text(json.dumps(sweep))
+    return path
+
+
+def sweep_rows(out: Path) -> list[dict]:
+    """The rows of ``out/trials.csv``."""
+    return list(csv.DictReader((out / "trials.csv").open()))
 
 
 def tiny_recipe(folder: Path, **changes) -> Path:

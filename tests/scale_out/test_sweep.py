@@ -4,13 +4,12 @@ files in one line."""
 
 from __future__ import annotations
 
-import csv
 import json
 from pathlib import Path
 
 import pytest
 
-from tests.scale_out.conftest import tiny_recipe
+from tests.scale_out.conftest import SWEEP_SPACE, sweep_file, sweep_rows
 from vom_torchrl.cli import main
 from vom_torchrl.errors import VomError
 from vom_torchrl.sweep.config import SweepConfig, sweep_config
@@ -21,13 +20,9 @@ from vom_torchrl.sweep.space import Space, trial_id
 #: integration checks: sweeps on every engine; `pytest -m "not slow"` leaves them out
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("scale_out")]
 
-SPACE = {"train.lr_actor": [1.0e-3, 3.0e-4],
-         "schedule": {"slow": {"train.updates_per_batch": 2},
-                      "fast": {"train.updates_per_batch": 4, "train.batch_size": 16}}}
-
 
 def test_the_grid_is_the_product_in_order_and_each_point_its_overrides() -> None:
-    space = Space({**SPACE, "arms": [["nom"], ["nom", "tom"]]})
+    space = Space({**SWEEP_SPACE, "arms": [["nom"], ["nom", "tom"]]})
     grid = list(space.grid())
     assert len(grid) == space.size() == 8
     assert grid[0] == {"train.lr_actor": 1.0e-3, "schedule": "slow", "arms": '["nom"]'}
@@ -61,7 +56,7 @@ def test_an_optuna_sweep_without_optuna_names_its_extra(tmp_path: Path, monkeypa
     import sys
 
     monkeypatch.setitem(sys.modules, "optuna", None)  # `import optuna` now fails as if it were not installed
-    path = _sweep_file(tmp_path, method="optuna", trials=2)
+    path = sweep_file(tmp_path, method="optuna", trials=2)
     with pytest.raises(VomError, match=r"^method optuna needs optuna, which is not installed: "
                                        r"pip install 'vom-torchrl\[sweep\]'$"):
         run_sweep(sweep_config(path))
@@ -69,7 +64,7 @@ def test_an_optuna_sweep_without_optuna_names_its_extra(tmp_path: Path, monkeypa
 
 def test_optuna_asks_the_same_trials_from_the_same_history() -> None:
     pytest.importorskip("optuna")
-    space = Space({"train.lr_actor": {"low": 1e-4, "high": 1e-2, "log": True}, "schedule": SPACE["schedule"]})
+    space = Space({"train.lr_actor": {"low": 1e-4, "high": 1e-2, "log": True}, "schedule": SWEEP_SPACE["schedule"]})
     config = SweepConfig(method="optuna", trials=6, parallel_trials=2)
     rows = {"a": {"trial": "0", "id": "a", "status": "ok", "objective": "-3.5", "train.lr_actor": "0.001",
                   "schedule": "fast"},
@@ -86,10 +81,10 @@ def test_a_rerun_with_more_trials_reuses_the_first_calls_dataset(tmp_path: Path)
     """The trials that share stages 1-2 are found on disk, not in a map of the first call."""
     pytest.importorskip("optuna")
     space = {"train.lr_actor": {"low": 1.0e-4, "high": 1.0e-2, "log": True}}
-    path = _sweep_file(tmp_path, method="optuna", trials=1, parallel_trials=1, space=space)
+    path = sweep_file(tmp_path, method="optuna", trials=1, parallel_trials=1, space=space)
     run_sweep(sweep_config(path))
     run_sweep(sweep_config(path, ["trials=2"]))
-    rows = _rows(tmp_path / "sweep")
+    rows = sweep_rows(tmp_path / "sweep")
     assert [r["status"] for r in rows] == ["ok", "ok"] and rows[0]["id"] != rows[1]["id"]
     inodes = {(tmp_path / "sweep" / "trials" / r["id"] / "dataset.safetensors").stat().st_ino for r in rows}
     assert len(inodes) == 1  # the second call linked the first call's dataset
@@ -97,7 +92,7 @@ def test_a_rerun_with_more_trials_reuses_the_first_calls_dataset(tmp_path: Path)
 
 def test_a_csv_row_reads_back_as_the_point_it_was() -> None:
     space = Space({"train.lr_actor": {"low": 1e-4, "high": 1e-2, "log": True}, "train.batch_size": [16, 32],
-                   "schedule": SPACE["schedule"]})
+                   "schedule": SWEEP_SPACE["schedule"]})
     point = {"train.lr_actor": 0.000123456789, "train.batch_size": 32, "schedule": "fast"}
     assert space.assignment_of({k: str(v) for k, v in point.items()}) == point
     with pytest.raises(VomError, match="not among the sweep's values"):
@@ -129,7 +124,7 @@ def test_a_damaged_sweep_folder_is_one_line(damage: dict, expected: str, tmp_pat
                                             capsys: pytest.CaptureFixture[str]) -> None:
     from omegaconf import OmegaConf
 
-    path = _sweep_file(tmp_path)
+    path = sweep_file(tmp_path)
     out = tmp_path / "sweep"
     out.mkdir()
     (out / "sweep.yaml").write_text(OmegaConf.to_yaml(OmegaConf.structured(sweep_config(path))))
@@ -140,28 +135,15 @@ def test_a_damaged_sweep_folder_is_one_line(damage: dict, expected: str, tmp_pat
     assert err.count("\n") == 1 and expected in err, err
 
 
-def _sweep_file(folder: Path, **keys) -> Path:
-    recipe = tiny_recipe(folder)
-    sweep = {"recipe": recipe.name, "overrides": ["arms=[nom]", "train.total_frames=200"], "out": str(folder / "sweep"),
-             "parallel_trials": 4, "objective_arm": "nom", "space": SPACE, **keys}
-    path = folder / "sweep.yaml"
-    path.write_text(json.dumps(sweep))
-    return path
-
-
-def _rows(out: Path) -> list[dict]:
-    return list(csv.DictReader((out / "trials.csv").open()))
-
-
 @pytest.fixture(scope="module")
 def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
     folder = tmp_path_factory.mktemp("sweep")
-    run_sweep(sweep_config(_sweep_file(folder)))
+    run_sweep(sweep_config(sweep_file(folder)))
     return folder / "sweep"
 
 
 def test_a_grid_writes_one_row_per_trial_and_a_figure(local_sweep: Path) -> None:
-    rows = _rows(local_sweep)
+    rows = sweep_rows(local_sweep)
     assert [r["trial"] for r in rows] == ["0", "1", "2", "3"] and {r["status"] for r in rows} == {"ok"}
     assert [(r["train.lr_actor"], r["schedule"]) for r in rows] == [
         ("0.001", "slow"), ("0.001", "fast"), ("0.0003", "slow"), ("0.0003", "fast")]
@@ -183,7 +165,7 @@ def test_a_finished_sweep_runs_no_trial_again(local_sweep: Path) -> None:
 
 def test_a_grid_on_ray_tune_gives_the_local_numbers_and_a_rerun_retrains_nothing_finished(
         ray_cluster: None, local_sweep: Path, tmp_path: Path) -> None:
-    path = _sweep_file(tmp_path)
+    path = sweep_file(tmp_path)
     run_sweep(sweep_config(path, ["executor=ray", "trials=2"]))
     first = _result_times(tmp_path / "sweep")
     assert len(first) == 2
@@ -191,15 +173,15 @@ def test_a_grid_on_ray_tune_gives_the_local_numbers_and_a_rerun_retrains_nothing
     run_sweep(sweep_config(path, ["executor=ray"]))
     after = _result_times(tmp_path / "sweep")
     assert {k: after[k] for k in first} == first  # the finished trials were not trained again
-    mine = [(r["trial"], r["id"], r["status"], r["objective"]) for r in _rows(tmp_path / "sweep")]
-    assert mine == [(r["trial"], r["id"], r["status"], r["objective"]) for r in _rows(local_sweep)]
+    mine = [(r["trial"], r["id"], r["status"], r["objective"]) for r in sweep_rows(tmp_path / "sweep")]
+    assert mine == [(r["trial"], r["id"], r["status"], r["objective"]) for r in sweep_rows(local_sweep)]
 
 
 def test_a_grid_on_slurm_is_job_arrays_and_gives_the_local_numbers(local_sweep: Path, tmp_path: Path) -> None:
     """Through submitit's local executor; ``max_array_size`` splits the four trials in two arrays."""
-    run_sweep(sweep_config(_sweep_file(tmp_path), ["executor=slurm", "slurm.cluster=local", "slurm.max_array_size=3"]))
-    mine = [(r["id"], r["status"], r["objective"]) for r in _rows(tmp_path / "sweep")]
-    assert mine == [(r["id"], r["status"], r["objective"]) for r in _rows(local_sweep)]
+    run_sweep(sweep_config(sweep_file(tmp_path), ["executor=slurm", "slurm.cluster=local", "slurm.max_array_size=3"]))
+    mine = [(r["id"], r["status"], r["objective"]) for r in sweep_rows(tmp_path / "sweep")]
+    assert mine == [(r["id"], r["status"], r["objective"]) for r in sweep_rows(local_sweep)]
     calls = json.loads((tmp_path / "sweep" / "slurm_jobs.json").read_text())["calls"]
     assert [len(array) for array in calls[-1]["arrays"]] == [3, 1]
 
@@ -228,7 +210,7 @@ def test_a_changed_sweep_in_the_same_folder_is_refused(local_sweep: Path) -> Non
 ])
 def test_bad_sweep_files_are_one_line(keys: dict, expected: str, tmp_path: Path,
                                       capsys: pytest.CaptureFixture[str]) -> None:
-    assert main(["sweep", str(_sweep_file(tmp_path, **keys))]) == 2
+    assert main(["sweep", str(sweep_file(tmp_path, **keys))]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and expected in err, err
     assert not (tmp_path / "sweep").exists()  # refused before the folder is written: a corrected sweep may use it

@@ -4,7 +4,6 @@ executor. A grid on each, with the local numbers, is in test_sweep.py."""
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import signal
@@ -13,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from tests.scale_out import sweep_trainables
-from tests.scale_out.conftest import tiny_recipe
+from tests.scale_out.conftest import sweep_file, sweep_rows
 from vom_torchrl.cli import main
 from vom_torchrl.sweep.config import sweep_config
 from vom_torchrl.sweep.engines.tune import TuneEngine
@@ -21,23 +20,11 @@ from vom_torchrl.sweep.run import run_sweep
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("scale_out")]
 
-SPACE = {"train.lr_actor": [1.0e-3, 3.0e-4],
-         "schedule": {"slow": {"train.updates_per_batch": 2},
-                      "fast": {"train.updates_per_batch": 4, "train.batch_size": 16}}}
 RANGE = {"train.lr_actor": {"low": 1.0e-4, "high": 2.0e-3, "log": True}}
 
 
 def _sweep_file(folder: Path, **keys) -> Path:
-    recipe = tiny_recipe(folder)
-    sweep = {"recipe": recipe.name, "overrides": ["arms=[nom]", "train.total_frames=200"], "out": str(folder / "sweep"),
-             "parallel_trials": 2, "objective_arm": "nom", "space": SPACE, **keys}
-    path = folder / "sweep.yaml"
-    path.write_text(json.dumps(sweep))
-    return path
-
-
-def _rows(out: Path) -> list[dict]:
-    return list(csv.DictReader((out / "trials.csv").open()))
+    return sweep_file(folder, **{"parallel_trials": 2, **keys})
 
 
 # ---- Ray Tune -------------------------------------------------------------------------------------
@@ -48,11 +35,11 @@ def test_ray_tune_asha_stops_a_trial_bad_from_its_first_evaluations(ray_cluster:
     path = _sweep_file(tmp_path, scheduler="asha", grace_period=1, reduction_factor=2, parallel_trials=1,
                        share_stages=False)
     run_sweep(sweep_config(path, ["executor=ray"]))
-    rows = _rows(tmp_path / "sweep")
+    rows = sweep_rows(tmp_path / "sweep")
     assert [r["status"] for r in rows] == ["ok", "ok", "ok", "stopped"]
     assert "stopped by asha after 1 evaluations" in rows[3]["error"]
     run_sweep(sweep_config(path, ["executor=ray"]))  # a stopped trial is not retried
-    assert [r["status"] for r in _rows(tmp_path / "sweep")] == ["ok", "ok", "ok", "stopped"]
+    assert [r["status"] for r in sweep_rows(tmp_path / "sweep")] == ["ok", "ok", "ok", "stopped"]
 
 
 def test_ray_tune_retries_a_failed_trial_max_failures_times(ray_cluster: None, tmp_path: Path,
@@ -60,11 +47,11 @@ def test_ray_tune_retries_a_failed_trial_max_failures_times(ray_cluster: None, t
     monkeypatch.setattr(TuneEngine, "trainable", staticmethod(sweep_trainables.fails_once))
     path = _sweep_file(tmp_path, trials=2, share_stages=False)
     run_sweep(sweep_config(path, ["executor=ray"]))
-    assert [r["status"] for r in _rows(tmp_path / "sweep")] == ["failed", "failed"]
+    assert [r["status"] for r in sweep_rows(tmp_path / "sweep")] == ["failed", "failed"]
     for marker in (tmp_path / "sweep").glob("attempted-*"):
         marker.unlink()
     run_sweep(sweep_config(path, ["executor=ray", "max_failures=1"]))  # the failed trials again, each retried once
-    assert [r["status"] for r in _rows(tmp_path / "sweep")] == ["ok", "ok"]
+    assert [r["status"] for r in sweep_rows(tmp_path / "sweep")] == ["ok", "ok"]
 
 
 def test_ray_tune_optuna_finishes_its_study_and_a_rerun_tells_it_the_finished_trials(
@@ -72,11 +59,11 @@ def test_ray_tune_optuna_finishes_its_study_and_a_rerun_tells_it_the_finished_tr
     monkeypatch.setattr(TuneEngine, "trainable", staticmethod(sweep_trainables.quadratic))
     path = _sweep_file(tmp_path, method="optuna", trials=3, space=RANGE)
     run_sweep(sweep_config(path, ["executor=ray"]))
-    rows = _rows(tmp_path / "sweep")
+    rows = sweep_rows(tmp_path / "sweep")
     assert [r["trial"] for r in rows] == ["0", "1", "2"] and {r["status"] for r in rows} == {"ok"}
     assert all(1.0e-4 <= float(r["train.lr_actor"]) <= 2.0e-3 for r in rows)
     run_sweep(sweep_config(path, ["executor=ray", "trials=5"]))
-    again = _rows(tmp_path / "sweep")
+    again = sweep_rows(tmp_path / "sweep")
     assert [r["trial"] for r in again] == ["0", "1", "2", "3", "4"] and again[:3] == rows
 
 
@@ -87,7 +74,7 @@ def test_an_optuna_study_on_slurm_is_workers_sharing_one_journal(tmp_path: Path)
 
     path = _sweep_file(tmp_path, method="optuna", trials=3, space=RANGE)
     run_sweep(sweep_config(path, ["executor=slurm", "slurm.cluster=local"]))
-    rows = _rows(tmp_path / "sweep")
+    rows = sweep_rows(tmp_path / "sweep")
     assert [r["trial"] for r in rows] == ["0", "1", "2"] and {r["status"] for r in rows} == {"ok"}
     storage = optuna.storages.JournalStorage(
         optuna.storages.journal.JournalFileBackend(str(tmp_path / "sweep" / "optuna.journal")))
@@ -107,8 +94,8 @@ def test_two_drivers_given_one_journal_share_one_study(tmp_path: Path) -> None:
                            ["executor=slurm", "slurm.cluster=local"]))
     run_sweep(sweep_config(_sweep_file(second, method="optuna", trials=3, space=RANGE, journal=str(journal)),
                            ["executor=slurm", "slurm.cluster=local"]))
-    assert [(r["trial"], r["status"]) for r in _rows(first / "sweep")] == [("0", "ok"), ("1", "ok")]
-    assert [(r["trial"], r["status"]) for r in _rows(second / "sweep")] == [("2", "ok")]
+    assert [(r["trial"], r["status"]) for r in sweep_rows(first / "sweep")] == [("0", "ok"), ("1", "ok")]
+    assert [(r["trial"], r["status"]) for r in sweep_rows(second / "sweep")] == [("2", "ok")]
 
 
 def test_a_preempted_array_task_is_requeued_and_finishes_its_trial(tmp_path: Path) -> None:

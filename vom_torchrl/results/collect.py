@@ -13,8 +13,7 @@ from pathlib import Path
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text
-from vom_torchrl.results.cross_play import collect_cross_play, is_cross_play
-from vom_torchrl.training.logger import metrics_text, read_metrics
+from vom_torchrl.training.logger import eval_curve_text
 
 FOLDER_FILES = ("results.json", "report.md", "pipeline.yaml", "provenance.json")
 ARM_FILES = ("config.yaml", "result.json")
@@ -23,10 +22,7 @@ CURVE = "curve.csv"
 
 def collect_results(run_folder: Path, dest: Path) -> list[Path]:
     """Write ``dest`` from ``run_folder`` (a finished pipeline: every file above present); an arm
-    in ``dest`` that the run folder no longer has is removed, so ``dest`` is that folder's image. A
-    ``vom cross-play`` folder is collected as one (:func:`collect_cross_play`)."""
-    if is_cross_play(run_folder):
-        return collect_cross_play(run_folder, dest)
+    in ``dest`` that the run folder no longer has is removed, so ``dest`` is that folder's image."""
     missing = [name for name in FOLDER_FILES if not (run_folder / name).is_file()]
     if missing:
         raise VomError(f"{run_folder} lacks {', '.join(missing)}: is it a finished vom run folder?")
@@ -38,8 +34,7 @@ def collect_results(run_folder: Path, dest: Path) -> list[Path]:
     written = [_copy(run_folder / name, dest / name) for name in FOLDER_FILES]
     for arm in arms:
         written += [_copy(arm / name, dest / "arms" / arm.name / name) for name in ARM_FILES]
-        rows = [r for r in read_metrics(arm / "metrics.csv") if r["metric"].startswith("eval/")]
-        written.append(atomic_write_text(dest / "arms" / arm.name / CURVE, metrics_text(rows)))
+        written.append(atomic_write_text(dest / "arms" / arm.name / CURVE, eval_curve_text(arm / "metrics.csv")))
     kept = {arm.name for arm in arms}
     for stale in (p for p in (dest / "arms").iterdir() if p.is_dir() and p.name not in kept):
         shutil.rmtree(stale)

@@ -8,7 +8,8 @@ from pathlib import Path
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write_text, read_manifest
-from vom_torchrl.training.logger import metrics_text, read_metrics
+from vom_torchrl.results.collect import CURVE
+from vom_torchrl.training.logger import eval_curve_text
 
 MATRIX = "cross_play.json"
 FOLDER_FILES = ("cross_play.json", "cross_play.md", "cross_play.yaml", "provenance.json")
@@ -30,8 +31,8 @@ def collect_cross_play(run_folder: Path, dest: Path) -> list[Path]:
     written += [atomic_write_text(dest / "rows" / p.name, p.read_text()) for p in rows]
     for run in sorted(p for p in (run_folder / "best_responses").iterdir() if p.is_dir()):
         written += [atomic_write_text(dest / "best_responses" / run.name / n, (run / n).read_text()) for n in RUN_FILES]
-        curve = [r for r in read_metrics(run / "metrics.csv") if r["metric"].startswith("eval/")]
-        written.append(atomic_write_text(dest / "best_responses" / run.name / "curve.csv", metrics_text(curve)))
+        curve = dest / "best_responses" / run.name / CURVE
+        written.append(atomic_write_text(curve, eval_curve_text(run / "metrics.csv")))
     return written
 
 

@@ -36,6 +36,13 @@ def write_record(folder: Path, row: dict[str, Any]) -> None:
     atomic_write_text(folder / RECORD, json.dumps({k: row[k] for k in sorted(row)}, indent=2) + "\n")
 
 
+def record_if_missing(folder: Path, row: dict[str, Any]) -> None:
+    """``row`` as the trial's record unless the trial wrote its own: what an engine records of a
+    trial it saw end without one (stopped by a scheduler, its worker lost)."""
+    if not (folder / RECORD).is_file():
+        write_record(folder, row)
+
+
 def read_records(out: Path, dimensions: list[str]) -> dict[str, dict]:
     """Every trial record under ``OUT/trials``, by id; a damaged one is refused in one line."""
     rows = {}

@@ -12,16 +12,14 @@ mid-study) makes its own and takes ownership, ``stages.json`` read and written u
 
 from __future__ import annotations
 
-import fcntl
 import json
 import os
 import shutil
-from collections.abc import Iterator
-from contextlib import contextmanager
+from contextlib import AbstractContextManager
 from pathlib import Path
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import atomic_write_text, read_manifest
+from vom_torchrl.io import atomic_write_text, read_manifest, waiting_lock
 from vom_torchrl.pipeline.executors import Executor
 from vom_torchrl.pipeline.stages import DATASET
 from vom_torchrl.pipeline.steps import Step, StepFailed
@@ -53,13 +51,10 @@ def write_owners(out: Path, owners: dict[str, Path]) -> None:
                       + "\n")
 
 
-@contextmanager
-def owners_lock(out: Path) -> Iterator[None]:
-    """Wait for, then hold, the lock on ``stages.json``: workers on several nodes update it."""
-    out.mkdir(parents=True, exist_ok=True)
-    with (out / ".stages.lock").open("a+") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        yield
+def owners_lock(out: Path) -> AbstractContextManager[None]:
+    """The lock on the sweep folder's shared records (``stages.json``, Tune's trial numbers):
+    workers on several nodes update them."""
+    return waiting_lock(out / ".stages.lock")
 
 
 def is_made(owner: Path) -> bool:

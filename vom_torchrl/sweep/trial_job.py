@@ -35,10 +35,12 @@ def run_prepared(trial: Trial, config: SweepConfig, space: Space, cpus: int) -> 
         record = read_manifest(folder / RECORD, "trial record")
         if is_finished(record):
             return record
-    with owners_lock(out):
-        owners = read_owners(out)
-        steps = shared_steps(trial, owners, set())
-        write_owners(out, owners)
+    steps = trial.pipeline.steps()
+    if config.share_stages:
+        with owners_lock(out):
+            owners = read_owners(out)
+            steps = shared_steps(trial, owners, set())
+            write_owners(out, owners)
     with folder_lock(folder, "pipeline folder"):
         trial.pipeline.start()
         executor = LocalExecutor(ExecutorSettings("local", jobs=cpus, folder=folder, progress=False))

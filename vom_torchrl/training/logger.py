@@ -107,6 +107,11 @@ def metrics_text(rows: list[dict[str, str]]) -> str:
     return ",".join(FIELDS) + "\n" + "".join(f"{r['frames']},{r['metric']},{r['value']}\n" for r in rows)
 
 
+def eval_curve_text(path: str | Path) -> str:
+    """The ``eval/`` rows of a ``metrics.csv`` as a file's text: the curve a results folder keeps."""
+    return metrics_text([r for r in read_metrics(path) if r["metric"].startswith("eval/")])
+
+
 def read_metrics(path: str | Path) -> list[dict[str, str]]:
     """The rows of a ``metrics.csv``; a last line cut short by a kill is skipped, any other damage
     (a foreign header, a frame count or value that is not a number) is refused in one line."""

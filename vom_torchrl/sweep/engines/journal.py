@@ -10,17 +10,15 @@ leaving it running in the study for ever.
 
 from __future__ import annotations
 
-import fcntl
 import json
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Literal, cast
 
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.extras import require
-from vom_torchrl.io import atomic_write_text
+from vom_torchrl.io import atomic_write_text, waiting_lock
 from vom_torchrl.sweep.config import SweepConfig
+from vom_torchrl.sweep.engines.requeue import Requeueable
 from vom_torchrl.sweep.space import Space
 from vom_torchrl.sweep.trial_job import run_trial
 
@@ -45,16 +43,12 @@ def study(config: SweepConfig, seed: int) -> Any:
                                sampler=optuna.samplers.TPESampler(seed=seed))
 
 
-class JournalWorker:
-    """A submitit job: asks, trains and tells until the study is full; checkpointable (a requeue
-    runs it again, and it takes up the trial it was on)."""
+class JournalWorker(Requeueable):
+    """A submitit job: asks, trains and tells until the study is full; requeued, it takes up the
+    trial it was on."""
 
     def __call__(self, config: SweepConfig, index: int, cpus: int) -> int:
         return work(config, index, cpus)
-
-    def checkpoint(self, *args: Any, **kwargs: Any) -> Any:
-        submitit = require("submitit", "slurm", "executor 'slurm'")
-        return submitit.helpers.DelayedSubmission(self, *args, **kwargs)
 
 
 def work(config: SweepConfig, index: int, cpus: int) -> int:
@@ -98,17 +92,11 @@ def _resumed(shared: Any, note: Path) -> Any:
 def _ask(shared: Any, config: SweepConfig, distributions: dict[str, Any], note: Path) -> Any:
     """A new trial, or None once the study has ``trials`` (finished or under way); counted and
     asked under a lock beside the journal, so that workers asking at once do not overfill it."""
-    with _lock(journal_path(config)):
+    journal = journal_path(config)
+    with waiting_lock(journal.with_name(journal.name + ".ask.lock")):
         if len(shared.get_trials(deepcopy=False)) >= (config.trials or 0):
             return None
         trial = shared.ask(distributions)
         note.parent.mkdir(parents=True, exist_ok=True)
         atomic_write_text(note, json.dumps({"trial": trial.number}) + "\n")
     return trial
-
-
-@contextmanager
-def _lock(journal: Path) -> Iterator[None]:
-    with journal.with_name(journal.name + ".ask.lock").open("a+") as handle:
-        fcntl.flock(handle, fcntl.LOCK_EX)
-        yield

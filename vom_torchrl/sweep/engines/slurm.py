@@ -29,7 +29,8 @@ from vom_torchrl.pipeline.executors import Executor, executor_settings, make_exe
 from vom_torchrl.pipeline.executors.slurm import submitit_executor
 from vom_torchrl.sweep.engines.base import SWEEP_ENGINES, SweepEngine
 from vom_torchrl.sweep.engines.journal import JournalWorker, journal_path
-from vom_torchrl.sweep.records import RECORD, read_records, write_record
+from vom_torchrl.sweep.engines.requeue import Requeueable
+from vom_torchrl.sweep.records import read_records, record_if_missing
 from vom_torchrl.sweep.space import Label, trial_id
 from vom_torchrl.sweep.stages import make_shared_stages
 from vom_torchrl.sweep.trial import prepare_trial, unfinished_row
@@ -41,16 +42,12 @@ DEFAULT_MAX_ARRAY_SIZE = 1001
 POLL_S = 10.0
 
 
-class TrialTask:
-    """One trial as a submitit job; requeued after a timeout or preemption by submitting the same
-    call again (:meth:`checkpoint`), which resumes from the trial's own checkpoints."""
+class TrialTask(Requeueable):
+    """One trial as a submitit job; requeued after a timeout or preemption, it resumes from the
+    trial's own checkpoints."""
 
     def __call__(self, config: Any, number: int, assignment: dict[str, Label], cpus: int) -> dict[str, Any]:
         return run_trial(config, number, assignment, cpus)
-
-    def checkpoint(self, *args: Any, **kwargs: Any) -> Any:
-        submitit = require("submitit", "slurm", "executor 'slurm'")
-        return submitit.helpers.DelayedSubmission(self, *args, **kwargs)
 
 
 @SWEEP_ENGINES.register("slurm")
@@ -131,9 +128,8 @@ class SlurmEngine(SweepEngine):
         """A trial whose task ended without a record (killed, out of memory, out of requeues) is
         recorded as failed, for a rerun to retry."""
         _, number, assignment, _ = args
-        folder = self.out / "trials" / trial_id(assignment)
-        if not (folder / RECORD).is_file():
-            write_record(folder, unfinished_row(number, assignment, "failed", error))
+        row = unfinished_row(number, assignment, "failed", error)
+        record_if_missing(self.out / "trials" / trial_id(assignment), row)
 
 
 def max_array_size() -> int:

@@ -14,6 +14,7 @@ its pipeline's checkpoints. Tune's own experiment state (``OUT/tune``) is never 
 from __future__ import annotations
 
 import contextlib
+import itertools
 import json
 import os
 import threading
@@ -27,7 +28,7 @@ from vom_torchrl.pipeline.executors import executor_settings
 from vom_torchrl.pipeline.executors.ray import RayExecutor, connect, quiet_logger
 from vom_torchrl.sweep.config import SweepConfig
 from vom_torchrl.sweep.engines.base import SWEEP_ENGINES, SweepEngine
-from vom_torchrl.sweep.records import RECORD, is_finished, read_records, write_record
+from vom_torchrl.sweep.records import is_finished, read_records, record_if_missing
 from vom_torchrl.sweep.space import Label, Space, trial_id
 from vom_torchrl.sweep.stages import make_shared_stages, owners_lock
 from vom_torchrl.sweep.trial import objective_runs, prepare_trial, unfinished_row
@@ -49,10 +50,10 @@ def trial_point(space: Space, params: dict[str, Any], out: Path, offset: int) ->
     keeps its own)."""
     if "trial" in params:
         number = int(params["trial"])
-        for index, assignment in enumerate(space.grid()):
-            if index == number:
-                return number, assignment
-        raise VomError(f"the sweep's grid has no point {number}")
+        point = next(itertools.islice(space.grid(), number, None), None)
+        if point is None:
+            raise VomError(f"the sweep's grid has no point {number}")
+        return number, point
     assignment = {name: params[name] for name in space.names}
     return claim_number(out, trial_id(assignment), offset), assignment
 
@@ -156,6 +157,7 @@ class TuneEngine(SweepEngine):
 
         done = len(rows)
         mode = "max" if self.config.direction == "maximize" else "min"
+        pending: list[tuple[int, dict[str, Label]]] = []
         if self.config.method == "grid":
             pending = list(self.pending_grid(rows))
             if not pending:
@@ -183,10 +185,13 @@ class TuneEngine(SweepEngine):
         with (self.out / "tune.log").open("a") as log, contextlib.redirect_stdout(log), quiet_logger("ray.tune"):
             results = tuner.fit()  # Tune's tables and notices go to OUT/tune.log, not over the driver's lines
         found = read_records(self.out, self.space.names)
+        points = dict(pending)  # a grid trial's point by its number, without walking the grid for each
         for index in range(len(results)):
             result = results[index]
             metrics: dict[str, Any] = result.metrics or {}
-            number, assignment = trial_point(self.space, result.config or {}, self.out, done)
+            params = result.config or {}
+            number, assignment = ((int(params["trial"]), points[int(params["trial"])]) if "trial" in params
+                                  else trial_point(self.space, params, self.out, done))
             key = trial_id(assignment)
             if key not in found:  # Tune ended it before it wrote its record
                 status = "failed" if result.error else "stopped"
@@ -195,9 +200,7 @@ class TuneEngine(SweepEngine):
                          f"evaluations, at {METRIC} {metrics.get(METRIC, float('nan')):.4g}")
                 found[key] = unfinished_row(number, assignment, status, error,
                                             float(metrics.get("time_total_s", 0.0)))
-                folder = self.out / "trials" / key
-                if not (folder / RECORD).is_file():
-                    write_record(folder, found[key])
+                record_if_missing(self.out / "trials" / key, found[key])
             rows[key] = found[key]
         self.write(rows)
 
