@@ -28,7 +28,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -37,9 +36,10 @@ from typing import Any
 
 import numpy as np
 import torch
-import torchrl
 
-from vom_torchrl.envs.make_env import BACKENDS, BATCHING, make_env
+from benchmark_machine import add_task_arguments, machine_prefix
+
+from vom_torchrl.envs.make_env import BATCHING, make_env
 from vom_torchrl.envs.mpe2_scenarios import parallel_env
 from vom_torchrl.tasks import TASKS, get_task
 
@@ -185,9 +185,7 @@ def markdown_table(rows: Sequence[Row], compare: str) -> str:
 
 def machine_line(args: argparse.Namespace) -> str:
     return (
-        f"Machine: {os.cpu_count()} CPUs (os.cpu_count()), torch {torch.__version__}, "
-        f"torchrl {torchrl.__version__}, torch threads {args.threads}, "
-        f"mpe2 batching {args.mpe2_batching} (beside it: {args.compare_batching}), "
+        f"{machine_prefix(args.threads)}, mpe2 batching {args.mpe2_batching} (beside it: {args.compare_batching}), "
         f"steps {args.steps} (at most {args.max_frames} frames a cell), VMAS on {args.device}."
     )
 
@@ -195,8 +193,7 @@ def machine_line(args: argparse.Namespace) -> str:
 # ----------------------------------------------------------------------------------------- main
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", default=list(TASKS), choices=list(TASKS))
-    parser.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=list(BACKENDS))
+    add_task_arguments(parser, list(TASKS))
     parser.add_argument("--num-envs", nargs="+", type=int, default=[1, 16, 256])
     parser.add_argument(
         "--steps", type=int, default=500,

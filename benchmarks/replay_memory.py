@@ -65,7 +65,7 @@ def resident_bytes() -> int:
 def opponent_model(task: str, pool_name: str, backend: str, config, folder: Path) -> str:
     """A VAE of the recipe's sizes, trained one step on two episodes per member."""
     pool = resolve_pool(get_task(task), pool_name)
-    learner = reference_learner(pool.task.name, pool)
+    learner = reference_learner(pool)
 
     def factory(num_envs: int, ids: list[int], env_seed: int):
         return make_env(pool.task.name, backend, num_envs, pool, seed=env_seed, opponent_id=ids)

@@ -45,7 +45,6 @@ import argparse
 import copy
 import logging
 import math
-import os
 import sys
 import tempfile
 import time
@@ -56,16 +55,16 @@ from typing import Any, NamedTuple
 
 import torch
 import torch.nn.functional as F
-import torchrl
 from tensordict import TensorDictBase
 from torch import nn
 from torch.nn.utils import clip_grad_norm_
 
+from benchmark_machine import add_task_arguments, machine_prefix
+
 from vom_torchrl.data.replay import TransitionReplay
-from vom_torchrl.envs.make_env import BACKENDS
 from vom_torchrl.modules.actor import ACTION, OBSERVATION
 from vom_torchrl.objectives.td3_gumbel import REWARD_NORM_EPS
-from vom_torchrl.tasks import TASKS, get_task
+from vom_torchrl.tasks import get_task
 from vom_torchrl.train.run import learner_setup, resolve, train
 from vom_torchrl.training.checkpoint import load_checkpoint, run_identity
 from vom_torchrl.training.config import TrainConfig
@@ -357,8 +356,7 @@ def markdown_table(rows: Sequence[Row]) -> str:
 
 def machine_line(args: argparse.Namespace) -> str:
     return (
-        f"Machine: {os.cpu_count()} CPUs (os.cpu_count()), torch {torch.__version__}, "
-        f"torchrl {torchrl.__version__}, torch threads {args.threads}. Loop: {args.total_frames} frames "
+        f"{machine_prefix(args.threads)}. Loop: {args.total_frames} frames "
         f"({args.warmup_frames} warmup) over {args.num_envs} envs, {args.updates_per_batch} updates per "
         f"{args.frames_per_batch} frames, one greedy eval of {args.eval_episodes} episodes at frame 0. "
         f"Update-only, bare and compiled: {args.updates} updates each, taking turns, after "
@@ -369,8 +367,7 @@ def machine_line(args: argparse.Namespace) -> str:
 # --------------------------------------------------------------------------------------- main
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", nargs="+", default=["speaker_listener"], choices=list(TASKS))
-    parser.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=list(BACKENDS))
+    add_task_arguments(parser, ["speaker_listener"])
     parser.add_argument("--total-frames", type=int, default=3_000)
     parser.add_argument("--warmup-frames", type=int, default=500, help="random-action frames before updates start")
     parser.add_argument("--frames-per-batch", type=int, default=250)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+from collections.abc import Callable
 
 from vom_torchrl.errors import VomError, bounded
 
@@ -223,46 +224,53 @@ def _add_results(sub: argparse._SubParsersAction) -> None:
     update.set_defaults(run=_cmd_results_update_docs)
 
 
+def _command(sub: argparse._SubParsersAction, name: str, help: str, run: Callable[[argparse.Namespace], int | None],
+             positional: tuple[str, str, dict] | None = None, config: str | None = None,
+             overrides: str | None = None) -> argparse.ArgumentParser:
+    """A subcommand of the common shape: a positional argument, a ``--config`` recipe and
+    ``key=value`` overrides, each where it has one."""
+    parser = sub.add_parser(name, help=help)
+    if positional is not None:
+        arg, arg_help, options = positional
+        parser.add_argument(arg, help=arg_help, **options)
+    if config is not None:
+        parser.add_argument("--config", help=config)
+    if overrides is not None:
+        parser.add_argument("overrides", nargs="*", help=f"key=value overrides, {overrides}")
+    parser.set_defaults(run=run)
+    return parser
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="vom", description="Variational opponent modelling on TorchRL")
     sub = parser.add_subparsers(dest="command", required=True)
     sub.add_parser("tasks", help="print the task registry").set_defaults(run=_cmd_tasks)
-    tour = sub.add_parser("tour", help="random learner vs every pool member, every task and backend")
-    tour.add_argument("--config", help="a recipe YAML (e.g. recipes/tour.yaml)")
-    tour.add_argument("overrides", nargs="*", help="key=value overrides, e.g. episodes_per_opponent=2")
-    tour.set_defaults(run=_cmd_tour)
-    train = sub.add_parser("train", help="train a learner against a pool (recipes/nom.yaml, recipes/oracle_id.yaml)")
-    train.add_argument("--config", help="a training recipe YAML")
+    _command(sub, "tour", "random learner vs every pool member, every task and backend", _cmd_tour,
+             config="a recipe YAML (e.g. recipes/tour.yaml)", overrides="e.g. episodes_per_opponent=2")
+    train = _command(sub, "train", "train a learner against a pool (recipes/nom.yaml, recipes/oracle_id.yaml)",
+                     _cmd_train, config="a training recipe YAML", overrides="e.g. task=spread backend=mpe2")
     train.add_argument("--resume", action="store_true", help="continue the run in run_dir from its last checkpoint")
-    train.add_argument("overrides", nargs="*", help="key=value overrides, e.g. task=spread backend=mpe2")
-    train.set_defaults(run=_cmd_train)
-    run = sub.add_parser("run", help="the main job: dataset, opponent models, every variant, evaluation, report")
-    run.add_argument("task", nargs="?", default="speaker_listener", help="a task from `vom tasks`")
-    run.add_argument("--config", help="a pipeline recipe over the embedded quick default (recipes/run_*.yaml)")
-    run.add_argument("overrides", nargs="*", help="key=value overrides, e.g. seeds=[0,1] train.total_frames=60000")
-    run.set_defaults(run=_cmd_run)
-    evaluate = sub.add_parser("eval", help="play a trained run against a pool, its own or another (eval.json)")
-    evaluate.add_argument("run_dir", help="a vom train run folder, or a vom run arm folder (RUN/arms/ARM-sSEED)")
-    evaluate.add_argument("overrides", nargs="*", help="key=value, e.g. pool=scripted:0,2 episodes=50 switch_prob=0.1")
-    evaluate.set_defaults(run=_cmd_eval)
-    cross = sub.add_parser("cross-play", help="a best response per pool member, played against every member")
-    cross.add_argument("task", help="a task from `vom tasks`")
-    cross.add_argument("--config", help="a recipe over the embedded default (recipes/cross_play.yaml)")
-    cross.add_argument("overrides", nargs="*", help="key=value overrides, e.g. pool=thesis seeds=[0,1,2]")
-    cross.set_defaults(run=_cmd_cross_play)
-    sweep = sub.add_parser("sweep", help="a grid or Optuna sweep of vom run over pipeline keys (recipes/sweep_*.yaml)")
-    sweep.add_argument("sweep", help="a sweep file, e.g. recipes/sweep_quick.yaml")
-    sweep.add_argument("overrides", nargs="*", help="key=value overrides of the sweep file, e.g. out=runs/s1")
-    sweep.set_defaults(run=_cmd_sweep)
-    pretrain = sub.add_parser("pretrain-pool", help="train a MADDPG opponent pool (one team per seed)")
-    pretrain.add_argument("task", help="double_speaker_listener, predator_prey or spread")
+    _command(sub, "run", "the main job: dataset, opponent models, every variant, evaluation, report", _cmd_run,
+             positional=("task", "a task from `vom tasks`", {"nargs": "?", "default": "speaker_listener"}),
+             config="a pipeline recipe over the embedded quick default (recipes/run_*.yaml)",
+             overrides="e.g. seeds=[0,1] train.total_frames=60000")
+    _command(sub, "eval", "play a trained run against a pool, its own or another (eval.json)", _cmd_eval,
+             positional=("run_dir", "a vom train run folder, or a vom run arm folder (RUN/arms/ARM-sSEED)", {}),
+             overrides="e.g. pool=scripted:0,2 episodes=50 switch_prob=0.1")
+    _command(sub, "cross-play", "a best response per pool member, played against every member", _cmd_cross_play,
+             positional=("task", "a task from `vom tasks`", {}),
+             config="a recipe over the embedded default (recipes/cross_play.yaml)",
+             overrides="e.g. pool=thesis seeds=[0,1,2]")
+    _command(sub, "sweep", "a grid or Optuna sweep of vom run over pipeline keys (recipes/sweep_*.yaml)", _cmd_sweep,
+             positional=("sweep", "a sweep file, e.g. recipes/sweep_quick.yaml", {}),
+             overrides="of the sweep file, e.g. out=runs/s1")
+    pretrain = _command(sub, "pretrain-pool", "train a MADDPG opponent pool (one team per seed)", _cmd_pretrain_pool,
+                        positional=("task", "double_speaker_listener, predator_prey or spread", {}),
+                        config="a recipe over the embedded default (recipes/maddpg_pool.yaml)",
+                        overrides="e.g. total_frames=500000")
     pretrain.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
-    pretrain.add_argument("--config", default=None,
-                          help="a recipe over the embedded default (recipes/maddpg_pool.yaml)")
     pretrain.add_argument("--runs", default="runs/pools", help="where the per-seed runs go (resumed if present)")
     pretrain.add_argument("--pool-dir", default=None, help="write the accepted pool here (default: the package)")
-    pretrain.add_argument("overrides", nargs="*", help="key=value overrides")
-    pretrain.set_defaults(run=_cmd_pretrain_pool)
     plot = sub.add_parser("plot", help="return curves of training runs as a PNG, beside reference policies")
     plot.add_argument("runs", nargs="+", help="run folders (each with metrics.csv and config.yaml)")
     plot.add_argument("--out", default="curves.png")

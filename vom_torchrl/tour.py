@@ -16,10 +16,11 @@ import torch
 from tqdm import tqdm
 
 from vom_torchrl.config import COUNT, SEED, Interval, check_values
-from vom_torchrl.envs.make_env import check_backend, make_env, resolve_pool
+from vom_torchrl.envs.make_env import check_backend, learner_env, resolve_pool
 from vom_torchrl.evaluation.curves import mean_and_2se
 from vom_torchrl.io import atomic_write_text
-from vom_torchrl.tasks import TASKS, get_task
+from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.tasks import TASKS, TaskSpec, get_task
 
 
 @dataclass
@@ -46,15 +47,15 @@ class ReturnRow:
     std_err: float
 
 
-def random_learner_returns(task: str, backend: str, pool: str, episodes: int, seed: int) -> list[ReturnRow]:
-    """Mean episode return of a uniformly random learner against each pool member.
+def random_learner_returns(spec: TaskSpec, backend: str, pool: OpponentPool, episodes: int,
+                           seed: int) -> list[ReturnRow]:
+    """Mean episode return of a uniformly random learner against each member of ``pool``.
 
     All members are played side by side: sub-environment ``i`` holds member ``i // episodes``.
     """
-    spec = get_task(task)
-    members = len(resolve_pool(spec, pool))
+    members = len(pool)
     ids = [m for m in range(members) for _ in range(episodes)]
-    env = make_env(spec.name, backend, num_envs=len(ids), pool=pool, seed=seed, opponent_id=ids)
+    env = learner_env(spec, backend, len(ids), pool, seed, torch.device("cpu"), opponent_id=ids)
     torch.manual_seed(seed)
     with torch.no_grad():
         rollout = env.rollout(spec.episode_length, break_when_any_done=False)
@@ -68,18 +69,18 @@ def random_learner_returns(task: str, backend: str, pool: str, episodes: int, se
 
 
 def run_tour(config: TourConfig) -> list[ReturnRow]:
-    tasks = [get_task(t).name for t in config.tasks]
+    specs = [get_task(t) for t in config.tasks]
     for backend in config.backends:
         check_backend(backend)
     check_values(config)
-    for task in tasks:  # a pool that does not fit stops the tour before it starts
-        resolve_pool(get_task(task), config.pool)
-    cells = [(t, b) for t in tasks for b in config.backends]
+    # every task's pool resolved once: one that does not fit stops the tour before it starts
+    pools = {spec.name: resolve_pool(spec, config.pool) for spec in specs}
+    cells = [(spec, b) for spec in specs for b in config.backends]
     rows: list[ReturnRow] = []
     with tqdm(cells, desc="tour", unit="cell") as bar:
-        for task, backend in bar:
-            bar.set_postfix_str(f"{task} on {backend}")
-            rows += random_learner_returns(task, backend, config.pool, config.episodes_per_opponent, config.seed)
+        for spec, backend in bar:
+            bar.set_postfix_str(f"{spec.name} on {backend}")
+            rows += random_learner_returns(spec, backend, pools[spec.name], config.episodes_per_opponent, config.seed)
     if config.output_dir is not None:
         atomic_write_text(f"{config.output_dir}/tour_returns.csv", rows_to_csv(rows))
         atomic_write_text(f"{config.output_dir}/tour_returns.md", returns_table(rows))

@@ -59,12 +59,13 @@ def test_a_killed_arm_resumes_to_the_same_numbers(finished: Path, tmp_path: Path
     import torch
 
     from vom_torchrl.train.run import train
+    from vom_torchrl.tasks import get_task
     from vom_torchrl.training.loop import CHECKPOINT, RESULT
 
     out = tmp_path / "again"
     shutil.copytree(finished, out)
     config = tiny_pipeline(out, arms=["tom"], seeds=[1])
-    (job,) = plan(config, out, config.pool_name())
+    (job,) = plan(config, get_task(config.task), out, config.pool_name())
     arm = Path(job.config.run_dir)
     shutil.rmtree(arm)
     train(replace(job.config, total_frames=job.config.checkpoint_every))

@@ -13,19 +13,22 @@ from tests.scale_out import graph_steps
 from tests.scale_out.conftest import tiny_recipe
 from vom_torchrl.cli import main
 from vom_torchrl.errors import VomError
-from vom_torchrl.pipeline.config import pipeline_config
+from vom_torchrl.pipeline.config import PipelineConfig, pipeline_config
 from vom_torchrl.pipeline.executors import ExecutorSettings, SlurmSettings, executor_settings, make_executor
 from vom_torchrl.pipeline.run import run_pipeline
 from vom_torchrl.pipeline.steps import Step, StepFailed, StepOutcome, check_graph
 
 #: integration checks: pipelines on every engine; `pytest -m "not slow"` leaves them out
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("scale_out")]
+# one worker for the module: its tests share the Ray cluster and the local numbers they compare with
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
 ENGINES = ["local", "ray", "slurm"]
 
 
-def _settings(name: str, folder: Path) -> ExecutorSettings:
-    return ExecutorSettings(name, jobs=2, slurm=SlurmSettings(cluster="local"), folder=folder, progress=False)
+def _settings(name: str, folder: Path, cluster: str | None = "local") -> ExecutorSettings:
+    """A pipeline's executor keys as ``vom run`` reads them, with engine ``name``."""
+    keys = PipelineConfig(executor=name, jobs=2, slurm=SlurmSettings(cluster=cluster), progress=False)
+    return executor_settings(keys, folder)
 
 
 @pytest.mark.parametrize("engine", ENGINES, indirect=True)
@@ -91,11 +94,11 @@ def test_a_missing_engine_names_its_extra(monkeypatch: pytest.MonkeyPatch) -> No
     monkeypatch.setitem(sys.modules, "ray", None)  # `import ray` now fails as if it were not installed
     with pytest.raises(VomError, match=r"^executor 'ray' needs ray, which is not installed: "
                                        r"pip install 'vom-torchrl\[ray\]'$"):
-        make_executor(ExecutorSettings("ray"))
+        make_executor(_settings("ray", Path("runs"), cluster=None))
     monkeypatch.setitem(sys.modules, "submitit", None)
     with pytest.raises(VomError, match=r"^executor 'slurm' needs submitit, which is not installed: "
                                        r"pip install 'vom-torchrl\[slurm\]'$"):
-        make_executor(ExecutorSettings("slurm"))
+        make_executor(_settings("slurm", Path("runs"), cluster=None))
 
 
 def test_slurm_without_a_cluster_refuses_rather_than_running_here(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
@@ -110,7 +113,7 @@ def test_slurm_without_a_cluster_refuses_rather_than_running_here(tmp_path: Path
         assert err.count("\n") == 1, err
         assert "executor 'slurm' finds no SLURM here (no sbatch or srun on the PATH)" in err, err
     assert not (tmp_path / "x").exists()
-    make_executor(ExecutorSettings("slurm", slurm=SlurmSettings(cluster="local")))  # asked for: allowed
+    make_executor(_settings("slurm", tmp_path))  # asked for: allowed
 
 
 def test_sbatch_options_reach_submitit(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:

@@ -18,7 +18,9 @@ from vom_torchrl.sweep.config import sweep_config
 from vom_torchrl.sweep.engines.tune import TuneEngine
 from vom_torchrl.sweep.run import run_sweep
 
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("scale_out")]
+pytestmark = pytest.mark.slow
+#: the Ray Tune cases run on the worker of the package's one Ray cluster; the rest spread over the workers
+ON_THE_RAY_WORKER = pytest.mark.xdist_group("ray")
 
 RANGE = {"train.lr_actor": {"low": 1.0e-4, "high": 2.0e-3, "log": True}}
 
@@ -29,6 +31,7 @@ def _sweep_file(folder: Path, **keys) -> Path:
 
 # ---- Ray Tune -------------------------------------------------------------------------------------
 
+@ON_THE_RAY_WORKER
 def test_ray_tune_asha_stops_a_trial_bad_from_its_first_evaluations(ray_cluster: None, tmp_path: Path,
                                                                     monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(TuneEngine, "trainable", staticmethod(sweep_trainables.last_trial_bad_early))
@@ -42,6 +45,7 @@ def test_ray_tune_asha_stops_a_trial_bad_from_its_first_evaluations(ray_cluster:
     assert [r["status"] for r in sweep_rows(tmp_path / "sweep")] == ["ok", "ok", "ok", "stopped"]
 
 
+@ON_THE_RAY_WORKER
 def test_ray_tune_retries_a_failed_trial_max_failures_times(ray_cluster: None, tmp_path: Path,
                                                             monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(TuneEngine, "trainable", staticmethod(sweep_trainables.fails_once))
@@ -54,6 +58,7 @@ def test_ray_tune_retries_a_failed_trial_max_failures_times(ray_cluster: None, t
     assert [r["status"] for r in sweep_rows(tmp_path / "sweep")] == ["ok", "ok"]
 
 
+@ON_THE_RAY_WORKER
 def test_ray_tune_optuna_finishes_its_study_and_a_rerun_tells_it_the_finished_trials(
         ray_cluster: None, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(TuneEngine, "trainable", staticmethod(sweep_trainables.quadratic))
@@ -103,14 +108,16 @@ def test_a_preempted_array_task_is_requeued_and_finishes_its_trial(tmp_path: Pat
     has a checkpoint; the task is requeued and its pipeline resumes in the same folder."""
     import time
 
-    from vom_torchrl.pipeline.executors import ExecutorSettings, SlurmSettings
+    from vom_torchrl.pipeline.config import PipelineConfig
+    from vom_torchrl.pipeline.executors import SlurmSettings, executor_settings
     from vom_torchrl.pipeline.executors.slurm import submitit_executor
     from vom_torchrl.sweep.engines.slurm import TrialTask
     from vom_torchrl.sweep.space import Space, trial_id
 
     config = sweep_config(_sweep_file(tmp_path, trials=1), ["train.total_frames=3000"])
     point = next(Space(config.space).grid())
-    engine = submitit_executor(ExecutorSettings("slurm", slurm=SlurmSettings(cluster="local"), folder=tmp_path),
+    engine = submitit_executor(executor_settings(PipelineConfig(executor="slurm", slurm=SlurmSettings(cluster="local")),
+                                                 tmp_path),
                                max_num_timeout=1)
     job = engine.submit(TrialTask(), config, 0, point, 1)
     folder = tmp_path / "sweep" / "trials" / trial_id(point)

@@ -96,6 +96,36 @@ def test_kind_registry_refuses_a_taken_name_and_clashing_terms(dataset, register
         train_opponent_model(dataset, OpponentModelConfig(kind="twice", steps=1, width=16, z_dim=4))
 
 
+def test_the_opponent_model_is_a_learner_of_its_triplet_batches(dataset, register) -> None:
+    """The stage steps a ``Learner`` whose replay is the dataset's triplet sampler: resumed from
+    its state, the sampler draws the same batch again; a loss that declares no outputs is refused
+    before any step, since its terms could not be given to an optimiser group."""
+    import torch
+
+    from vom_torchrl.objectives import TripletLoss
+    from vom_torchrl.opponent_models.kinds import point_encoder
+    from vom_torchrl.opponent_models.learner import OpponentModelLoss, TripletBatches, opponent_model_learner
+    from vom_torchrl.tasks import get_task
+
+    encoder = point_encoder(get_task(dataset.task), OpponentModelConfig(width=16, z_dim=4))
+    batches = TripletBatches(dataset, 1, torch.Generator().manual_seed(0))
+    state = batches.state_dict()
+    first = batches.sample()
+    batches.load_state_dict(state)
+    assert torch.equal(batches.sample()["opponent_id"], first["opponent_id"])
+    learner = opponent_model_learner(OpponentModelLoss([TripletLoss(encoder)]), batches, lr=1e-3)
+    assert [g.loss_keys for g in learner.groups] == [("loss_triplet",)]
+    assert sorted(learner.update(0).keys()) == ["loss_triplet", "triplet"]
+
+    class Undeclared(torch.nn.Module):
+        def forward(self, triplets):
+            return triplets
+
+    register("undeclared", point_encoder, lambda task, config, encoder: [Undeclared()], ("embedding", "z"))
+    with pytest.raises(VomError, match="must declare its outputs as out_keys, as TorchRL's losses do: Undeclared"):
+        train_opponent_model(dataset, OpponentModelConfig(kind="undeclared", steps=1, width=16, z_dim=4))
+
+
 @pytest.mark.parametrize("variant", ["tom", "grover"])
 def test_embedding_variants_train(variant: str, saved_models, tiny) -> None:
     from vom_torchrl.train.run import train

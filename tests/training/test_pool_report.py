@@ -41,8 +41,8 @@ def test_action_agreement_wants_members_and_at_least_one_step() -> None:
 def test_speaker_agreement_is_the_share_of_steps_whose_colour_both_codes_map_alike() -> None:
     """Codes agreeing on red only agree on exactly the steps whose goal is red."""
     pool = _speakers((0, 1, 2), (0, 2, 1), (0, 1, 2))
-    result = pool_agreement("speaker_listener", pool, episodes=12)
-    obs = pool_report.shared_observations("speaker_listener", pool, episodes=12)
+    result = pool_agreement(pool, episodes=12)
+    obs = pool_report.shared_observations(pool, episodes=12)
     red = (obs[:, 0].argmax(-1) == 0).float().mean().item()  # the share of steps whose goal colour is red
     matrix = torch.tensor(result["matrix"])
     assert matrix[0, 1] == pytest.approx(red, abs=1e-3) and matrix[1, 2] == pytest.approx(red, abs=1e-3)
@@ -52,7 +52,7 @@ def test_speaker_agreement_is_the_share_of_steps_whose_colour_both_codes_map_ali
 
 
 def test_two_codes_that_never_agree_are_distinct() -> None:
-    result = pool_agreement("speaker_listener", _speakers((0, 1, 2), (1, 2, 0)), episodes=6)
+    result = pool_agreement(_speakers((0, 1, 2), (1, 2, 0)), episodes=6)
     assert result["max"] == 0.0 and result["mean"] == 0.0 and result["distinct"]
 
 
@@ -65,7 +65,7 @@ def test_overlapping_codes_overlap_as_the_thesis_speakers_do() -> None:
         said = [code[colour] for code in codes]
         assert len(set(said)) < len(said), f"colour {colour}: no two speakers share a symbol"
     pool = OpponentPool.shipped("speaker_listener", "overlapping")
-    result = pool_agreement("speaker_listener", pool)
+    result = pool_agreement(pool)
     assert 0.0 < result["mean"] and result["max"] <= MAX_AGREEMENT and result["distinct"]
 
 
@@ -73,17 +73,17 @@ def test_acceptance_bar_is_half_the_random_to_scripted_gap(monkeypatch: pytest.M
     """A member exactly at the bar passes, one just under it fails, whatever the scripted pool's sign."""
     returns = {"scripted": [-20.0, -30.0], "random": [-50.0, -50.0]}
 
-    def fake_team_return(task, pool, backend="vmas", episodes=200, seed=7):
+    def fake_team_return(pool, backend="vmas", episodes=200, seed=7):
         return returns.get(pool.name, returns["candidate"])
 
     monkeypatch.setattr(pool_report, "team_return", fake_team_return)
     candidate = OpponentPool.shipped("spread").subset([0, 1])
     candidate.name = "candidate"
     returns["candidate"] = [-37.5, -10.0]  # bar: -50 + 0.5 * (-25 + 50) = -37.5
-    verdict = acceptance("spread", candidate)
+    verdict = acceptance(candidate)
     assert verdict["threshold"] == pytest.approx(-37.5) and verdict["accepted"]
     returns["candidate"] = [-37.6, -10.0]
-    assert not acceptance("spread", candidate)["accepted"]
+    assert not acceptance(candidate)["accepted"]
 
 
 def test_thesis_pool_alias() -> None:

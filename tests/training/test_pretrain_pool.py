@@ -15,6 +15,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.opponents import OpponentPool
 from vom_torchrl.pretraining.maddpg import TEAM, get_team, member_params, pretrain_pool, team_setup
 from vom_torchrl.pretraining.report import acceptance, random_team
+from vom_torchrl.tasks import get_task
 from vom_torchrl.training.loop import run
 
 TASKS = ["double_speaker_listener", "predator_prey", "spread"]
@@ -33,7 +34,7 @@ def tiny_team(tiny):
 def test_pool_members_act_as_the_trained_team(task: str, tiny_team) -> None:
     config = tiny_team(task)
     result = run(config, team_setup)
-    params = member_params(result.run_dir, task, seed=config.seed)
+    params = member_params(config)
     kind = "team_mlp_code" if get_team(task).speaks_code else "team_mlp"
     members = [{"id": 0, "description": "test"}]
     pool = OpponentPool(task, kind, {k: v[None] for k, v in params.items()}, members, "test")
@@ -74,7 +75,7 @@ def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path,
     """The manifest carries the acceptance table, the agreement and each member's frames and wall clock."""
     from vom_torchrl.pretraining import maddpg as module
 
-    def accept(task, pool, backend="vmas"):
+    def accept(pool, backend="vmas"):
         return {"members": [1.0] * len(pool), "scripted_mean": 1.0, "random_mean": 0.0, "threshold": 0.5,
                 "accepted": True, "episodes_per_member": 200, "reference_learner": "test", "rule": "test"}
 
@@ -92,9 +93,9 @@ def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path,
 
 
 def test_acceptance_of_the_scripted_pool_against_random() -> None:
-    verdict = acceptance("predator_prey", OpponentPool.shipped("predator_prey"))
+    verdict = acceptance(OpponentPool.shipped("predator_prey"))
     assert verdict["scripted_mean"] > verdict["random_mean"]
-    assert len(random_team("predator_prey", 5)) == 5
+    assert len(random_team(get_task("predator_prey"), 5)) == 5
 
 
 def test_speaker_listener_has_no_learned_pool(capsys: pytest.CaptureFixture[str]) -> None:

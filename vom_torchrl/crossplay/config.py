@@ -8,7 +8,7 @@ from typing import ClassVar
 
 from vom_torchrl.config import COUNT, RECIPES, Interval, load_config
 from vom_torchrl.errors import VomError
-from vom_torchrl.pipeline.config import pipeline_config
+from vom_torchrl.pipeline.config import PipelineConfig, pipeline_config
 from vom_torchrl.pipeline.executors import EXECUTORS
 from vom_torchrl.pipeline.executors.base import SlurmSettings
 from vom_torchrl.training.config import TrainConfig
@@ -26,10 +26,11 @@ class CrossPlayConfig:
     seeds: list[int] = field(default_factory=lambda: [0, 1, 2])  # per best response
     episodes: int = 100  # greedy episodes per (best response, member) cell
     out: str | None = None  # default runs/cross_play/TASK-POOL
-    jobs: int = 2
-    progress: bool = True
-    executor: str = "local"
-    ray_address: str | None = None
+    # where the jobs run: the keys of vom run, with its defaults
+    jobs: int = PipelineConfig.jobs
+    progress: bool = PipelineConfig.progress
+    executor: str = PipelineConfig.executor
+    ray_address: str | None = PipelineConfig.ray_address
     slurm: SlurmSettings = field(default_factory=SlurmSettings)
     # the best responses' TrainConfig (variant nom; task, pool and seed are set per job)
     train: TrainConfig = field(default_factory=TrainConfig)

@@ -88,8 +88,9 @@ class OpponentDataset:
         if manifest.get("format") != FORMAT:
             raise VomError(f"{manifest_path} is not an opponent dataset manifest")
         require_keys(manifest, ("task", "pool", "pool_size", "learner"), "opponent dataset", manifest_path)
-        if task is not None and get_task(task).name != manifest["task"]:
-            raise VomError(f"opponent dataset {path} was collected on {manifest['task']}, not {get_task(task).name}")
+        wanted = get_task(task).name if task is not None else manifest["task"]
+        if wanted != manifest["task"]:
+            raise VomError(f"opponent dataset {path} was collected on {manifest['task']}, not {wanted}")
         if pool is not None and pool != manifest["pool"]:
             raise VomError(f"opponent dataset {path} was collected against pool {manifest['pool']!r}, not {pool!r}")
         try:

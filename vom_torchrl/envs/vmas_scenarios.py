@@ -94,18 +94,10 @@ class MpeAgent(Agent):
         adversary: bool = False,
         color: tuple[float, float, float] = (0.25, 0.25, 0.25),
     ) -> None:
+        # mpe2's agents: round, never rotating, with no VMAS communication and unit action ranges
         super().__init__(
-            name=name,
-            shape=Sphere(radius=size),
-            movable=movable,
-            rotatable=False,
-            collide=collide,
-            max_speed=max_speed,
-            adversary=adversary,
-            color=color,
-            silent=True,
-            u_range=1.0,
-            u_multiplier=1.0,
+            name=name, shape=Sphere(radius=size), movable=movable, rotatable=False, collide=collide,
+            max_speed=max_speed, adversary=adversary, color=color, silent=True, u_range=1.0, u_multiplier=1.0,
             dynamics=MpeDynamics(movable, n_symbols, DEFAULT_ACCEL if accel is None else accel),
         )
         self.n_symbols = n_symbols

@@ -39,8 +39,9 @@ def evaluate_run(config: EvalConfig) -> tuple[Path, dict]:
         raise VomError(f"no {CHECKPOINT} in {run_dir}: give a vom train run folder or a vom run arm folder "
                        "(RUN/arms/ARM-sSEED) of a learning variant")
     trained = load_saved_config(TrainConfig(), run_dir / "config.yaml")
-    own_pool = resolve_pool(get_task(trained.task), trained.pool)
-    pool = resolve_pool(get_task(trained.task), config.pool or trained.pool)  # a pool of another task is refused here
+    spec = get_task(trained.task)
+    own_pool = resolve_pool(spec, trained.pool)
+    pool = resolve_pool(spec, config.pool or trained.pool)  # a pool of another task is refused here
     variant = get_variant(trained)
     if trained.variant == "oracle_id" and len(pool) != len(own_pool):
         raise VomError(f"oracle_id reads the playing member's id among its pool's {len(own_pool)}; pool "

@@ -36,12 +36,12 @@ class GroverLoss(LossModule):
         >>> from vom_torchrl.modules.opponent_model import ActionDecoder, make_opponent_encoder
         >>> from vom_torchrl.tasks import get_task
         >>> task = get_task("speaker_listener")
-        >>> n_obs, n_act = task.opponent_obs_dim, task.opponent_action_dim
-        >>> triplets = TensorDict({
-        ...     ("opponent", "observation"): torch.randn(2, 3, 5, 1, n_obs),
-        ...     ("opponent", "action"): torch.eye(n_act)[torch.randint(n_act, (2, 3, 5, 1))],
-        ...     "is_init": (torch.arange(5) == 0).expand(2, 3, 5).unsqueeze(-1),
-        ... }, [2, 3, 5])
+        >>> B, T = 2, 5  # two (reference, positive, negative) rows of 5-step episodes, one speaker
+        >>> n_act = task.opponent_action_dim
+        >>> actions = torch.randint(n_act, (B, 3, T, 1))
+        >>> triplets = TensorDict({("opponent", "observation"): torch.randn(B, 3, T, 1, task.opponent_obs_dim),
+        ...                        ("opponent", "action"): torch.nn.functional.one_hot(actions, n_act).float(),
+        ...                        "is_init": torch.arange(T).eq(0).unsqueeze(-1).expand(B, 3, T, 1)}, [B, 3, T])
         >>> encoder = make_opponent_encoder(task, z_dim=4, width=16, point=True)
         >>> loss = GroverLoss(encoder, ActionDecoder(task, 4, 16), task.opponent_action_heads)
         >>> sorted(k for k in loss(triplets).keys() if k.startswith("loss_"))

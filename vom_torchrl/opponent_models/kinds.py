@@ -47,7 +47,8 @@ class OpponentModelKind:
         losses: ``(task, config, encoder) -> modules`` that train the encoder: each is called on a
             ``[B, 3, T]`` batch of (reference, positive, negative) episodes (algorithm 1) and
             returns a TensorDict whose ``loss_*`` terms the trainer sums; wrap a loss over ``[B, T]``
-            episodes in :class:`ReferenceEpisodes`.
+            episodes in :class:`ReferenceEpisodes`. Each declares its outputs as ``out_keys``, as
+            TorchRL's losses do: they name the optimiser group's terms before the first step.
         embedding_key: the encoder's output that is the embedding, read at each episode's last
             step for the IICR (eq. 5.3).
     """
@@ -77,6 +78,7 @@ class ReferenceEpisodes(nn.Module):
     def __init__(self, loss: nn.Module) -> None:
         super().__init__()
         self.loss = loss
+        self.out_keys = loss.out_keys
 
     def forward(self, triplets: TensorDictBase) -> TensorDictBase:
         return self.loss(triplets[:, 0])

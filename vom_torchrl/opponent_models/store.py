@@ -47,11 +47,12 @@ def load_opponent_model(path: str | Path, task: str, pool: str) -> tuple[TensorD
     require_fields(manifest, {"kind": str, "task": str, "pool": str, "z_dim": (int, 1, 4096),
                               "width": (int, 1, 65_536), "iicr_held_out": float}, "opponent model",
                    path.with_suffix(".json"))
-    if manifest["task"] != get_task(task).name or manifest["pool"] != pool:
+    spec = get_task(task)
+    if manifest["task"] != spec.name or manifest["pool"] != pool:
         raise VomError(f"opponent model {path} was trained on {manifest['task']} against pool "
-                       f"{manifest['pool']!r}, not {get_task(task).name} against {pool!r}")
+                       f"{manifest['pool']!r}, not {spec.name} against {pool!r}")
     recorded = OpponentModelConfig(kind=manifest["kind"], z_dim=manifest["z_dim"], width=manifest["width"])
-    encoder = get_opponent_model(recorded.kind).encoder(get_task(task), recorded)
+    encoder = get_opponent_model(recorded.kind).encoder(spec, recorded)
     try:
         encoder.load_state_dict(weights)
     except RuntimeError as err:

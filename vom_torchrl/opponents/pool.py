@@ -66,7 +66,7 @@ class OpponentPool:
 
     def __init__(
         self,
-        task: str,
+        task: str | TaskSpec,
         kind: str,
         params: Mapping[str, torch.Tensor],
         members: list[dict[str, Any]],
@@ -274,8 +274,9 @@ def _check_manifest(manifest: Any, path: Path, task: str | TaskSpec | None) -> N
     if not isinstance(manifest["members"], list) or not all(isinstance(m, dict) for m in manifest["members"]):
         raise VomError(f"opponent pool {path}: members must be a list of objects, got {manifest['members']!r:.60}")
     spec = get_task(manifest["task"])
-    if task is not None and get_task(task).name != spec.name:
-        raise VomError(f"opponent pool {path} was made for task {spec.name}, not {get_task(task).name}")
+    wanted_task = get_task(task).name if task is not None else spec.name
+    if wanted_task != spec.name:
+        raise VomError(f"opponent pool {path} was made for task {spec.name}, not {wanted_task}")
     found = (list(manifest["opponent_agents"]), manifest["opponent_obs_dim"], list(manifest["opponent_action_heads"]))
     wanted = (list(spec.opponents), spec.opponent_obs_dim, list(spec.opponent_action_heads))
     if found != wanted:

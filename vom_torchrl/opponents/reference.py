@@ -18,7 +18,6 @@ from vom_torchrl.keys import ACTION, OBSERVATION, OPPONENT_ID
 from vom_torchrl.opponents.control import move_towards
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.scripted import N_COLOURS, cyclic_codes, decoders, partner_code
-from vom_torchrl.tasks import get_task
 
 # listener observation: vel 0:2, landmarks (relative) 2:8, the speaker's symbol 8:13
 
@@ -117,7 +116,7 @@ def code_partner(codes: torch.Tensor) -> TensorDictModule:
     )
 
 
-def reference_learner(task: str, pool: OpponentPool) -> TensorDictModule:
+def reference_learner(pool: OpponentPool) -> TensorDictModule:
     """The task's fixed, near-optimal learner: pools are judged against it and opponent datasets
     are played against it (the thesis collected opponent trajectories against near-optimal agents).
 
@@ -125,7 +124,7 @@ def reference_learner(task: str, pool: OpponentPool) -> TensorDictModule:
     double speaker-listener: the partner that speaks and reads each member's code; predator-prey:
     the fleeing prey; spread: the agent that takes the landmark its teammates leave open.
     """
-    name = get_task(task).name
+    name = pool.task.name
     if name == "speaker_listener":
         return decoding_listener(pool) if pool.kind == "speaker_code" else centroid_listener()
     if name == "predator_prey":

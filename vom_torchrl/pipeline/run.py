@@ -60,7 +60,7 @@ from vom_torchrl.pipeline.stages import (
 )
 from vom_torchrl.pipeline.steps import GraphResult, Step, StepFailed, timed
 from vom_torchrl.provenance import code_version, invoked_command
-from vom_torchrl.tasks import get_task
+from vom_torchrl.tasks import TaskSpec, get_task
 from vom_torchrl.train.run import check_config
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.variants import get_variant
@@ -86,10 +86,9 @@ def arm_config(config: PipelineConfig, arm: str) -> TrainConfig:
     return train  # type: ignore[return-value]
 
 
-def plan(config: PipelineConfig, out: Path, pool_name: str) -> list[Job]:
-    """Every arm x seed as a training config against ``pool_name``; refuses a bad arm before
-    anything runs."""
-    spec = get_task(config.task)
+def plan(config: PipelineConfig, spec: TaskSpec, out: Path, pool_name: str) -> list[Job]:
+    """Every arm x seed as a training config on ``spec`` against ``pool_name``; refuses a bad arm
+    before anything runs."""
     jobs = []
     for arm in config.arms:
         base = arm_config(config, arm)
@@ -122,7 +121,7 @@ def prepare(config: PipelineConfig) -> Pipeline:
     on the pool, stages 1-2 or runs in the folder made with other settings."""
     import_modules(config.imports)  # here for the plan's checks; every worker imports them again
     spec = get_task(config.task)
-    out = run_folder(config)
+    out = run_folder(config, spec)
     if not config.seeds or not config.arms:
         raise VomError("vom run needs at least one seed and one arm")
     for name, values in (("seeds", config.seeds), ("arms", config.arms)):
@@ -132,7 +131,7 @@ def prepare(config: PipelineConfig) -> Pipeline:
     if config.jobs < 1:
         raise VomError(f"jobs must be at least 1, got {config.jobs}")
     pool_name, eval_pools = config.split(len(resolve_pool(spec, config.pool_name())))
-    jobs = plan(config, out, pool_name)
+    jobs = plan(config, spec, out, pool_name)
     if any(j.arm == config.iicr_arm and j.variant.model_kind != "vae" for j in jobs):
         raise VomError(f"iicr_arm {config.iicr_arm!r} plays without the VAE embedding; name an arm of variant tom "
                        "or inference")
@@ -174,8 +173,8 @@ def record_invocation(out: Path) -> None:
     atomic_write_text(path, json.dumps({"calls": calls}, indent=2) + "\n")
 
 
-def run_folder(config: PipelineConfig) -> Path:
-    return Path(config.out) if config.out else Path("runs") / get_task(config.task).name
+def run_folder(config: PipelineConfig, spec: TaskSpec) -> Path:
+    return Path(config.out) if config.out else Path("runs") / spec.name
 
 
 @contextmanager

@@ -34,7 +34,6 @@ from vom_torchrl.opponent_models.store import load_opponent_model, save_opponent
 from vom_torchrl.opponent_models.train import embed_last_step, train_opponent_model
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import reference_learner, reference_name
-from vom_torchrl.tasks import get_task
 from vom_torchrl.training.checkpoint import identity_changes, run_identity
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.loop import run_dir_of
@@ -79,7 +78,7 @@ def dataset_stage(out: Path, pool: OpponentPool, backend: str, episodes: int, he
     path = out / f"{DATASET}.safetensors"
     if path.is_file():
         return OpponentDataset.load(path, pool.task.name, pool.name)
-    learner = reference_learner(pool.task.name, pool)
+    learner = reference_learner(pool)
 
     def factory(num_envs: int, ids: list[int], env_seed: int):
         return make_env(pool.task.name, backend, num_envs, pool, seed=env_seed, opponent_id=ids)
@@ -209,7 +208,7 @@ def greedy_rollout(run_dir: Path, episodes: int, seed_offset: int) -> tuple[Tens
 
     config, setup = restore(run_dir, eval_episodes=episodes)
     setup.env.close(raise_if_closed=False)
-    rollout = play_greedy(setup.eval_env, setup.policy, get_task(config.task).episode_length,
+    rollout = play_greedy(setup.eval_env, setup.policy, setup.episode_length,
                           config.seed + EVAL_SEED_OFFSET + seed_offset)
     setup.eval_env.close(raise_if_closed=False)
     torch.set_num_threads(config.threads)

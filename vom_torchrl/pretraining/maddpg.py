@@ -37,8 +37,8 @@ from vom_torchrl.opponents.scripted import N_COLOURS, overlapping_codes, speak_c
 from vom_torchrl.tasks import MOVE_ACTIONS, THESIS_SYMBOLS, get_task
 from vom_torchrl.training.checkpoint import read_checkpoint
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.loop import CHECKPOINT, Setup, run
-from vom_torchrl.training.policy_learners import POLICY, td3_learner
+from vom_torchrl.training.loop import CHECKPOINT, Setup, load_learned, run
+from vom_torchrl.training.policy_learners import td3_learner
 
 TEAM, PARTNER = "team", "partner"
 POOL_NAME = "maddpg"
@@ -139,18 +139,18 @@ def team_setup(config: TrainConfig) -> Setup:
                  reward_key=(TEAM, "reward"), id_key=None)
 
 
-def member_params(run_dir: Path, task: str, seed: int) -> dict[str, torch.Tensor]:
-    """The kept agents' actor weights from a finished run, in the pool's layout (no member dim)."""
-    team = get_team(task)
-    loss = read_checkpoint(run_dir / CHECKPOINT)["learners"][POLICY]["loss"]
-    prefix = "actor_network_params.module.0.module."
-    params = {}
-    for kind, short in (("weights", "w"), ("biases", "b")):
-        layers = sorted(k for k in loss if k.startswith(prefix + kind + "."))
-        for i, key in enumerate(sorted(layers, key=lambda k: int(k.rsplit(".", 1)[1]))):
-            params[f"{short}{i}"] = loss[key][team.kept].clone()
+def member_params(run_config: TrainConfig) -> dict[str, torch.Tensor]:
+    """The kept agents' actor weights from the finished run of ``run_config``, in the pool's layout
+    (no member dim): the team's actor is built as the run built it, its checkpoint loaded, and the
+    weights read from its per-agent MLP, layer by layer."""
+    team, setup = get_team(run_config.task), team_setup(run_config)
+    path = Path(str(run_config.run_dir)) / CHECKPOINT
+    load_learned(setup, read_checkpoint(path), path)
+    net = next(m for m in setup.learners[0].loss.actor_network.modules() if isinstance(m, AgentwiseMLP))
+    params = {f"w{i}": w.detach()[team.kept].clone() for i, w in enumerate(net.weights)}
+    params |= {f"b{i}": b.detach()[team.kept].clone() for i, b in enumerate(net.biases)}
     if team.speaks_code:
-        params["code"] = member_code(seed)
+        params["code"] = member_code(run_config.seed)
     return params
 
 
@@ -174,7 +174,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
         run_config = replace(config, seed=seed, variant="maddpg", run_dir=str(run_dir))
         checkpoint = run_dir / CHECKPOINT
         result = run(run_config, team_setup, resume=checkpoint.exists())
-        params.append(member_params(result.run_dir, spec.name, seed))
+        params.append(member_params(run_config))
         members.append({
             "id": len(members), "description": f"MADDPG team, seed {seed}", "made_by": "maddpg", "seed": seed,
             "frames": result.frames, "updates": result.updates, "wall_clock_s": round(result.wall_clock_s, 1),
@@ -183,8 +183,8 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     kind = "team_mlp_code" if team.speaks_code else "team_mlp"
     stacked = {k: torch.stack([p[k] for p in params]) for k in params[0]}
     pool = OpponentPool(spec.name, kind, stacked, members, command, name=POOL_NAME)
-    verdict = acceptance(spec.name, pool, config.backend)
-    agreement = pool_agreement(spec.name, pool, config.backend)
+    verdict = acceptance(pool, config.backend)
+    agreement = pool_agreement(pool, config.backend)
     verdict.update(agreement=agreement, written=verdict["accepted"] and agreement["distinct"] and pool_dir is not None)
     for member, value in zip(pool.members, verdict["members"]):
         member["acceptance_team_return"] = value

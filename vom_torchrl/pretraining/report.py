@@ -15,12 +15,14 @@ from typing import Any
 
 import torch
 
-from vom_torchrl.envs.make_env import make_env
+from torchrl.envs import TransformedEnv
+
+from vom_torchrl.envs.make_env import check_backend, learner_env
 from vom_torchrl.evaluation.metrics import action_agreement
 from vom_torchrl.keys import OPPONENT_REWARD
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import reference_learner, reference_name
-from vom_torchrl.tasks import get_task
+from vom_torchrl.tasks import TaskSpec
 from vom_torchrl.training.evaluate import evaluate
 
 #: share of the random-to-scripted gap every member's team return must reach
@@ -32,56 +34,59 @@ MAX_AGREEMENT = 0.9
 AGREEMENT_EPISODES = 100
 
 
-def team_return(task: str, pool: OpponentPool, backend: str = "vmas", episodes: int = ACCEPT_EPISODES,
+def team_return(pool: OpponentPool, backend: str = "vmas", episodes: int = ACCEPT_EPISODES,
                 seed: int = 7) -> list[float]:
     """Each member's mean team return (the opponents' reward) against the reference learner."""
     ids = [i % len(pool) for i in range(episodes * len(pool))]
     torch.manual_seed(seed)  # the random team draws its actions from torch's generator
-    env = make_env(task, backend, len(ids), pool, seed=seed, opponent_id=ids)
-    metrics = evaluate(env, reference_learner(task, pool), get_task(task).episode_length, seed,
-                       reward_key=OPPONENT_REWARD)
+    env = _env(pool, backend, ids, seed)
+    metrics = evaluate(env, reference_learner(pool), pool.task.episode_length, seed, reward_key=OPPONENT_REWARD)
     return [metrics[f"eval/return_opponent_{m}"] for m in range(len(pool))]
 
 
-def random_team(task: str, size: int) -> OpponentPool:
-    spec = get_task(task)
+def _env(pool: OpponentPool, backend: str, ids: list[int], seed: int) -> TransformedEnv:
+    """Sub-environment ``i`` against member ``ids[i]``, on the CPU."""
+    check_backend(backend)
+    return learner_env(pool.task, backend, len(ids), pool, seed, torch.device("cpu"), opponent_id=ids)
+
+
+def random_team(spec: TaskSpec, size: int) -> OpponentPool:
     heads = torch.tensor(spec.opponent_action_heads).expand(size, -1)
     members = [{"id": i, "description": "uniformly random team (baseline)"} for i in range(size)]
-    return OpponentPool(task, "uniform_random", {"heads": heads}, members, "baseline", name="random")
+    return OpponentPool(spec, "uniform_random", {"heads": heads}, members, "baseline", name="random")
 
 
-def acceptance(task: str, pool: OpponentPool, backend: str = "vmas", episodes: int = ACCEPT_EPISODES) -> dict[str, Any]:
+def acceptance(pool: OpponentPool, backend: str = "vmas", episodes: int = ACCEPT_EPISODES) -> dict[str, Any]:
     """The acceptance table of a candidate pool: member returns beside both baselines and the bar."""
-    learned = team_return(task, pool, backend, episodes)
-    scripted = team_return(task, OpponentPool.shipped(task), backend, episodes)
-    randomised = team_return(task, random_team(task, len(pool)), backend, episodes)
+    learned = team_return(pool, backend, episodes)
+    scripted = team_return(OpponentPool.shipped(pool.task), backend, episodes)
+    randomised = team_return(random_team(pool.task, len(pool)), backend, episodes)
     scripted_mean, random_mean = sum(scripted) / len(scripted), sum(randomised) / len(randomised)
     bar = random_mean + ACCEPT_SHARE * (scripted_mean - random_mean)
     return {
         "members": learned, "scripted_mean": scripted_mean, "random_mean": random_mean, "threshold": bar,
         "accepted": all(r >= bar for r in learned), "episodes_per_member": episodes,
-        "reference_learner": reference_name(reference_learner(task, pool)),
+        "reference_learner": reference_name(reference_learner(pool)),
         "rule": f"every member >= random mean + {ACCEPT_SHARE:g} x (scripted mean - random mean)",
     }
 
 
-def shared_observations(task: str, pool: OpponentPool, backend: str = "vmas",
+def shared_observations(pool: OpponentPool, backend: str = "vmas",
                         episodes: int = AGREEMENT_EPISODES, seed: int = 11) -> torch.Tensor:
     """Opponent observations ``[N, n_opp, obs]`` from episodes against the reference learner, the
     members spread evenly over the episodes, so every member is judged on the same states."""
     ids = [i % len(pool) for i in range(episodes)]
     torch.manual_seed(seed)  # the simulator's first reset draws from torch's generator
-    env = make_env(task, backend, len(ids), pool, seed=seed, opponent_id=ids)
+    env = _env(pool, backend, ids, seed)
     with torch.no_grad():
-        rollout = env.rollout(get_task(task).episode_length, reference_learner(task, pool), break_when_any_done=False)
+        rollout = env.rollout(pool.task.episode_length, reference_learner(pool), break_when_any_done=False)
     env.close(raise_if_closed=False)
     return rollout["opponent", "observation"].flatten(0, 1)
 
 
-def pool_agreement(task: str, pool: OpponentPool, backend: str = "vmas",
-                   episodes: int = AGREEMENT_EPISODES) -> dict[str, Any]:
+def pool_agreement(pool: OpponentPool, backend: str = "vmas", episodes: int = AGREEMENT_EPISODES) -> dict[str, Any]:
     """Pairwise action agreement of the members on shared observations, and whether they differ."""
-    obs = shared_observations(task, pool, backend, episodes)
+    obs = shared_observations(pool, backend, episodes)
     actions = torch.stack([pool.act(obs, torch.full(obs.shape[:1], m, dtype=torch.long)) for m in range(len(pool))])
     matrix = action_agreement(actions)
     off = matrix[~torch.eye(len(pool), dtype=torch.bool)]
@@ -136,8 +141,8 @@ def shipped_pools_report(episodes: int = ACCEPT_EPISODES) -> str:
         rows, matrices = [], []
         for manifest in sorted((SHIPPED_POOLS / task).glob("*.json")):
             pool = OpponentPool.load(manifest)
-            verdict = acceptance(task, pool, episodes=episodes)
-            agreement = pool_agreement(task, pool)
+            verdict = acceptance(pool, episodes=episodes)
+            agreement = pool_agreement(pool)
             returns = ", ".join(f"{v:.2f}" for v in verdict["members"])
             competent = sum(v >= verdict["threshold"] for v in verdict["members"])
             agreed = (f"{agreement['mean']:.0%} / {agreement['max']:.0%}" if len(pool) > 1

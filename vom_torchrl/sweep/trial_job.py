@@ -10,11 +10,12 @@ the same folder.
 
 from __future__ import annotations
 
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from vom_torchrl.io import folder_lock, read_manifest
-from vom_torchrl.pipeline.executors import ExecutorSettings
+from vom_torchrl.pipeline.executors import executor_settings
 from vom_torchrl.pipeline.executors.local import LocalExecutor
 from vom_torchrl.sweep.config import SweepConfig
 from vom_torchrl.sweep.records import RECORD, is_finished, write_record
@@ -43,7 +44,8 @@ def run_prepared(trial: Trial, config: SweepConfig, space: Space, cpus: int) -> 
             write_owners(out, owners)
     with folder_lock(folder, "pipeline folder"):
         trial.pipeline.start()
-        executor = LocalExecutor(ExecutorSettings("local", jobs=cpus, folder=folder, progress=False))
+        keys = replace(trial.pipeline.config, executor="local", jobs=cpus, progress=False)
+        executor = LocalExecutor(executor_settings(keys, folder))
         result = executor.run(steps, list(trial.pipeline.config.imports))
         row = trial_row(trial, result, config, space)
         write_record(folder, row)

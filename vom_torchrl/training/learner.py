@@ -44,14 +44,15 @@ class OptimiserGroup:
     lr: float
     grad_clip: float
     every: int = 1
+    # fused: Adam's step as one kernel over every parameter (the same update as the default one up
+    # to rounding, in about half the time on one CPU thread at the thesis's sizes)
+    fused: bool = True
     optimiser: torch.optim.Optimizer = field(init=False)
 
     def __post_init__(self) -> None:
         if self.every < 1:
             raise VomError(f"optimiser group {self.name!r}: every must be at least 1, got {self.every}")
-        # fused: Adam's step as one kernel over every parameter (the same update as foreach, in
-        # about half the time on one CPU thread at the thesis's sizes)
-        self.optimiser = torch.optim.Adam(self.params, lr=self.lr, fused=True)
+        self.optimiser = torch.optim.Adam(self.params, lr=self.lr, fused=self.fused)
 
     def due(self, update_index: int) -> bool:
         return update_index % self.every == 0

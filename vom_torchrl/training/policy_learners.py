@@ -40,7 +40,7 @@ from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.objectives import ForeachSoftUpdate, GumbelTD3Loss
 from vom_torchrl.objectives.flags import broadcast_flag
 from vom_torchrl.registry import Registry
-from vom_torchrl.tasks import TaskSpec, get_task
+from vom_torchrl.tasks import TaskSpec
 from vom_torchrl.training.compile import loss_function
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.context import Context
@@ -79,19 +79,22 @@ def actor_critic_groups(config: TrainConfig, loss: LossModule) -> list[Optimiser
 
 
 def transition_learner(config: TrainConfig, loss: LossModule, groups: list[OptimiserGroup],
-                       context: Context | None = None) -> Learner:
+                       context: Context | None = None, episode_length: int | None = None) -> Learner:
     """A policy learner on uniformly sampled transitions, ready once warm-up is over, computing its
     loss compiled when ``config.compile`` says so.
 
-    With a context that relabels (``context.relabel``) it samples whole episodes instead,
-    ``batch_size // T`` of them, which the relabelling turns into transitions for the loss.
+    With a context that relabels (``context.relabel``) it samples whole episodes of
+    ``episode_length`` steps instead, ``batch_size // T`` of them, which the relabelling turns into
+    transitions for the loss.
     """
     relabel = context.relabel if context is not None else None
     if relabel is None:
         replay = make_transition_replay(config.replay_capacity, config.batch_size, config.device)
         needed = config.batch_size
     else:
-        length = get_task(config.task).episode_length
+        if episode_length is None:
+            raise VomError("a context that relabels sampled episodes needs the task's episode_length")
+        length = episode_length
         replay = make_episode_replay(config.replay_capacity - config.replay_capacity % config.num_envs,
                                      config.num_envs, length, max(1, config.batch_size // length), config.device)
         needed = max(replay.num_envs, replay.num_sequences) * length  # a whole episode in every column
@@ -108,15 +111,15 @@ def transition_learner(config: TrainConfig, loss: LossModule, groups: list[Optim
 
 
 def td3_learner(config: TrainConfig, actor: TensorDictModuleBase, critic: TensorDictModuleBase,
-                context: Context | None = None, **keys: NestedKey) -> Learner:
+                context: Context | None = None, episode_length: int | None = None, **keys: NestedKey) -> Learner:
     """``GumbelTD3Loss`` over ``actor`` and ``critic`` (``keys`` go to ``set_keys``), trained by
-    :func:`actor_critic_groups`."""
+    :func:`actor_critic_groups` (``episode_length``: the task's, for a context that relabels)."""
     loss = GumbelTD3Loss(actor, critic, logit_regularization=config.logit_regularization,
                          normalize_rewards=config.normalize_rewards)
     if keys:
         loss.set_keys(**keys)
     loss.make_value_estimator(gamma=config.gamma)
-    return transition_learner(config, loss, actor_critic_groups(config, loss), context)
+    return transition_learner(config, loss, actor_critic_groups(config, loss), context, episode_length)
 
 
 def with_context(context: Context, actor: TensorDictSequential, critic: TensorDictModule
@@ -139,7 +142,7 @@ def gumbel_td3(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple[T
     actor = make_actor(obs_dim, heads, context.keys, context.dim, config.depth, config.width, temperature)
     critic = make_critic(obs_dim, sum(heads), context.keys, context.dim, config.depth, config.width)
     policy, actor, critic = with_context(context, actor, critic)
-    learner = td3_learner(config, actor, critic, context)
+    learner = td3_learner(config, actor, critic, context, spec.episode_length)
     learner.schedule = temperature.follow if config.gumbel_temperature_end is not None else None
     return policy, learner
 
@@ -193,7 +196,8 @@ def discrete_sac(config: TrainConfig, spec: TaskSpec, context: Context) -> tuple
                   reward=REWARD, done=(LEARNER, "done"), terminated=(LEARNER, "terminated"))
     loss.make_value_estimator(gamma=config.gamma)
     alpha = OptimiserGroup("alpha", ("loss_alpha",), [loss.log_alpha], config.lr_actor, config.grad_clip)
-    learner = transition_learner(config, loss, [*actor_critic_groups(config, loss), alpha], context)
+    learner = transition_learner(config, loss, [*actor_critic_groups(config, loss), alpha], context,
+                                 spec.episode_length)
     # transition_learner's replays are TensorDictReplayBuffers
     cast(TensorDictReplayBuffer, learner.replay).append_transform(_AgentFlags())
     return policy, learner

@@ -53,14 +53,15 @@ class SlurmSettings:
 
 @dataclass
 class ExecutorSettings:
-    """What every executor may read: the pipeline's keys of the same names."""
+    """What every executor may read: a job config's keys of the same names, with no defaults of
+    its own (the config's are the only ones; :func:`executor_settings` makes it from one)."""
 
-    name: str = "local"
-    jobs: int = 2  # local: worker processes; slurm: jobs queued at once; ray: the cluster decides
-    ray_address: str | None = None
-    slurm: SlurmSettings = field(default_factory=SlurmSettings)
-    folder: Path = Path("runs")  # the run (or sweep) folder, for an executor's own files
-    progress: bool = True
+    name: str
+    jobs: int  # local: worker processes; slurm: jobs queued at once; ray: the cluster decides
+    ray_address: str | None
+    slurm: SlurmSettings
+    folder: Path  # the run (or sweep) folder, for an executor's own files
+    progress: bool
 
 
 class ExecutorKeys(Protocol):
