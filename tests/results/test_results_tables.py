@@ -62,7 +62,7 @@ def test_the_table_gives_the_available_gap_and_each_arms_share_of_it(collected: 
     assert "| tom | tom | -7.00 ± 1.15 | -6.00 / -7.00 / -8.00 | 50% | 50.0 ± 1.0% | 40.0 ± 2.0% |" in text
     assert "| oracle_id | oracle_id | -4.00 ± 1.15 |" in text and "commit aaaaaaa" in text
     summary = render(collected.parent, summary=True)
-    assert "| spread | -10.00 ± 1.15 | -4.00 ± 1.15 | +6.00 ± 1.63 | 50% |  |" in summary
+    assert "| spread | -10.00 ± 1.15 | -4.00 ± 1.15 | +6.00 ± 1.63 | -7.00 ± 1.15 (50%) |  |" in summary
 
 
 def test_a_gap_within_two_standard_errors_is_said_and_gets_no_shares(tmp_path: Path) -> None:
@@ -98,7 +98,7 @@ def test_arms_of_another_folder_join_the_ceiling_of_one_labelled_by_commit(tmp_p
     assert "| tom | tom | -7.00 ± 1.15 | -6.00 / -7.00 / -8.00 | 50% | 50.0 ± 1.0% | 40.0 ± 2.0% |" in text
     assert "commit aaaaaaa, bbbbbbb" in text and "Accepted with --allow-mixed-commits" in text
     summary = render(ceiling.parent, summary=True, allow_mixed_commits=True, more=arms.parent)
-    assert "| spread | -10.00 ± 1.15 | -4.00 ± 1.15 | +6.00 ± 1.63 | 50% |  |" in summary
+    assert "| spread | -10.00 ± 1.15 | -4.00 ± 1.15 | +6.00 ± 1.63 | -7.00 ± 1.15 (50%) |  |" in summary
     with pytest.raises(VomError, match="both hold arm"):
         render(ceiling.parent, allow_mixed_commits=True, more=ceiling.parent)
 

@@ -14,7 +14,7 @@ from vom_torchrl.sweep.run import run_sweep
 from vom_torchrl.sweep.space import Space
 from vom_torchrl.sweep.trial import prepare_trial
 
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("scale_out")]
+pytestmark = pytest.mark.slow  # no shared fixture: pytest-xdist spreads the cases over its workers
 
 RECIPES = Path(__file__).resolve().parents[2] / "recipes"
 #: what shrinks a trial: its budget, never a dimension of the space

@@ -18,7 +18,8 @@ from vom_torchrl.sweep.run import run_sweep
 from vom_torchrl.sweep.space import Space, trial_id
 
 #: integration checks: sweeps on every engine; `pytest -m "not slow"` leaves them out
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("scale_out")]
+# one worker for the module: its tests share the Ray cluster and the local numbers they compare with
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 
 
 def test_the_grid_is_the_product_in_order_and_each_point_its_overrides() -> None:

@@ -109,21 +109,29 @@ def task_table(task: TaskResults) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _arm_cell(task: TaskResults, arm: str) -> str:
+    """An arm's return (mean ± 2 s.e.), with its share of the available gap where there is one."""
+    part = share(task, arm)
+    return _pm(*mean_and_2se(task.returns(arm))) + ("" if part is None else f" ({part:.0%})")
+
+
 def summary_table(tasks: list[TaskResults]) -> str:
-    """One row per task: the ceiling, the floor, the gap and the best arms' shares (the README's)."""
-    lines = ["| task | NOM | oracle-id | available gap (2 s.e.) | TOM's share | best inference arm's share |",
+    """One row per task: the floor, the ceiling, the gap, and TOM and the best inference arm with
+    their shares of the gap (the README's). The best inference arm is the one with the largest
+    share, or, on a task with no gap, the highest return."""
+    lines = ["| task | NOM | oracle-id | available gap (2 s.e.) | TOM (share of the gap) "
+             "| best inference arm (share of the gap) |",
              "|---|---:|---:|---:|---:|---:|"]
     for task in tasks:
         found = available_gap(task)
         cells = [_pm(*mean_and_2se(task.returns(a))) if task.returns(a) else "" for a in (FLOOR, CEILING)]
         gap_cell = "" if found is None else f"{found[0]:+.2f} ± {found[1]:.2f}" + (
             "" if gap_is_open(found) else " (none)")
-        tom = share(task, "tom") if task.returns("tom") else None
-        inference = [(share(task, a), a) for a in task.arms if a.startswith("inference")]
-        inference = [(s, a) for s, a in inference if s is not None]
-        best = max(inference) if inference else None
-        lines.append(f"| {task.task} | {cells[0]} | {cells[1]} | {gap_cell} | {'' if tom is None else f'{tom:.0%}'} "
-                     f"| {'' if best is None else f'{best[0]:.0%} ({best[1]})'} |")
+        tom = _arm_cell(task, "tom") if task.returns("tom") else ""
+        inference = [a for a in task.arms if a.startswith("inference") and task.returns(a)]
+        best = max(inference, key=lambda a: (share(task, a) or 0.0, mean_and_2se(task.returns(a))[0]), default=None)
+        lines.append(f"| {task.task} | {cells[0]} | {cells[1]} | {gap_cell} | {tom} "
+                     f"| {'' if best is None else f'{best}: {_arm_cell(task, best)}'} |")
     return "\n".join(lines) + "\n"
 
 
