@@ -56,6 +56,16 @@ def test_collect_keeps_the_small_files_and_the_evaluation_curve_only(collected: 
     assert (collected / "provenance.json").is_file() and not (collected / "checkpoint.pt").exists()
 
 
+def test_a_ceiling_of_another_arm_measures_the_shares_to_it(collected: Path) -> None:
+    """The quick default has no oracle-id arm: its shares are of NOM → TOM (``--ceiling tom``)."""
+    text = render(collected.parent, ceiling="tom")
+    assert "Gap (TOM − NOM): +3.00 ± 1.63 (2 s.e.)." in text
+    assert "| share of NOM → TOM |" in text and "| tom | tom | -7.00 ± 1.15 | -6.00 / -7.00 / -8.00 | 100% |" in text
+    assert "| oracle_id | oracle_id | -4.00 ± 1.15 | -3.00 / -4.00 / -5.00 | 200% |" in text
+    with pytest.raises(VomError, match="--summary reads the thesis's ceiling, oracle_id; leave --ceiling out"):
+        render(collected.parent, summary=True, ceiling="tom")
+
+
 def test_the_table_gives_the_available_gap_and_each_arms_share_of_it(collected: Path) -> None:
     text = render(collected.parent)
     assert "Available gap (oracle-id − NOM): +6.00 ± 1.63 (2 s.e.)." in text

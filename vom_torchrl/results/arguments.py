@@ -15,3 +15,5 @@ def add_table_arguments(parser: argparse.ArgumentParser) -> None:
                         help="table a task whose runs came from more than one commit (said under the table)")
     parser.add_argument("--with", dest="more", metavar="FOLDER",
                         help="more arms of the same tasks from another results folder (e.g. results/thesis_arms)")
+    parser.add_argument("--ceiling", default="oracle_id", metavar="ARM",
+                        help="the arm the gap's shares are measured to (default oracle_id; the quick default: tom)")

@@ -44,36 +44,43 @@ def _refuse_mixed(tasks: list[TaskResults], allow_mixed_commits: bool) -> None:
                            "pass --allow-mixed-commits to table them anyway")
 
 
-def available_gap(task: TaskResults) -> tuple[float, float] | None:
-    """oracle-id − NOM and two standard errors of that difference; None without both arms."""
-    if not task.returns(CEILING) or not task.returns(FLOOR):
+def label(arm: str) -> str:
+    """How the tables name an arm that bounds the gap."""
+    return {"oracle_id": "oracle-id", "nom": "NOM", "tom": "TOM"}.get(arm, arm)
+
+
+def available_gap(task: TaskResults, ceiling: str = CEILING) -> tuple[float, float] | None:
+    """``ceiling`` (oracle-id) − NOM and two standard errors of that difference; None without both arms."""
+    if not task.returns(ceiling) or not task.returns(FLOOR):
         return None
-    return gap(mean_and_2se(task.returns(FLOOR)), mean_and_2se(task.returns(CEILING)))
+    return gap(mean_and_2se(task.returns(FLOOR)), mean_and_2se(task.returns(ceiling)))
 
 
 def _pm(mean: float, err: float, digits: int = 2) -> str:
     return f"{mean:.{digits}f} ± {err:.{digits}f}"
 
 
-def gap_sentence(task: TaskResults) -> str:
-    found = available_gap(task)
+def gap_sentence(task: TaskResults, ceiling: str = CEILING) -> str:
+    found = available_gap(task, ceiling)
     if found is None:
-        return "No available gap measured: the folder lacks the oracle_id or the nom arm."
-    said = f"Available gap (oracle-id − NOM): {found[0]:+.2f} ± {found[1]:.2f} (2 s.e.)"
+        return f"No available gap measured: the folder lacks the {ceiling} or the nom arm."
+    name = "Available gap" if ceiling == CEILING else "Gap"
+    said = f"{name} ({label(ceiling)} − NOM): {found[0]:+.2f} ± {found[1]:.2f} (2 s.e.)"
     if gap_is_open(found):
         return said + "."
     if found[1] == 0:
         return said + ": one seed per arm, so its error is unknown and no share is given."
-    return said + (": oracle-id is within two standard errors of NOM, so on this pool no opponent model has a "
-                   "measured gap to close.")
+    return said + (f": {label(ceiling)} is within two standard errors of NOM, so on this pool no opponent model "
+                   "has a measured gap to close.")
 
 
-def share(task: TaskResults, arm: str) -> float | None:
-    """``arm``'s share of the available gap (:func:`gap_share`); None without both ends or an open gap."""
-    if not task.returns(CEILING) or not task.returns(FLOOR):
+def share(task: TaskResults, arm: str, ceiling: str = CEILING) -> float | None:
+    """``arm``'s share of the gap NOM → ``ceiling`` (:func:`gap_share`); None without both ends or an
+    open gap."""
+    if not task.returns(ceiling) or not task.returns(FLOOR):
         return None
     return gap_share(mean_and_2se(task.returns(arm))[0], mean_and_2se(task.returns(FLOOR)),
-                     mean_and_2se(task.returns(CEILING)))
+                     mean_and_2se(task.returns(ceiling)))
 
 
 def _identification(task: TaskResults, arm: str, key: str | None) -> str:
@@ -86,17 +93,19 @@ def _identification(task: TaskResults, arm: str, key: str | None) -> str:
     return f"{_pm(100 * row['mean'], 100 * row['se'], 1)}%"
 
 
-def task_table(task: TaskResults) -> str:
+def task_table(task: TaskResults, ceiling: str = CEILING) -> str:
     seeds = sorted({r.seed for r in task.runs})
     commits = ", ".join(c[:7] if "+" not in c else c[:7] + "+dirty" for c in task.commits)
-    lines = [f"**{task.task}** (pool `{task.pool}`, learner seeds {seeds}, commit {commits}). {gap_sentence(task)}", "",
-             "| arm | variant | final greedy return (mean ± 2 s.e.) | per seed | share of NOM → oracle-id | "
+    head = f"**{task.task}** (pool `{task.pool}`, learner seeds {seeds}, commit {commits}). "
+    head += gap_sentence(task, ceiling)
+    lines = [head, "",
+             f"| arm | variant | final greedy return (mean ± 2 s.e.) | per seed | share of NOM → {label(ceiling)} | "
              "agreement with the embedding's k-means cluster (table 5.4, ± 1 s.e.) | true-id accuracy (± 1 s.e.) |",
              "|---|---|---:|---|---:|---:|---:|"]
     for arm in task.arms:
         values = task.returns(arm)
         variant = next(r.variant for r in task.runs if r.arm == arm)
-        part = share(task, arm)
+        part = share(task, arm, ceiling)
         lines.append(f"| {arm} | {variant} | {_pm(*mean_and_2se(values))} | {' / '.join(f'{v:.2f}' for v in values)} "
                      f"| {'' if part is None else f'{part:.0%}'} | {_identification(task, arm, None)} "
                      f"| {_identification(task, arm, 'true_id')} |")
@@ -151,13 +160,16 @@ def merged(base: TaskResults, extra: TaskResults) -> TaskResults:
 
 
 def render_arguments(args: argparse.Namespace) -> str:
-    return render(Path(args.folder), args.summary, args.allow_mixed_commits, Path(args.more) if args.more else None)
+    return render(Path(args.folder), args.summary, args.allow_mixed_commits, Path(args.more) if args.more else None,
+                  args.ceiling)
 
 
-def render(folder: Path, summary: bool = False, allow_mixed_commits: bool = False, more: Path | None = None) -> str:
+def render(folder: Path, summary: bool = False, allow_mixed_commits: bool = False, more: Path | None = None,
+           ceiling: str = CEILING) -> str:
     """What ``vom results table`` prints; the docs' generated blocks hold exactly this. ``more``:
-    a folder whose tasks add their arms to the same tasks of ``folder`` (:func:`merged`). A folder of
-    cross-play matrices (``results/pools``) prints those."""
+    a folder whose tasks add their arms to the same tasks of ``folder`` (:func:`merged`). ``ceiling``:
+    the arm the gap's shares are measured to (the quick default's is TOM, which has no oracle-id arm).
+    A folder of cross-play matrices (``results/pools``) prints those."""
     if is_cross_play(folder) or (folder.is_dir() and any(is_cross_play(p) for p in folder.iterdir())):
         return render_cross_play(folder)
     tasks = [read_task_results(f) for f in task_folders(folder)]
@@ -165,7 +177,9 @@ def render(folder: Path, summary: bool = False, allow_mixed_commits: bool = Fals
         extra = {t.task: t for t in (read_task_results(f) for f in task_folders(more))}
         tasks = [merged(t, extra[t.task]) if t.task in extra else t for t in tasks]
     _refuse_mixed(tasks, allow_mixed_commits)
-    text = summary_table(tasks) if summary else "\n".join(task_table(t) for t in tasks)
+    if summary and ceiling != CEILING:
+        raise VomError("--summary reads the thesis's ceiling, oracle_id; leave --ceiling out")
+    text = summary_table(tasks) if summary else "\n".join(task_table(t, ceiling) for t in tasks)
     mixed = [t for t in tasks if len(t.commits) > 1]
     if mixed:
         text += "\n" + "".join(f"Accepted with --allow-mixed-commits: {t.folder} holds runs of "
