@@ -20,7 +20,7 @@ from vom_torchrl.envs.make_env import check_backend, learner_env, resolve_pool
 from vom_torchrl.evaluation.curves import mean_and_2se
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.tasks import TASKS, TaskSpec, get_task
+from vom_torchrl.tasks import TASKS, get_task
 
 
 @dataclass
@@ -47,12 +47,12 @@ class ReturnRow:
     std_err: float
 
 
-def random_learner_returns(spec: TaskSpec, backend: str, pool: OpponentPool, episodes: int,
-                           seed: int) -> list[ReturnRow]:
-    """Mean episode return of a uniformly random learner against each member of ``pool``.
+def random_learner_returns(pool: OpponentPool, backend: str, episodes: int, seed: int) -> list[ReturnRow]:
+    """Mean episode return of a uniformly random learner against each member of ``pool`` (on its task).
 
     All members are played side by side: sub-environment ``i`` holds member ``i // episodes``.
     """
+    spec = pool.task
     members = len(pool)
     ids = [m for m in range(members) for _ in range(episodes)]
     env = learner_env(spec, backend, len(ids), pool, seed, torch.device("cpu"), opponent_id=ids)
@@ -80,7 +80,7 @@ def run_tour(config: TourConfig) -> list[ReturnRow]:
     with tqdm(cells, desc="tour", unit="cell") as bar:
         for spec, backend in bar:
             bar.set_postfix_str(f"{spec.name} on {backend}")
-            rows += random_learner_returns(spec, backend, pools[spec.name], config.episodes_per_opponent, config.seed)
+            rows += random_learner_returns(pools[spec.name], backend, config.episodes_per_opponent, config.seed)
     if config.output_dir is not None:
         atomic_write_text(f"{config.output_dir}/tour_returns.csv", rows_to_csv(rows))
         atomic_write_text(f"{config.output_dir}/tour_returns.md", returns_table(rows))

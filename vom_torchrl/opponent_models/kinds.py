@@ -78,7 +78,7 @@ class ReferenceEpisodes(nn.Module):
     def __init__(self, loss: nn.Module) -> None:
         super().__init__()
         self.loss = loss
-        self.out_keys = loss.out_keys
+        self.out_keys = getattr(loss, "out_keys", [])  # the wrapped loss's; none is refused when trained
 
     def forward(self, triplets: TensorDictBase) -> TensorDictBase:
         return self.loss(triplets[:, 0])

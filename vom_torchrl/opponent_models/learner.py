@@ -3,7 +3,7 @@ policy and the inference network use, fed algorithm 1's triplet batches instead 
 
 A kind's losses become one ``LossModule`` (:class:`OpponentModelLoss`), its ``loss_*`` terms one
 optimiser group, and the dataset's triplet sampler the learner's replay (:class:`TripletBatches`).
-So the opponent model is stepped, clipped and checkpointed as everything else that learns.
+So the opponent model takes its steps through the same mechanism as everything else that learns.
 """
 
 from __future__ import annotations

@@ -24,12 +24,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.metrics import iicr
 from vom_torchrl.opponent_models.config import OpponentModelConfig
 from vom_torchrl.opponent_models.kinds import get_opponent_model
-from vom_torchrl.opponent_models.learner import (
-    OPPONENT_MODEL,
-    OpponentModelLoss,
-    TripletBatches,
-    opponent_model_learner,
-)
+from vom_torchrl.opponent_models.learner import OpponentModelLoss, TripletBatches, opponent_model_learner
 from vom_torchrl.tasks import get_task
 
 
@@ -69,7 +64,7 @@ def train_opponent_model(dataset: OpponentDataset, config: OpponentModelConfig,
         if not all(torch.isfinite(out.get(k)) for k in loss.loss_keys):
             raise VomError(f"non-finite opponent-model loss at step {step}")
         if step % config.log_every == 0 or step == config.steps:
-            record = {f"{OPPONENT_MODEL}/{k}": cast(torch.Tensor, v).item() for k, v in out.items()}
+            record = {f"opponent_model/{k}": cast(torch.Tensor, v).item() for k, v in out.items()}
             record["opponent_model/iicr_held_out"] = iicr(embed_last_step(encoder, held_out, config.kind), labels)
             history.append({"step": step, **record})
     return OpponentModel(encoder, config.kind, history)

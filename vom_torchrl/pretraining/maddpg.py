@@ -145,6 +145,8 @@ def member_params(run_config: TrainConfig) -> dict[str, torch.Tensor]:
     weights read from its per-agent MLP, layer by layer."""
     team, setup = get_team(run_config.task), team_setup(run_config)
     path = Path(str(run_config.run_dir)) / CHECKPOINT
+    for env in (setup.env, setup.eval_env):  # only the networks are read
+        env.close(raise_if_closed=False)
     load_learned(setup, read_checkpoint(path), path)
     net = next(m for m in setup.learners[0].loss.actor_network.modules() if isinstance(m, AgentwiseMLP))
     params = {f"w{i}": w.detach()[team.kept].clone() for i, w in enumerate(net.weights)}
