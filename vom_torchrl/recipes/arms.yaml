@@ -14,6 +14,11 @@ inference_warm:
 inference_vae_critics:
   variant: inference
   variant_settings: {inference: {critic_input: embedding, target_network: false}}
+# both: the critics read the VAE embedding and the replay starts with random-learner episodes
+inference_vae_critics_warm:
+  variant: inference
+  variant_settings:
+    inference: {critic_input: embedding, target_network: false, warm_start_episodes: 10000, warm_start_updates: 10000}
 # the ablation of figure 5.5: what the inference network reads
 inference_oa: {variant: inference, variant_settings: {inference: {inputs: [observation, action]}}}
 inference_o: {variant: inference, variant_settings: {inference: {inputs: [observation]}}}
