@@ -19,6 +19,8 @@ LOGITS: NestedKey = (LEARNER, "logits")
 REWARD: NestedKey = (LEARNER, "reward")
 #: what a variant conditions the actor and critics on besides the observation
 CONTEXT: NestedKey = (LEARNER, "context")
+#: the recurrent policy's memory of the episode so far, as the actor (or the critics) read it
+MEMORY: NestedKey = (LEARNER, "memory")
 #: the learner's previous action and reward, for the inference network (thesis 4.4)
 PREV_ACTION: NestedKey = (LEARNER, "prev_action")
 PREV_REWARD: NestedKey = (LEARNER, "prev_reward")

@@ -47,10 +47,13 @@ class RecomputedContext:
         with grad, params:
             return encode_episodes(self.network, sequence).get(self.z_key)
 
-    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
-        if not bool(batch.get("is_init")[:, 0].all()):
-            raise VomError(f"{type(self).__name__} wants [B, T] sequences that start at episode starts "
-                           "(is_init at t=0)")
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        """What it writes: ``z`` and ``z'`` (a replay need not keep them)."""
+        return [self.z_key, ("next", *_tuple(self.z_key))]
+
+    def annotate(self, batch: TensorDictBase) -> TensorDictBase:
+        """``batch`` (``[B, T]`` episodes) with ``z`` and ``z'`` set, still ``[B, T]``."""
         keys = [k for k in data_in_keys(self.network) if k != "is_init"]
         # T + 1 steps: the T observations the transitions start from, then the last one's next
         sequence = TensorDict({k: torch.cat([batch.get(k), batch.get(("next", *_tuple(k)))[:, -1:]], 1) for k in keys},
@@ -62,7 +65,39 @@ class RecomputedContext:
         out = batch.clone(recurse=False)
         out.set(self.z_key, z[:, :-1])
         out.set(("next", *_tuple(self.z_key)), z_next[:, 1:])
-        return out.reshape(-1)
+        return out
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        return self.annotate(check_episode_starts(batch, type(self).__name__)).reshape(-1)
+
+
+class RelabelChain:
+    """Several recomputed contexts on one sample of whole episodes, each writing its own ``z``
+    (a variant's inference context and the recurrent policy's memories), then flattened once."""
+
+    def __init__(self, *contexts: RecomputedContext) -> None:
+        self.contexts = contexts
+
+    @property
+    def in_keys(self) -> list[NestedKey]:
+        return list(dict.fromkeys(k for c in self.contexts for k in c.in_keys))
+
+    @property
+    def out_keys(self) -> list[NestedKey]:
+        return [k for c in self.contexts for k in c.out_keys]
+
+    def __call__(self, batch: TensorDictBase) -> TensorDictBase:
+        batch = check_episode_starts(batch, type(self).__name__)
+        for context in self.contexts:
+            batch = context.annotate(batch)
+        return batch.reshape(-1)
+
+
+def check_episode_starts(batch: TensorDictBase, who: str) -> TensorDictBase:
+    """``batch`` if its ``[B, T]`` sequences start at episode starts; refused in one line otherwise."""
+    if not bool(batch.get("is_init")[:, 0].all()):
+        raise VomError(f"{who} wants [B, T] sequences that start at episode starts (is_init at t=0)")
+    return batch
 
 
 def _tuple(key: NestedKey) -> tuple[str, ...]:

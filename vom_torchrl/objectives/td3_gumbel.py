@@ -48,6 +48,9 @@ class GumbelTD3Loss(LossModule):
         normalize_rewards: standardise rewards per batch before the target (eq. 5.1).
         loss_function: critic regression loss (``"l2"`` is eq. 4.7's squared error).
         delay_actor / delay_qvalue: keep target actor / critics, updated by ``SoftUpdate``.
+        critic_only_inputs: entries of the batch that the critics read and only the critic loss
+            may train through (a recurrent critic's memory, recomputed with gradient on sampled
+            episodes): the actor loss reads them detached.
 
     The loss returns ``loss_actor`` (with the logit penalty in it, also reported alone as
     ``logit_penalty``, not a ``loss_*`` term, so that summing the terms counts it once) and
@@ -118,8 +121,10 @@ class GumbelTD3Loss(LossModule):
         loss_function: str = "l2",
         delay_actor: bool = True,
         delay_qvalue: bool = True,
+        critic_only_inputs: Iterable[NestedKey] = (),
     ) -> None:
         super().__init__()
+        self.critic_only_inputs = [unravel_key(k) for k in critic_only_inputs]
         self._in_keys: list[NestedKey] | None = None
         self.delay_actor = delay_actor
         self.delay_qvalue = delay_qvalue
@@ -261,6 +266,8 @@ class GumbelTD3Loss(LossModule):
         """``-Q1(o, mu(o)) + reg * mean(logits ** 2)`` (eq. 4.8 and 5.2)."""
         acted = self._act(tensordict, self.actor_network_params)
         context = tensordict.exclude(*acted.keys(True, True)).select(*self.qvalue_network.in_keys, strict=False)
+        for key in self.critic_only_inputs:
+            context.set(key, context.get(key).detach())
         # the first critic alone: the actor loss reads no other, and running the twins would double
         # its forward and backward for a value it throws away
         value = self._critics(acted.update(context), self._cached_detach_first_qvalue_params)[0]

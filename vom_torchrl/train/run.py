@@ -33,6 +33,7 @@ from vom_torchrl.training.loop import (
 )
 from vom_torchrl.training.memory import check_memory
 from vom_torchrl.training.policy_learners import LearnerFactory, get_learner
+from vom_torchrl.training.recurrent_policy import with_recurrent_memory
 from vom_torchrl.variants import Variant, get_variant
 
 
@@ -79,6 +80,9 @@ def _check_sizes(config: TrainConfig) -> None:
     if config.learner != "gumbel_td3" and gumbel != {k: getattr(TrainConfig, k) for k in gumbel}:
         raise VomError(f"{', '.join(k for k in gumbel if gumbel[k] != getattr(TrainConfig, k))} set the Gumbel-softmax "
                        f"actor of learner gumbel_td3; learner {config.learner} has none")
+    if config.recurrent and config.learner != "gumbel_td3":
+        raise VomError(f"recurrent: true builds gumbel_td3's recurrent actor and critics; learner {config.learner} "
+                       "has none (set recurrent=false or learner=gumbel_td3)")
     if config.batch_size > config.replay_capacity:
         raise VomError(f"batch_size {config.batch_size} "
                        f"is larger than the replay holds ({config.replay_capacity} frames)")
@@ -97,7 +101,8 @@ def variant_context(run: ResolvedRun) -> Context:
     optimiser holding stale tensors."""
     torch.manual_seed(run.config.seed)
     with torch.device(run.device):
-        return run.variant.context(run.pool, run.config)
+        context = run.variant.context(run.pool, run.config)
+        return with_recurrent_memory(context, run.task, run.config) if run.config.recurrent else context
 
 
 def build_setup(run: ResolvedRun, context: Context) -> Setup:

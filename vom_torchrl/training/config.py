@@ -60,6 +60,12 @@ class TrainConfig:
     gumbel_temperature: float = 1.0
     gumbel_temperature_end: float | None = None
     gumbel_anneal_frames: int = 0
+    # the thesis's sequential architecture (4.5, 5.3.5: "the LSTM and the sequential experience
+    # replay"): actor and critics each read an LSTM of recurrent_width units over the learner's own
+    # (o, a_{t-1}, r_{t-1}) since the episode began, besides what the variant gives them, trained on
+    # whole sampled episodes. gumbel_td3 only; off, the feed-forward networks of every arm so far
+    recurrent: bool = False
+    recurrent_width: int = 64  # not given in the thesis
     # evaluation: greedy episodes, spread evenly over the pool (thesis: every 2500 steps, 100 episodes)
     eval_every: int = 2_500
     eval_episodes: int = 100
@@ -83,7 +89,7 @@ class TrainConfig:
     limits: ClassVar[dict[str, Interval]] = {
         **dict.fromkeys(("num_envs", "total_frames", "frames_per_batch", "updates_per_batch", "batch_size",
                          "replay_capacity", "actor_update_every", "depth", "width", "eval_every",
-                         "eval_episodes", "checkpoint_every", "threads"), COUNT),
+                         "eval_episodes", "checkpoint_every", "threads", "recurrent_width"), COUNT),
         **dict.fromkeys(("warmup_frames", "logit_regularization", "gumbel_anneal_frames"), NON_NEGATIVE),
         "seed": SEED,
         **dict.fromkeys(("lr_actor", "lr_critic", "grad_clip", "time_limit_s", "gumbel_temperature",

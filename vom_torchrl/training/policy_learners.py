@@ -103,9 +103,13 @@ def transition_learner(config: TrainConfig, loss: LossModule, groups: list[Optim
         return frames >= config.warmup_frames and len(replay) >= needed
 
     keys = {*loss.in_keys, ("next", "done"), ("next", "terminated"), *(relabel.in_keys if relabel else ())}
+    if relabel is not None:  # recomputed at every update: storing them would only take memory
+        keys -= set(relabel.out_keys)
     if context is not None:
         keys |= set(context.replay_keys)
         groups = [*groups, *context.policy_groups()]
+        if context.policy_networks:  # in the loss's state dict, so in its checkpoint
+            loss.add_module("context_networks", nn.ModuleList(context.policy_networks))
     return Learner(POLICY, loss, groups, replay, ready, target_updater=ForeachSoftUpdate(loss, tau=config.tau),
                    keys=sorted(keys, key=str), prepare=relabel, compute_loss=loss_function(loss, config.compile))
 
@@ -115,7 +119,8 @@ def td3_learner(config: TrainConfig, actor: TensorDictModuleBase, critic: Tensor
     """``GumbelTD3Loss`` over ``actor`` and ``critic`` (``keys`` go to ``set_keys``), trained by
     :func:`actor_critic_groups` (``episode_length``: the task's, for a context that relabels)."""
     loss = GumbelTD3Loss(actor, critic, logit_regularization=config.logit_regularization,
-                         normalize_rewards=config.normalize_rewards)
+                         normalize_rewards=config.normalize_rewards,
+                         critic_only_inputs=context.critic_only_keys if context is not None else ())
     if keys:
         loss.set_keys(**keys)
     loss.make_value_estimator(gamma=config.gamma)
