@@ -104,13 +104,19 @@ def test_arms_of_another_folder_join_the_ceiling_of_one_labelled_by_commit(tmp_p
                                     {f"tom-s{s}": "b" * 40 for s in range(3)}), arms)
     assert main(["results", "table", str(ceiling.parent), "--with", str(arms.parent)]) == 2  # two commits
     assert "2 commits" in capsys.readouterr().err
-    text = render(ceiling.parent, allow_mixed_commits=True, more=arms.parent)
+    text = render(ceiling.parent, allow_mixed_commits=True, more=[arms.parent])
     assert "| tom | tom | -7.00 ± 1.15 | -6.00 / -7.00 / -8.00 | 50% | 50.0 ± 1.0% | 40.0 ± 2.0% |" in text
     assert "commit aaaaaaa, bbbbbbb" in text and "Accepted with --allow-mixed-commits" in text
-    summary = render(ceiling.parent, summary=True, allow_mixed_commits=True, more=arms.parent)
+    summary = render(ceiling.parent, summary=True, allow_mixed_commits=True, more=[arms.parent])
     assert "| spread | -10.00 ± 1.15 | -4.00 ± 1.15 | +6.00 ± 1.63 | -7.00 ± 1.15 (50%) |  |" in summary
     with pytest.raises(VomError, match="both hold arm"):
-        render(ceiling.parent, allow_mixed_commits=True, more=ceiling.parent)
+        render(ceiling.parent, allow_mixed_commits=True, more=[ceiling.parent])
+    # a second --with adds its arms too, through the CLI as through render
+    grover = tmp_path / "results" / "thesis_warm" / "spread"
+    collect_results(make_run_folder(tmp_path / "warm", {"grover": FINALS["tom"]}), grover)
+    assert main(["results", "table", str(ceiling.parent), "--with", str(arms.parent), "--with", str(grover.parent),
+                 "--allow-mixed-commits"]) == 0
+    assert "| grover | grover | -7.00 ± 1.15 |" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(("damage", "named"), [

@@ -13,7 +13,8 @@ def add_table_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--summary", action="store_true", help="one row per task (the README's table)")
     parser.add_argument("--allow-mixed-commits", action="store_true",
                         help="table a task whose runs came from more than one commit (said under the table)")
-    parser.add_argument("--with", dest="more", metavar="FOLDER",
-                        help="more arms of the same tasks from another results folder (e.g. results/thesis_arms)")
+    parser.add_argument("--with", dest="more", metavar="FOLDER", action="append", default=[],
+                        help="more arms of the same tasks from another results folder (e.g. results/thesis_arms); "
+                             "repeat it for several")
     parser.add_argument("--ceiling", default="oracle_id", metavar="ARM",
                         help="the arm the gap's shares are measured to (default oracle_id; the quick default: tom)")

@@ -9,6 +9,7 @@ cluster beside the accuracy against the true member id (mean ± 1 s.e.).
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
 
@@ -160,21 +161,21 @@ def merged(base: TaskResults, extra: TaskResults) -> TaskResults:
 
 
 def render_arguments(args: argparse.Namespace) -> str:
-    return render(Path(args.folder), args.summary, args.allow_mixed_commits, Path(args.more) if args.more else None,
+    return render(Path(args.folder), args.summary, args.allow_mixed_commits, [Path(m) for m in args.more],
                   args.ceiling)
 
 
-def render(folder: Path, summary: bool = False, allow_mixed_commits: bool = False, more: Path | None = None,
+def render(folder: Path, summary: bool = False, allow_mixed_commits: bool = False, more: Sequence[Path] = (),
            ceiling: str = CEILING) -> str:
     """What ``vom results table`` prints; the docs' generated blocks hold exactly this. ``more``:
-    a folder whose tasks add their arms to the same tasks of ``folder`` (:func:`merged`). ``ceiling``:
+    folders whose tasks add their arms to the same tasks of ``folder``, in order (:func:`merged`). ``ceiling``:
     the arm the gap's shares are measured to (the quick default's is TOM, which has no oracle-id arm).
     A folder of cross-play matrices (``results/pools``) prints those."""
     if is_cross_play(folder) or (folder.is_dir() and any(is_cross_play(p) for p in folder.iterdir())):
         return render_cross_play(folder)
     tasks = [read_task_results(f) for f in task_folders(folder)]
-    if more is not None:
-        extra = {t.task: t for t in (read_task_results(f) for f in task_folders(more))}
+    for other in more:
+        extra = {t.task: t for t in (read_task_results(f) for f in task_folders(other))}
         tasks = [merged(t, extra[t.task]) if t.task in extra else t for t in tasks]
     _refuse_mixed(tasks, allow_mixed_commits)
     if summary and ceiling != CEILING:
