@@ -101,7 +101,7 @@ def _cmd_pretrain_pool(args: argparse.Namespace) -> int:
 
     config = pool_config(args.config, [f"task={args.task}", *args.overrides])
     pool_dir = Path(args.pool_dir) if args.pool_dir else SHIPPED_POOLS
-    verdict = pretrain_pool(config, args.seeds, Path(args.runs), pool_dir)
+    verdict = pretrain_pool(config, args.seeds, Path(args.runs), pool_dir, args.name)
     print(acceptance_table(verdict, [f"seed {s}" for s in args.seeds]), end="")
     print(agreement_summary(verdict["agreement"]))
     if not verdict["written"]:
@@ -271,6 +271,8 @@ def build_parser() -> argparse.ArgumentParser:
     pretrain.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
     pretrain.add_argument("--runs", default="runs/pools", help="where the per-seed runs go (resumed if present)")
     pretrain.add_argument("--pool-dir", default=None, help="write the accepted pool here (default: the package)")
+    pretrain.add_argument("--name", default=None,
+                          help="the pool file's name (default maddpg; e.g. unseen for teams kept out of training)")
     plot = sub.add_parser("plot", help="return curves of training runs as a PNG, beside reference policies")
     plot.add_argument("runs", nargs="+", help="run folders (each with metrics.csv and config.yaml)")
     plot.add_argument("--out", default="curves.png")

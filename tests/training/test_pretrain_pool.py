@@ -92,6 +92,30 @@ def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path,
             and "total_frames=200" in pool.command)
 
 
+@pytest.mark.slow
+def test_a_named_pool_gets_its_own_file_and_command(tiny_team, tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """``--name unseen``: one team of a seed kept out of the training pool, in a file of its own,
+    and the command that remakes it says so; a scripted pool of that name is never replaced."""
+    from vom_torchrl.pretraining import maddpg as module
+
+    def accept(pool, backend="vmas"):
+        return {"members": [1.0] * len(pool), "scripted_mean": 1.0, "random_mean": 0.0, "threshold": 0.5,
+                "accepted": True, "episodes_per_member": 200, "reference_learner": "test", "rule": "test"}
+
+    monkeypatch.setattr(module, "acceptance", accept)
+    verdict = pretrain_pool(tiny_team("predator_prey"), [5], tmp_path / "runs", tmp_path / "pools", name="unseen")
+    assert verdict["written"] and not (tmp_path / "pools" / "predator_prey" / "maddpg.json").exists()
+    pool = OpponentPool.load(tmp_path / "pools" / "predator_prey" / "unseen.json", task="predator_prey")
+    assert pool.name == "unseen" and len(pool) == 1 and pool.command.startswith(
+        "vom pretrain-pool predator_prey --seeds 5 --name unseen ")
+    OpponentPool.shipped("predator_prey", "scripted").save(tmp_path / "pools" / "predator_prey")
+    with pytest.raises(VomError, match="is a pool of kind 'pursuit', not made by pretrain-pool"):
+        pretrain_pool(tiny_team("predator_prey"), [5], tmp_path / "runs", tmp_path / "pools", name="scripted")
+    with pytest.raises(VomError, match="--name '../x' is not a plain name"):
+        pretrain_pool(tiny_team("predator_prey"), [5], tmp_path / "runs", tmp_path / "pools", name="../x")
+
+
 def test_acceptance_of_the_scripted_pool_against_random() -> None:
     verdict = acceptance(OpponentPool.shipped("predator_prey"))
     assert verdict["scripted_mean"] > verdict["random_mean"]

@@ -28,6 +28,7 @@ from vom_torchrl.registry import Registry
 from vom_torchrl.config import RECIPES, SEED, load_config
 from vom_torchrl.envs.make_env import multi_agent_env
 from vom_torchrl.errors import VomError
+from vom_torchrl.io import check_plain_name
 from vom_torchrl.modules.actor import GumbelOneHot
 from vom_torchrl.modules.agentwise import AgentwiseMLP, CentralCritic
 from vom_torchrl.opponents.pool import OpponentPool
@@ -42,6 +43,8 @@ from vom_torchrl.training.policy_learners import td3_learner
 
 TEAM, PARTNER = "team", "partner"
 POOL_NAME = "maddpg"
+#: the kinds of pool this module writes
+LEARNED_KINDS = ("team_mlp", "team_mlp_code")
 
 
 #: the embedded pretraining default (the original MADDPG schedule): what it changes of TrainConfig's defaults
@@ -156,19 +159,26 @@ def member_params(run_config: TrainConfig) -> dict[str, torch.Tensor]:
     return params
 
 
-def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir: Path | None = None) -> dict[str, Any]:
+def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir: Path | None = None,
+                  name: str | None = None) -> dict[str, Any]:
     """Train one MADDPG team per seed (resuming finished or killed runs), judge, and write the pool.
 
-    The pool is written (to ``pool_dir/TASK/maddpg.*``) only if every member is competent and no two
+    The pool is written (to ``pool_dir/TASK/NAME.*``) only if every member is competent and no two
     members act alike (:mod:`vom_torchrl.pretraining.report`); the verdict says why either way and
-    lands in the manifest's ``report`` beside the command that regenerates the pool.
+    lands in the manifest's ``report`` beside the command that regenerates the pool. ``name``
+    (default ``maddpg``) gives a pool of other seeds its own file (``unseen``: teams never met in
+    training); it never replaces a pool that pretraining did not make.
     """
+    name = POOL_NAME if name is None else name
     spec = get_task(config.task)
     team = get_team(spec.name)
     bad = [s for s in seeds if not SEED.holds(s)]
     if bad or len(set(seeds)) != len(seeds):
         raise VomError(f"--seeds must be distinct, each {SEED}, got {' '.join(map(str, seeds))}")
-    command = pretrain_command(spec.name, seeds, config)
+    check_plain_name(name, "--name")
+    if pool_dir is not None:
+        _refuse_replacing_a_made_pool(pool_dir / spec.name / f"{name}.json")
+    command = pretrain_command(spec.name, seeds, config, name)
     members: list[dict[str, Any]] = []
     params: list[dict[str, torch.Tensor]] = []
     for seed in seeds:
@@ -182,9 +192,9 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
             "frames": result.frames, "updates": result.updates, "wall_clock_s": round(result.wall_clock_s, 1),
             "final_team_return": result.final_eval["eval/return_mean"], "command": command,
         })
-    kind = "team_mlp_code" if team.speaks_code else "team_mlp"
+    kind = LEARNED_KINDS[1] if team.speaks_code else LEARNED_KINDS[0]
     stacked = {k: torch.stack([p[k] for p in params]) for k in params[0]}
-    pool = OpponentPool(spec.name, kind, stacked, members, command, name=POOL_NAME)
+    pool = OpponentPool(spec.name, kind, stacked, members, command, name=name)
     verdict = acceptance(pool, config.backend)
     agreement = pool_agreement(pool, config.backend)
     verdict.update(agreement=agreement, written=verdict["accepted"] and agreement["distinct"] and pool_dir is not None)
@@ -197,9 +207,20 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     return verdict
 
 
-def pretrain_command(task: str, seeds: list[int], config: TrainConfig) -> str:
+def _refuse_replacing_a_made_pool(manifest: Path) -> None:
+    """A pool file there that pretraining did not make (a scripted pool) is not overwritten."""
+    if not manifest.is_file():
+        return
+    kind = OpponentPool.load(manifest).kind
+    if kind not in LEARNED_KINDS:
+        raise VomError(f"{manifest} is a pool of kind {kind!r}, not made by pretrain-pool; "
+                       "an accepted pool would replace it: choose another --name")
+
+
+def pretrain_command(task: str, seeds: list[int], config: TrainConfig, name: str = POOL_NAME) -> str:
     """The command that regenerates the pool: every key that differs from the embedded default."""
     keep, default = {"task", "seed", "variant", "run_dir"}, pool_config()
     changed = [f"{k}={getattr(config, k)}" for k in asdict(config)
                if k not in keep and getattr(config, k) != getattr(default, k)]
-    return " ".join([f"vom pretrain-pool {task} --seeds {' '.join(map(str, seeds))}", *changed])
+    named = [] if name == POOL_NAME else [f"--name {name}"]
+    return " ".join([f"vom pretrain-pool {task} --seeds {' '.join(map(str, seeds))}", *named, *changed])
