@@ -69,3 +69,40 @@ def test_bad_sizes_and_weights_are_refused_naming_the_key(settings, message) -> 
 def test_detach_embedding_on_a_variant_without_an_encoder_is_refused() -> None:
     with pytest.raises(VomError, match="detach_embedding"):
         check_config(TrainConfig(variant="inference", variant_settings={"inference": {"detach_embedding": True}}))
+
+
+@pytest.mark.slow
+def test_liams_embedding_learns_what_the_speaker_saw() -> None:
+    """A learning check on speaker-listener against ``cyclic3``: trained on random-learner episodes,
+    the encoder's last-step embedding tells the speaker's goal colour (its observation, which the
+    listener never sees) far above chance (1/3): a nearest-neighbour probe on held-out episodes
+    reads it at 0.55 or more (0.68 measured at these sizes). The action term is off: the speaker's
+    symbol is in the listener's own observation, and copying it first holds the goal back for
+    thousands of updates (docs/results.md, "What the local encoder learns")."""
+    from sklearn.neighbors import KNeighborsClassifier
+
+    from vom_torchrl.keys import OPPONENT_OBSERVATION
+    from vom_torchrl.modules.opponent_model import encode_episodes
+
+    torch.manual_seed(0)
+    config = TrainConfig(variant="liam", pool="cyclic3", depth=2, width=32, num_envs=50, batch_size=800,
+                         replay_capacity=100_000, variant_settings={"liam": {
+                             **SMALL, "width": 64, "decoder_width": 64, "z_dim": 8, "action_weight": 0.0}})
+    setup = learner_setup(config)
+    policy, encoder_learner = setup.learners
+    for chunk in _episodes(config, 2000, seed=1):
+        policy.store(chunk)
+    for i in range(750):
+        encoder_learner.update(i)
+    length = setup.episode_length
+    z, goal = [], []
+    for chunk in _episodes(config, 500, seed=7):
+        for start in range(0, chunk.shape[1], length):
+            episode = chunk[:, start:start + length]
+            with torch.no_grad():
+                z.append(encode_episodes(encoder_learner.loss.encoder, episode).get(("liam", "z"))[:, -1])
+            goal.append(episode.get(OPPONENT_OBSERVATION)[:, -1, 0].argmax(-1))
+    features, colours = torch.cat(z).flatten(1).numpy(), torch.cat(goal).numpy()
+    half = len(colours) // 2
+    accuracy = KNeighborsClassifier(15).fit(features[:half], colours[:half]).score(features[half:], colours[half:])
+    assert accuracy >= 0.55, accuracy
