@@ -76,7 +76,7 @@ def test_liams_embedding_learns_what_the_speaker_saw() -> None:
     """A learning check on speaker-listener against ``cyclic3``: trained on random-learner episodes,
     the encoder's last-step embedding tells the speaker's goal colour (its observation, which the
     listener never sees) far above chance (1/3): a nearest-neighbour probe on held-out episodes
-    reads it at 0.55 or more (0.68 measured at these sizes). The action term is off: the speaker's
+    reads it at 0.55 or more (0.68 measured). The action term is off: the speaker's
     symbol is in the listener's own observation, and copying it first holds the goal back for
     thousands of updates (docs/results.md, "What the local encoder learns")."""
     from sklearn.neighbors import KNeighborsClassifier

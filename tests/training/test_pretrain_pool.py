@@ -140,3 +140,17 @@ def test_the_embedded_default_is_the_shipped_recipe() -> None:
     assert (default.variant, default.lr_actor, default.batch_size,
             default.updates_per_batch) == ("maddpg", 1e-2, 1024, 25)
     assert pool_config(POOL_RECIPE) == default
+
+
+def test_the_unseen_predator_team_was_accepted_and_acts_unlike_every_training_team() -> None:
+    """The shipped ``unseen`` predator-prey pool: one MADDPG team of a seed outside the ``maddpg``
+    pool's, competent by the same rule, and distinct from each training team by the same bar."""
+    from vom_torchrl.pretraining.report import MAX_AGREEMENT, pool_agreement
+
+    training, unseen = OpponentPool.shipped("predator_prey", "maddpg"), OpponentPool.shipped("predator_prey", "unseen")
+    assert unseen.report["acceptance"]["accepted"] and unseen.command.endswith("--name unseen")
+    assert {m["seed"] for m in unseen.members}.isdisjoint(m["seed"] for m in training.members)
+    params = {k: torch.cat([training.params[k], unseen.params[k]]) for k in training.params}
+    both = OpponentPool("predator_prey", training.kind, params,
+                        [*training.members, {**unseen.members[0], "id": len(training)}], "test", name="test")
+    assert max(pool_agreement(both)["matrix"][-1][:-1]) <= MAX_AGREEMENT

@@ -111,6 +111,8 @@ def acceptance_table(verdict: dict[str, Any], labels: list[str]) -> str:
 
 
 def agreement_summary(agreement: dict[str, Any]) -> str:
+    if len(agreement["matrix"]) < 2:
+        return "one member: no pair of members to compare"
     return (f"members agree on {agreement['mean']:.0%} of {agreement['observations']} shared opponent observations "
             f"on average, {agreement['max']:.0%} at most (distinct: at most {MAX_AGREEMENT:.0%})")
 
