@@ -37,6 +37,12 @@ ACTOR_MEMORY, CRITIC_MEMORY = "actor_memory", "critic_memory"
 
 def with_recurrent_memory(context: Context, spec: TaskSpec, config: TrainConfig) -> Context:
     """``context`` with the actor's and the critics' memories added to what they read."""
+    def env_transforms() -> list:  # the actor's memory steps in the env once a_{t-1} and r_{t-1} are written
+        transforms = context.env_transforms()
+        if not any(isinstance(t, PreviousActionReward) for t in transforms):
+            transforms.insert(0, PreviousActionReward(spec.learner_action_dim))
+        return [*transforms, OpponentEmbedding(actor_memory, prefix=ACTOR_MEMORY)]
+
     width = config.recurrent_width
     inputs = [OBSERVATION, PREV_ACTION, PREV_REWARD]  # the inference network's
     in_features = spec.learner_obs_dim + spec.learner_action_dim + 1
@@ -52,12 +58,6 @@ def with_recurrent_memory(context: Context, spec: TaskSpec, config: TrainConfig)
         relabels = [*context.relabel.contexts, *relabels]
     elif context.relabel is not None:
         relabels = [context.relabel, *relabels]
-
-    def env_transforms() -> list:
-        transforms = context.env_transforms()
-        if not any(isinstance(t, PreviousActionReward) for t in transforms):
-            transforms.insert(0, PreviousActionReward(spec.learner_action_dim))
-        return [*transforms, OpponentEmbedding(actor_memory, prefix=ACTOR_MEMORY)]
 
     def policy_groups() -> list[OptimiserGroup]:
         return [*context.policy_groups(),
