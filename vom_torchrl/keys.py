@@ -24,6 +24,8 @@ MEMORY: NestedKey = (LEARNER, "memory")
 #: the learner's previous action and reward, for the inference network (thesis 4.4)
 PREV_ACTION: NestedKey = (LEARNER, "prev_action")
 PREV_REWARD: NestedKey = (LEARNER, "prev_reward")
+#: what a network that acts at execution may read, by name: the learner's own data only (thesis 4.4)
+LOCAL_INPUTS: dict[str, NestedKey] = {"observation": OBSERVATION, "action": PREV_ACTION, "reward": PREV_REWARD}
 
 OPPONENT_OBSERVATION: NestedKey = (OPPONENT, "observation")
 OPPONENT_ACTION: NestedKey = (OPPONENT, "action")

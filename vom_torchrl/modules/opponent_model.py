@@ -20,7 +20,7 @@ from torchrl.envs.utils import ExplorationType, exploration_type
 from torchrl.modules import LSTMModule, set_recurrent_mode
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.keys import OPPONENT_ACTION, OPPONENT_OBSERVATION
+from vom_torchrl.keys import LOCAL_INPUTS, OPPONENT_ACTION, OPPONENT_OBSERVATION
 from vom_torchrl.modules.networks import ConcatMLP
 from vom_torchrl.tasks import TaskSpec
 
@@ -115,6 +115,16 @@ def make_recurrent_encoder(
     )
     sample = TensorDictModule(GaussianSample(), in_keys=[keys["loc"], keys["scale"]], out_keys=[keys["z"]])
     return TensorDictSequential(flatten, features, lstm, head, sample)
+
+
+def make_local_encoder(task: TaskSpec, inputs: list[str], z_dim: int, width: int, prefix: str,
+                       point: bool = False, depth: int = 3) -> TensorDictSequential:
+    """:func:`make_recurrent_encoder` over the learner's own ``inputs`` (names of
+    :data:`~vom_torchrl.keys.LOCAL_INPUTS`), their widths read from ``task``: the inference network,
+    the local encoders and the recurrent policy's memories."""
+    widths = {"observation": task.learner_obs_dim, "action": task.learner_action_dim, "reward": 1}
+    return make_recurrent_encoder([LOCAL_INPUTS[n] for n in inputs], sum(widths[n] for n in inputs), z_dim, width,
+                                  prefix=prefix, point=point, depth=depth)
 
 
 def encode_episodes(encoder: TensorDictModuleBase, tensordict: TensorDictBase) -> TensorDictBase:

@@ -177,7 +177,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
         raise VomError(f"--seeds must be distinct, each {SEED}, got {' '.join(map(str, seeds))}")
     check_plain_name(name, "--name")
     if pool_dir is not None:
-        _refuse_replacing_a_made_pool(pool_dir / spec.name / f"{name}.json")
+        _refuse_replacing_a_scripted_pool(pool_dir / spec.name / f"{name}.json")
     command = pretrain_command(spec.name, seeds, config, name)
     members: list[dict[str, Any]] = []
     params: list[dict[str, torch.Tensor]] = []
@@ -207,7 +207,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     return verdict
 
 
-def _refuse_replacing_a_made_pool(manifest: Path) -> None:
+def _refuse_replacing_a_scripted_pool(manifest: Path) -> None:
     """A pool file there that pretraining did not make (a scripted pool) is not overwritten."""
     if not manifest.is_file():
         return

@@ -23,9 +23,9 @@ from tensordict.nn import TensorDictModule, TensorDictSequential
 
 from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
 from vom_torchrl.envs.previous_step import PreviousActionReward
-from vom_torchrl.keys import MEMORY, OBSERVATION, PREV_ACTION, PREV_REWARD
+from vom_torchrl.keys import LOCAL_INPUTS, MEMORY
 from vom_torchrl.modules.context import EmbeddingContext
-from vom_torchrl.modules.opponent_model import make_recurrent_encoder
+from vom_torchrl.modules.opponent_model import make_local_encoder
 from vom_torchrl.objectives.recomputed_context import RecomputedContext, RelabelChain
 from vom_torchrl.tasks import TaskSpec
 from vom_torchrl.training.config import TrainConfig
@@ -44,11 +44,9 @@ def with_recurrent_memory(context: Context, spec: TaskSpec, config: TrainConfig)
         return [*transforms, OpponentEmbedding(actor_memory, prefix=ACTOR_MEMORY)]
 
     width = config.recurrent_width
-    inputs = [OBSERVATION, PREV_ACTION, PREV_REWARD]  # the inference network's
-    in_features = spec.learner_obs_dim + spec.learner_action_dim + 1
 
-    def memory(prefix: str) -> TensorDictSequential:  # input layer, LSTM, head: the encoder's smallest
-        return make_recurrent_encoder(inputs, in_features, z_dim=width, width=width, prefix=prefix, point=True)
+    def memory(prefix: str) -> TensorDictSequential:  # the inference network's inputs; input layer, LSTM, head
+        return make_local_encoder(spec, list(LOCAL_INPUTS), z_dim=width, width=width, prefix=prefix, point=True)
 
     actor_memory, critic_memory = memory(ACTOR_MEMORY), memory(CRITIC_MEMORY)
     actor_z, critic_z = (ACTOR_MEMORY, "z"), (CRITIC_MEMORY, "z")

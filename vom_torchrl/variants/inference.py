@@ -21,7 +21,7 @@ from vom_torchrl.training.context import Context
 from vom_torchrl.training.learner import Learner, OptimiserGroup
 from vom_torchrl.variants.base import Variant, register_variant
 from vom_torchrl.variants.embedding import load_model
-from vom_torchrl.variants.local_inputs import INFERENCE_INPUTS, check_local_inputs
+from vom_torchrl.variants.local_inputs import check_local_inputs
 
 #: the inference network's warm-start episodes coincide with no training or evaluation episode
 WARM_START_SEED_OFFSET = 2_000_003
@@ -110,17 +110,15 @@ class Inference(Variant):
         from vom_torchrl.data.replay import make_episode_replay
         from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
         from vom_torchrl.envs.previous_step import PreviousActionReward
-        from vom_torchrl.modules.opponent_model import make_recurrent_encoder
+        from vom_torchrl.modules.opponent_model import make_local_encoder
         from vom_torchrl.objectives.inference_kl import InferenceKLLoss
 
         settings = self.settings
         spec = pool.task
         encoder = load_model(pool, config, self.model_kind)
         z_dim = encoder_sizes(encoder)[0]
-        widths = {"observation": spec.learner_obs_dim, "action": spec.learner_action_dim, "reward": 1}
-        network = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in settings.inputs],
-                                         sum(widths[n] for n in settings.inputs), z_dim, settings.width,
-                                         prefix="inference", depth=settings.depth)
+        network = make_local_encoder(spec, settings.inputs, z_dim, settings.width, prefix="inference",
+                                     depth=settings.depth)
         # the targets: the embedding the env computed, stored in the replay; psi' when the critics
         # read a recomputed context
         loss = InferenceKLLoss(network, delay_inference=settings.target_network)

@@ -26,7 +26,7 @@ from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.context import Context
 from vom_torchrl.training.learner import Learner, OptimiserGroup
 from vom_torchrl.variants.base import Variant
-from vom_torchrl.variants.local_inputs import INFERENCE_INPUTS, check_local_inputs
+from vom_torchrl.variants.local_inputs import check_local_inputs
 
 
 @dataclass
@@ -87,15 +87,13 @@ class LocalEncoderVariant(Variant):
         from vom_torchrl.data.replay import SharedReplay
         from vom_torchrl.envs.opponent_embedding import OpponentEmbedding
         from vom_torchrl.envs.previous_step import PreviousActionReward
-        from vom_torchrl.modules.opponent_model import make_recurrent_encoder
+        from vom_torchrl.modules.opponent_model import make_local_encoder
         from vom_torchrl.objectives.recomputed_context import RecomputedContext
 
         settings = self.settings
         spec = pool.task
-        widths = {"observation": spec.learner_obs_dim, "action": spec.learner_action_dim, "reward": 1}
-        encoder = make_recurrent_encoder([INFERENCE_INPUTS[n] for n in settings.inputs],
-                                         sum(widths[n] for n in settings.inputs), settings.z_dim, settings.width,
-                                         prefix=self.name, point=self.point, depth=settings.depth)
+        encoder = make_local_encoder(spec, settings.inputs, settings.z_dim, settings.width, prefix=self.name,
+                                     point=self.point, depth=settings.depth)
         loss = self.reconstruction_loss(encoder, spec)
         z_key = (self.name, "z")
 
