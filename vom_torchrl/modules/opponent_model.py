@@ -41,9 +41,34 @@ def data_in_keys(module: TensorDictModuleBase) -> list[NestedKey]:
     return [k for k in module.in_keys if not (isinstance(k, tuple) and k[-1] in ("h", "c"))]
 
 
+class SelfRunningEncoder(TensorDictModuleBase):
+    """A recurrent encoder that runs its own fast paths, where :func:`make_recurrent_encoder`'s
+    layout of TensorDict modules does not hold (one LSTM shared by several agents).
+
+    Its ``(prefix, z | loc | scale)`` and LSTM state ``(prefix, h | c)`` are flat ``[*B, d]`` and
+    ``[*B, 1, width]`` entries, as a :func:`make_recurrent_encoder` encoder's are, so that the env
+    transform, the replay and the metrics run it unchanged.
+    """
+
+    def sizes(self) -> tuple[int, int]:
+        """``(z_dim, width)``: the embedding's and the recurrent state's flat sizes."""
+        raise NotImplementedError
+
+    def episodes(self, tensordict: TensorDictBase) -> TensorDictBase:
+        """:func:`encode_episodes`: ``[B, T]`` sequences, from the state stored at ``t = 0`` or zero."""
+        raise NotImplementedError
+
+    def step(self, tensordict: TensorDictBase, h: torch.Tensor,
+             c: torch.Tensor) -> tuple[dict[NestedKey, torch.Tensor], torch.Tensor, torch.Tensor]:
+        """:func:`encode_step`: one step on ``[*B]`` inputs from the state ``(h, c)``."""
+        raise NotImplementedError
+
+
 def encoder_sizes(encoder: TensorDictModuleBase) -> tuple[int, int]:
     """``(z_dim, width)`` of a recurrent encoder: its embedding size and its LSTM's hidden size, read
     from the modules, so that what runs an encoder need not be told what the encoder knows."""
+    if isinstance(encoder, SelfRunningEncoder):
+        return encoder.sizes()
     lstms = [m for m in encoder.modules() if isinstance(m, LSTMModule)]
     linears = [m for m in encoder.modules() if isinstance(m, nn.Linear)]
     if len(lstms) != 1 or not linears:
@@ -137,6 +162,8 @@ def encode_episodes(encoder: TensorDictModuleBase, tensordict: TensorDictBase) -
     (docs/performance.md, "The inference arm's cost"). Any other sequence runs the modules.
     Returns what the encoder writes under its prefix (``loc``, ``scale``, ``z``), ``[B, T, ...]``.
     """
+    if isinstance(encoder, SelfRunningEncoder):
+        return encoder.episodes(tensordict)
     is_init = tensordict.get("is_init")
     flatten, features, lstm, head, sample = _layers(encoder)
     if not bool(is_init[:, 0].all()) or bool(is_init[:, 1:].any()):
@@ -158,6 +185,8 @@ def encode_step(encoder: TensorDictModuleBase, tensordict: TensorDictBase, h: to
     ``(h, c)`` (``[*B, 1, width]``, zeroed where ``is_init``), as plain torch calls: the numbers of
     the modules in sequential mode (a test holds them equal), for an encoder that runs in the env at
     every step. Returns what it writes under its prefix (``loc``, ``scale``, ``z``) and the next state."""
+    if isinstance(encoder, SelfRunningEncoder):
+        return encoder.step(tensordict, h, c)
     flatten, features, lstm, head, sample = _layers(encoder)
     reset = tensordict.get("is_init").reshape(*h.shape[:-2], 1, 1)
     h, c = (torch.where(reset, torch.zeros_like(state), state) for state in (h, c))

@@ -17,6 +17,7 @@ from tensordict.nn import TensorDictModuleBase
 from tensordict.utils import NestedKey
 from torch import nn
 
+from vom_torchrl.modules.agentwise_encoder import agentwise_decoders, make_agentwise_encoder
 from vom_torchrl.modules.opponent_model import ActionDecoder, ObservationDecoder, make_opponent_encoder
 from vom_torchrl.objectives import GroverLoss, TripletLoss, VAELoss
 from vom_torchrl.registry import Registry
@@ -104,6 +105,19 @@ def vae_losses(task: TaskSpec, config: KindSettings, encoder: TensorDictModuleBa
     return [ReferenceEpisodes(vae), TripletLoss(encoder, config.lam)]
 
 
+def agentwise_encoder(task: TaskSpec, config: KindSettings) -> TensorDictModuleBase:
+    """One embedding per opponent agent, each from that agent's own ``(o, a)``, one set of weights."""
+    return make_agentwise_encoder(task, config.z_dim, config.width)
+
+
+def agentwise_vae_losses(task: TaskSpec, config: KindSettings, encoder: TensorDictModuleBase) -> list[nn.Module]:
+    """:func:`vae_losses` with each opponent agent decoded from its own ``z_i``; the triplet term
+    on the agents' embeddings side by side (the team is what the pool's members differ in)."""
+    obs_decoder, action_decoder = agentwise_decoders(task, config.z_dim, config.width)
+    vae = VAELoss(encoder, obs_decoder, action_decoder, task.opponent_action_heads, config.beta)
+    return [ReferenceEpisodes(vae), TripletLoss(encoder, config.lam)]
+
+
 def grover_losses(task: TaskSpec, config: KindSettings, encoder: TensorDictModuleBase) -> list[nn.Module]:
     """Imitation + lambda * triplet (Grover et al. 2018)."""
     policy_decoder = ActionDecoder(task, config.z_dim, config.width)
@@ -112,3 +126,4 @@ def grover_losses(task: TaskSpec, config: KindSettings, encoder: TensorDictModul
 
 register_opponent_model("vae")(OpponentModelKind(gaussian_encoder, vae_losses, ("embedding", "loc")))
 register_opponent_model("grover")(OpponentModelKind(point_encoder, grover_losses, ("embedding", "z")))
+register_opponent_model("vae_agents")(OpponentModelKind(agentwise_encoder, agentwise_vae_losses, ("embedding", "loc")))

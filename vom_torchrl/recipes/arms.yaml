@@ -4,6 +4,8 @@ random: {variant: random}
 nom: {variant: nom}
 oracle_id: {variant: oracle_id}
 tom: {variant: tom}
+# one embedding per opponent agent, pooled by attention (tasks with several opponents)
+tom_attention: {variant: tom_attention}
 grover: {variant: grover}
 inference: {variant: inference}
 # the inference replay started with random-learner episodes (not the thesis's protocol)

@@ -22,6 +22,7 @@ from vom_torchrl.variants import (  # noqa: E402,F401
     oracle_id,
     random_policy,
     tom,
+    tom_attention,
 )
 from vom_torchrl.training.context import Context
 from vom_torchrl.variants.base import VARIANTS, Variant, get_variant, register_variant
