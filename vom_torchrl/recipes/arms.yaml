@@ -27,4 +27,7 @@ inference_o: {variant: inference, variant_settings: {inference: {inputs: [observ
 inference_ar: {variant: inference, variant_settings: {inference: {inputs: [action, reward]}}}
 # a local encoder trained end to end, no pretrained model (the thesis's future work 2)
 liam: {variant: liam}
+# LIAM's encoder with the observation decoder only: on speaker-listener it then learns the speaker's
+# goal, where the action term holds the heard symbol alone (docs/results.md, "What the local encoder learns")
+liam_obs: {variant: liam, variant_settings: {liam: {action_weight: 0.0}}}
 one_step: {variant: one_step}
