@@ -16,7 +16,7 @@ from typing import Any, ClassVar
 
 import yaml
 
-from vom_torchrl.config import COUNT, FRACTION, NON_NEGATIVE, RECIPES, Interval, load_config
+from vom_torchrl.config import COUNT, FRACTION, NON_NEGATIVE, PROBABILITY, RECIPES, Interval, load_config
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponent_models.config import OpponentModelConfig
 from vom_torchrl.pipeline.executors import EXECUTORS, SlurmSettings
@@ -81,6 +81,9 @@ class PipelineConfig:
     # one report table each: shipped names, manifest paths, NAME:0,2 selections
     eval_pools: list[str] = field(default_factory=list)
     eval_pool_episodes: int = 100  # greedy episodes per member of each
+    # and against the pool it trained on with the playing member redrawn at every step with each
+    # of these probabilities (switching opponents; `vom eval switch_prob=P`), one table each
+    eval_switch_probs: list[float] = field(default_factory=list)
     # leave one out: train (dataset and embedding networks included) on every member of ``pool`` but
     # this one, and play it as an extra eval pool; None trains on them all
     holdout: int | None = None
@@ -93,6 +96,9 @@ class PipelineConfig:
     }
 
     def check(self) -> None:
+        bad = [p for p in self.eval_switch_probs if not PROBABILITY.holds(p)]
+        if bad:
+            raise VomError(f"eval_switch_probs must each be {PROBABILITY}, got {', '.join(map(str, bad))}")
         if self.executor not in EXECUTORS:
             raise VomError(f"unknown executor {self.executor!r}; known executors: {', '.join(EXECUTORS)}")
 
@@ -113,6 +119,10 @@ class PipelineConfig:
             raise VomError(f"holdout must name a member of pool {name!r} (0 to {members - 1}), got {self.holdout}")
         kept = ",".join(str(m) for m in range(members) if m != self.holdout)
         return f"{name}:{kept}", [*self.eval_pools, f"{name}:{self.holdout}"]
+
+    def switching(self, trained_pool: str) -> dict[str, tuple[str, float]]:
+        """Stage 5's switching games: their label -> (the pool trained on, the switch probability)."""
+        return {f"{trained_pool} switch_prob={p}": (trained_pool, p) for p in self.eval_switch_probs}
 
 
 #: the main job's embedded default, the README's quick start: what it changes of PipelineConfig's defaults

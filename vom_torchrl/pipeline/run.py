@@ -136,7 +136,8 @@ def prepare(config: PipelineConfig) -> Pipeline:
         raise VomError(f"iicr_arm {config.iicr_arm!r} plays without the VAE embedding; name an arm of variant tom "
                        "or inference")
     pool = resolve_pool(spec, pool_name)
-    evaluated = {name: resolve_pool(spec, name) for name in eval_pools}  # a bad pool stops here
+    evaluated = {name: (name, resolve_pool(spec, name), 0.0) for name in eval_pools}  # a bad pool stops here
+    evaluated.update({label: (name, pool, p) for label, (name, p) in config.switching(pool_name).items()})
     if config.iicr_episodes < 2 * len(pool):
         raise VomError(f"iicr_episodes must give every opponent at least two episodes, got {config.iicr_episodes}")
     for job in jobs:  # a variant that cannot run on this pool stops here, not in a worker
@@ -203,20 +204,22 @@ class Pipeline:
     jobs: list[Job]
     pool: OpponentPool
     models: dict[str, OpponentModelConfig]  # model name -> its config
-    eval_pools: dict[str, OpponentPool]  # stage 5: pool name -> the pool every arm plays after training
+    # stage 5: a game's label -> the pool every arm plays after training (its name, the pool) and
+    # the probability that the playing member is redrawn at each step
+    eval_pools: dict[str, tuple[str, OpponentPool, float]]
 
     def evaluations(self) -> list[tuple[str, Job, EvalConfig, str]]:
-        """Stage 5's games: (pool, job, its ``vom eval`` config, the file it writes) for every arm
-        that can play the pool.
+        """Stage 5's games: (label, job, its ``vom eval`` config, the file it writes) for every arm
+        that can play the game's pool (another pool, or its own with switching members).
         ``oracle_id`` reads its own pool's member ids, so it plays only pools of that size."""
         games = []
-        for name, pool in self.eval_pools.items():
+        for label, (name, pool, switch_prob) in self.eval_pools.items():
             for job in self.jobs:
                 if job.config.variant == "oracle_id" and len(pool) != len(self.pool):
                     continue
-                out = self.out / "eval_pools" / pool_folder(name) / f"{job.name}.json"
-                games.append((name, job, EvalConfig(run_dir=job.run_dir, pool=name,
-                                                    episodes=self.config.eval_pool_episodes, out=str(out)), str(out)))
+                out = self.out / "eval_pools" / pool_folder(label) / f"{job.name}.json"
+                games.append((label, job, EvalConfig(run_dir=job.run_dir, pool=name, switch_prob=switch_prob,
+                                                     episodes=self.config.eval_pool_episodes, out=str(out)), str(out)))
         return games
 
     def dataset_settings(self) -> dict:
