@@ -154,3 +154,55 @@ def test_the_unseen_predator_team_was_accepted_and_acts_unlike_every_training_te
     both = OpponentPool("predator_prey", training.kind, params,
                         [*training.members, {**unseen.members[0], "id": len(training)}], "test", name="test")
     assert max(pool_agreement(both)["matrix"][-1][:-1]) <= MAX_AGREEMENT
+
+
+def _spread_team_observation(agents: torch.Tensor, landmarks: torch.Tensor) -> torch.Tensor:
+    """The three spread agents' observations ``[3, 18]`` of absolute positions, in mpe2's layout:
+    vel, pos, landmarks relative, the other two agents relative (in agent order), comm."""
+    rows = []
+    for i in range(3):
+        others = torch.cat([agents[j] - agents[i] for j in range(3) if j != i])
+        rows.append(torch.cat([torch.zeros(2), agents[i], (landmarks - agents[i]).flatten(), others, torch.zeros(4)]))
+    return torch.stack(rows)
+
+
+@pytest.mark.parametrize(("seed", "expected"), [(0, [0, 1, 2]), (1, [1, 2, 0])], ids=["by_index", "by_index_rotated"])
+def test_the_landmark_convention_rewards_each_agent_for_the_landmark_its_rule_gives_it(seed: int,
+                                                                                      expected: list[int]) -> None:
+    """Agents 1-2 by the member's assignment rule (seed mod 5), agent 0 the landmark left over."""
+    from vom_torchrl.pretraining.conventions import LandmarkConvention
+
+    agents = torch.tensor([[0.0, 0.0], [0.5, 0.5], [-0.5, 0.2]])
+    landmarks = torch.tensor([[0.3, -0.4], [0.9, 0.1], [-0.2, 0.8]])
+    step = TensorDict({(TEAM, "observation"): _spread_team_observation(agents, landmarks)[None],
+                       (TEAM, "reward"): torch.full((1, 3, 1), -2.0)}, [1])
+    shaped = LandmarkConvention(seed, 0.5, (TEAM, "observation"), (TEAM, "reward"))._step(TensorDict({}, [1]), step)
+    distance = (landmarks[expected] - agents).norm(dim=-1)
+    torch.testing.assert_close(shaped.get((TEAM, "reward")), (-2.0 - 0.5 * distance).reshape(1, 3, 1))
+
+
+def test_a_convention_is_refused_where_the_task_has_none_and_for_a_learner(tiny, tiny_team, tmp_path: Path) -> None:
+    from vom_torchrl.train.run import check_config
+
+    with pytest.raises(VomError, match="convention_weight shapes the teams of spread; predator_prey has no convention"):
+        pretrain_pool(tiny_team("predator_prey", convention_weight=1.0), [0], tmp_path / "runs")
+    assert not (tmp_path / "runs").exists()
+    with pytest.raises(VomError, match="convention_weight shapes the teams of vom pretrain-pool"):
+        check_config(tiny(task="spread", convention_weight=1.0))
+
+
+def test_a_shaped_member_says_its_convention_and_its_command_keeps_the_weight(tiny_team, tmp_path: Path,
+                                                                            monkeypatch: pytest.MonkeyPatch) -> None:
+    from vom_torchrl.pretraining import maddpg as module
+
+    def accept(pool, backend="vmas"):
+        return {"members": [1.0] * len(pool), "scripted_mean": 1.0, "random_mean": 0.0, "threshold": 0.5,
+                "accepted": True, "episodes_per_member": 200, "reference_learner": "test", "rule": "test"}
+
+    monkeypatch.setattr(module, "acceptance", accept)
+    config = tiny_team("spread", convention_weight=1.0)
+    pretrain_pool(config, [3], tmp_path / "runs", tmp_path / "pools", name="diverse")
+    pool = OpponentPool.load(tmp_path / "pools" / "spread" / "diverse.json", task="spread")
+    assert pool.members[0]["description"] == ("MADDPG team, seed 3, shaped toward landmark-assignment rule "
+                                              "'left_to_right'")
+    assert "convention_weight=1.0" in pool.command

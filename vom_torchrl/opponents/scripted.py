@@ -194,15 +194,23 @@ def _assignments(me: torch.Tensor, mate: torch.Tensor, learner: torch.Tensor, lm
     return torch.stack([by_index, rotated, pick(g1, g2), left_right, leave])
 
 
-def assignment(obs: torch.Tensor, params: Params) -> torch.Tensor:
-    """Each member is one landmark-assignment rule of :data:`ASSIGNMENT_RULES`."""
+def assigned_landmarks(obs: torch.Tensor) -> torch.Tensor:
+    """The landmark index ``[K, *B, 2]`` that each rule of :data:`ASSIGNMENT_RULES` gives each of the
+    two opponents, from their observations ``[*B, 2, 18]`` (agent_1 first)."""
     pos = obs[..., 2:4]
     lm = pos[..., None, :] + obs[..., 4:10].unflatten(-1, (3, 2))
     learner, mate = pos + obs[..., 10:12], pos + obs[..., 12:14]
     first = torch.zeros(obs.shape[:-1], dtype=torch.bool, device=obs.device)
     first[..., 0] = True
-    choice = _assignments(pos, mate, learner, lm, first)  # [K, *B, n_opp]
+    return _assignments(pos, mate, learner, lm, first)
+
+
+def assignment(obs: torch.Tensor, params: Params) -> torch.Tensor:
+    """Each member is one landmark-assignment rule of :data:`ASSIGNMENT_RULES`."""
+    choice = assigned_landmarks(obs)  # [K, *B, n_opp]
     chosen = choice.gather(0, params["rule"][None, ..., None].expand(1, *choice.shape[1:])).squeeze(0)
+    pos = obs[..., 2:4]
+    lm = pos[..., None, :] + obs[..., 4:10].unflatten(-1, (3, 2))
     goal = lm.gather(-2, chosen[..., None, None].expand(*chosen.shape, 1, 2)).squeeze(-2)
     return move_towards(goal - pos, obs[..., 0:2])
 

@@ -32,6 +32,7 @@ from vom_torchrl.io import check_plain_name
 from vom_torchrl.modules.actor import GumbelOneHot
 from vom_torchrl.modules.agentwise import AgentwiseMLP, CentralCritic
 from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.pretraining.conventions import LandmarkConvention, member_convention
 from vom_torchrl.pretraining.report import acceptance, pool_agreement
 from vom_torchrl.opponents.reference import fleeing_prey
 from vom_torchrl.opponents.scripted import N_COLOURS, overlapping_codes, speak_code
@@ -116,6 +117,8 @@ def _team_actor(config: TrainConfig, team: Team, obs_dim: int, seed: int) -> Ten
 def team_setup(config: TrainConfig) -> Setup:
     """The shared loop's view of pretraining: a team env, its MADDPG actor and critic."""
     spec, team = get_task(config.task), get_team(config.task)
+    if config.convention_weight:
+        member_convention(spec.name, config.seed)  # a task without a convention is refused here
     groups = {TEAM: list(team.agents), **({PARTNER: list(team.partner)} if team.partner else {})}
     obs_dim = spec.opponent_obs_dim
     action_dim = MOVE_ACTIONS + (THESIS_SYMBOLS if team.speaks_code else 0)
@@ -135,7 +138,9 @@ def team_setup(config: TrainConfig) -> Setup:
                               state_action_value=(TEAM, "state_action_value"), reward=(TEAM, "reward"))
 
     def env(num_envs: int):
-        return multi_agent_env(spec, config.backend, num_envs, config.seed, "vector", groups,
+        shaping = ([LandmarkConvention(config.seed, config.convention_weight, (TEAM, "observation"), (TEAM, "reward"))]
+                   if config.convention_weight else [])
+        return multi_agent_env(spec, config.backend, num_envs, config.seed, "vector", groups, shaping,
                                device=torch.device(config.device))
 
     return Setup(env(config.num_envs), env(config.eval_episodes), policy, [learner], spec.name, spec.episode_length,
@@ -176,6 +181,8 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     if bad or len(set(seeds)) != len(seeds):
         raise VomError(f"--seeds must be distinct, each {SEED}, got {' '.join(map(str, seeds))}")
     check_plain_name(name, "--name")
+    if config.convention_weight:
+        member_convention(spec.name, seeds[0])  # a task without a convention is refused before training
     if pool_dir is not None:
         _refuse_replacing_a_scripted_pool(pool_dir / spec.name / f"{name}.json")
     command = pretrain_command(spec.name, seeds, config, name)
@@ -188,7 +195,9 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
         result = run(run_config, team_setup, resume=checkpoint.exists())
         params.append(member_params(run_config))
         members.append({
-            "id": len(members), "description": f"MADDPG team, seed {seed}", "made_by": "maddpg", "seed": seed,
+            "id": len(members), "made_by": "maddpg", "seed": seed,
+            "description": f"MADDPG team, seed {seed}" + (
+                f", shaped toward {member_convention(spec.name, seed)}" if config.convention_weight else ""),
             "frames": result.frames, "updates": result.updates, "wall_clock_s": round(result.wall_clock_s, 1),
             "final_team_return": result.final_eval["eval/return_mean"], "command": command,
         })

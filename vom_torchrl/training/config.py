@@ -66,6 +66,10 @@ class TrainConfig:
     # whole sampled episodes. gumbel_td3 only; off, the feed-forward networks of every arm so far
     recurrent: bool = False
     recurrent_width: int = 64  # not given in the thesis
+    # pool pretraining only (variant maddpg): the weight of the reward shaping that trains each
+    # member's team toward its own convention (pretraining/conventions.py); 0 trains on the task's
+    # reward alone, as the shipped maddpg pools were
+    convention_weight: float = 0.0
     # evaluation: greedy episodes, spread evenly over the pool (thesis: every 2500 steps, 100 episodes)
     eval_every: int = 2_500
     eval_episodes: int = 100
@@ -90,7 +94,8 @@ class TrainConfig:
         **dict.fromkeys(("num_envs", "total_frames", "frames_per_batch", "updates_per_batch", "batch_size",
                          "replay_capacity", "actor_update_every", "depth", "width", "eval_every",
                          "eval_episodes", "checkpoint_every", "threads", "recurrent_width"), COUNT),
-        **dict.fromkeys(("warmup_frames", "logit_regularization", "gumbel_anneal_frames"), NON_NEGATIVE),
+        **dict.fromkeys(("warmup_frames", "logit_regularization", "gumbel_anneal_frames", "convention_weight"),
+                        NON_NEGATIVE),
         "seed": SEED,
         **dict.fromkeys(("lr_actor", "lr_critic", "grad_clip", "time_limit_s", "gumbel_temperature",
                          "gumbel_temperature_end"), POSITIVE),
