@@ -84,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
     }
     for run in args.runs:
         _, setup = restore(run)
-        policies[str(run)] = (setup.policy, setup.env_transforms())
+        policies["/".join(run.parts[-3:])] = (setup.policy, setup.env_transforms())  # OUT/arms/ARM-sS
     rows = ["| learner | return | last-step distance to its nearest landmark | to the least-covered landmark | "
             "actions: no-op / -x / +x / -y / +y |", "|---|---:|---:|---:|---|"]
     for name, (policy, transforms) in policies.items():

@@ -184,8 +184,9 @@ def test_the_landmark_convention_rewards_each_agent_for_the_landmark_its_rule_gi
 def test_a_convention_is_refused_where_the_task_has_none_and_for_a_learner(tiny, tiny_team, tmp_path: Path) -> None:
     from vom_torchrl.train.run import check_config
 
-    with pytest.raises(VomError, match="convention_weight shapes the teams of spread; predator_prey has no convention"):
-        pretrain_pool(tiny_team("predator_prey", convention_weight=1.0), [0], tmp_path / "runs")
+    with pytest.raises(VomError, match="convention_weight shapes the teams of spread, predator_prey; "
+                                       "double_speaker_listener has no convention"):
+        pretrain_pool(tiny_team("double_speaker_listener", convention_weight=1.0), [0], tmp_path / "runs")
     assert not (tmp_path / "runs").exists()
     with pytest.raises(VomError, match="convention_weight shapes the teams of vom pretrain-pool"):
         check_config(tiny(task="spread", convention_weight=1.0))
@@ -206,3 +207,18 @@ def test_a_shaped_member_says_its_convention_and_its_command_keeps_the_weight(ti
     assert pool.members[0]["description"] == ("MADDPG team, seed 3, shaped toward landmark-assignment rule "
                                               "'left_to_right'")
     assert "convention_weight=1.0" in pool.command
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_the_pursuit_convention_rewards_each_predator_for_its_strategys_target(seed: int) -> None:
+    """Member ``seed`` is shaped by the weight times each predator's distance from its target
+    under the scripted pool's strategy ``seed mod 5``, predator by predator."""
+    from vom_torchrl.opponents.scripted import pursuit_targets
+    from vom_torchrl.pretraining.conventions import PursuitConvention
+
+    torch.manual_seed(seed)
+    obs = torch.randn(4, 3, 16)
+    step = TensorDict({(TEAM, "observation"): obs, (TEAM, "reward"): torch.zeros(4, 3, 1)}, [4])
+    shaped = PursuitConvention(seed, 2.0, (TEAM, "observation"), (TEAM, "reward"))._step(TensorDict({}, [4]), step)
+    expected = -2.0 * pursuit_targets(obs)[seed].norm(dim=-1, keepdim=True)
+    torch.testing.assert_close(shaped.get((TEAM, "reward")), expected)

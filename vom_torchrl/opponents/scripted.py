@@ -128,7 +128,7 @@ def partner_code(obs: torch.Tensor, params: Params) -> torch.Tensor:
 PURSUIT_STRATEGIES = ("chase", "intercept", "surround", "herd", "zone")
 
 
-def _pursuit_targets(obs: torch.Tensor) -> torch.Tensor:
+def pursuit_targets(obs: torch.Tensor) -> torch.Tensor:
     """Relative targets ``[len(PURSUIT_STRATEGIES), *B, 3, 2]`` of every strategy for every predator."""
     pos, obstacles = obs[..., 2:4], obs[..., 4:8].unflatten(-1, (2, 2))
     prey, prey_vel = obs[..., 12:14], obs[..., 14:16]
@@ -148,7 +148,7 @@ def _pursuit_targets(obs: torch.Tensor) -> torch.Tensor:
 
 def pursuit(obs: torch.Tensor, params: Params) -> torch.Tensor:
     """Each member is one pursuit strategy of :data:`PURSUIT_STRATEGIES`, shared by its 3 predators."""
-    targets = _pursuit_targets(obs)  # [K, *B, 3, 2]
+    targets = pursuit_targets(obs)  # [K, *B, 3, 2]
     pick = params["strategy"][None, ..., None, None].expand(1, *targets.shape[1:])
     return move_towards(targets.gather(0, pick).squeeze(0), obs[..., 0:2])
 

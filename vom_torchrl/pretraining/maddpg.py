@@ -32,7 +32,7 @@ from vom_torchrl.io import check_plain_name
 from vom_torchrl.modules.actor import GumbelOneHot
 from vom_torchrl.modules.agentwise import AgentwiseMLP, CentralCritic
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.pretraining.conventions import LandmarkConvention, member_convention
+from vom_torchrl.pretraining.conventions import get_convention, member_convention
 from vom_torchrl.pretraining.report import acceptance, pool_agreement
 from vom_torchrl.opponents.reference import fleeing_prey
 from vom_torchrl.opponents.scripted import N_COLOURS, overlapping_codes, speak_code
@@ -138,8 +138,8 @@ def team_setup(config: TrainConfig) -> Setup:
                               state_action_value=(TEAM, "state_action_value"), reward=(TEAM, "reward"))
 
     def env(num_envs: int):
-        shaping = ([LandmarkConvention(config.seed, config.convention_weight, (TEAM, "observation"), (TEAM, "reward"))]
-                   if config.convention_weight else [])
+        shaping = ([get_convention(spec.name).shaping(config.seed, config.convention_weight, (TEAM, "observation"),
+                                                      (TEAM, "reward"))] if config.convention_weight else [])
         return multi_agent_env(spec, config.backend, num_envs, config.seed, "vector", groups, shaping,
                                device=torch.device(config.device))
 
