@@ -43,6 +43,9 @@ class AttentionOpponentModel(Variant):
 
     name = "tom_attention"
     model_kind = "vae_agents"
+    # an update at the thesis's sizes on predator-prey took 18 ms against TOM's and NOM's 9.5 (2 cores,
+    # beside other work): the critics' attention has parameters, so the twin critics run under vmap,
+    # not stacked (GumbelTD3Loss._critics); collection costs what TOM's does
     relative_cost = 2.0
     settings_class = AttentionSettings
     settings: AttentionSettings
