@@ -152,3 +152,16 @@ def test_generated_doc_blocks_are_rewritten_and_checked(collected: Path, tmp_pat
     assert update_blocks(doc) == 1
     [(_, committed, fresh)] = blocks(doc)
     assert committed == fresh and doc.read_text().startswith("before\n") and doc.read_text().endswith("after\n")
+
+
+def test_included_doc_blocks_hold_a_result_files_table_rows(tmp_path: Path) -> None:
+    source = tmp_path / "bench.md"
+    source.write_text("Machine: ...\nCommand: `python benchmarks/x.py`\n\n| a | b |\n|---|---:|\n| x | 1.0 |\n")
+    doc = tmp_path / "doc.md"
+    doc.write_text(f"before\n<!-- included from: {source} -->\nstale\n<!-- end included -->\nafter\n")
+    [(found, committed, fresh)] = blocks(doc)
+    assert found == str(source) and committed == "stale\n" and fresh == "| a | b |\n|---|---:|\n| x | 1.0 |\n"
+    assert update_blocks(doc) == 1 and blocks(doc)[0][1] == blocks(doc)[0][2]
+    doc.write_text(f"<!-- included from: {tmp_path / 'gone.md'} -->\n<!-- end included -->\n")
+    with pytest.raises(VomError, match="an included block's file .*gone.md does not exist"):
+        blocks(doc)
