@@ -22,12 +22,10 @@ from pathlib import Path
 import torch
 from sklearn.neighbors import KNeighborsClassifier
 
-from benchmark_machine import machine_prefix
+from benchmark_machine import write_result
 from vom_torchrl.data.random_episodes import random_learner_episodes
-from vom_torchrl.io import atomic_write_text
 from vom_torchrl.keys import OPPONENT_ACTION, OPPONENT_ID, OPPONENT_OBSERVATION
 from vom_torchrl.modules.opponent_model import encode_episodes
-from vom_torchrl.provenance import code_version, invoked_command
 from vom_torchrl.train.run import learner_setup, resolve
 from vom_torchrl.training.config import TrainConfig
 
@@ -93,17 +91,9 @@ def main(argv: list[str] | None = None) -> int:
                         f"{accuracy['symbol']:.3f} | {float(out['observation_error']):.4f} | "
                         f"{time.perf_counter() - started:.0f} |")
             print(rows[-1], flush=True)
-    version = code_version()
-    text = "\n".join([
-        f"{machine_prefix(1)}. Commit {version.get('commit')} (dirty: {version.get('dirty')}).",
-        f"Command: `python {invoked_command()}`",
-        "", "Nearest-neighbour accuracy (k = 15) of the last-step embedding on 1,000 held-out random-learner "
-        "episodes against cyclic3 (chance 0.333 each); the observation error of the last update (0.0556 is "
-        "the error of predicting the goal colour's mean, no information).", "", *rows, ""])
-    print(text)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(args.out, text)
+    write_result(args.out, "Nearest-neighbour accuracy (k = 15) of the last-step embedding on 1,000 held-out "
+                 "random-learner episodes against cyclic3 (chance 0.333 each); the observation error of the last "
+                 "update (0.0556 is the error of predicting the goal colour's mean, no information).", rows)
     return 0
 
 

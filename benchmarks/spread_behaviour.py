@@ -21,13 +21,11 @@ from tensordict.nn import TensorDictModule, TensorDictModuleBase
 from torch import nn
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from benchmark_machine import machine_prefix
+from benchmark_machine import write_result
 from vom_torchrl.envs import make_env
-from vom_torchrl.io import atomic_write_text
 from vom_torchrl.keys import ACTION, OBSERVATION, REWARD
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import uncovered_landmark_agent
-from vom_torchrl.provenance import code_version, invoked_command
 from vom_torchrl.tasks import MOVE_ACTIONS
 from vom_torchrl.train.run import restore
 
@@ -95,16 +93,8 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(f"| {name} | {found['return']:.2f} | {found['nearest']:.3f} | {found['least covered']:.3f} | "
                     f"{shares} |")
         print(rows[-1], flush=True)
-    version = code_version()
-    text = "\n".join([
-        f"{machine_prefix(1)}. Commit {version.get('commit')} (dirty: {version.get('dirty')}).",
-        f"Command: `python {invoked_command()}`", "",
-        f"{args.episodes} greedy episodes against spread's `{args.pool}` pool (members spread evenly), seed "
-        f"{args.seed}; the distances are the learner's at the last of 25 steps.", "", *rows, ""])
-    print(text)
-    if args.out is not None:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        atomic_write_text(args.out, text)
+    write_result(args.out, f"{args.episodes} greedy episodes against spread's `{args.pool}` pool (members spread "
+                 f"evenly), seed {args.seed}; the distances are the learner's at the last of 25 steps.", rows)
     return 0
 
 

@@ -30,6 +30,19 @@ def tiny_team(tiny):
     return make
 
 
+@pytest.fixture
+def every_pool_accepted(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Acceptance passes every member: tiny teams are not competent, and these tests check what an
+    accepted pool's files hold, not the rule."""
+    from vom_torchrl.pretraining import maddpg as module
+
+    def accept(pool, backend="vmas"):
+        return {"members": [1.0] * len(pool), "scripted_mean": 1.0, "random_mean": 0.0, "threshold": 0.5,
+                "accepted": True, "episodes_per_member": 200, "reference_learner": "test", "rule": "test"}
+
+    monkeypatch.setattr(module, "acceptance", accept)
+
+
 @pytest.mark.parametrize("task", TASKS)
 def test_pool_members_act_as_the_trained_team(task: str, tiny_team) -> None:
     config = tiny_team(task)
@@ -70,16 +83,8 @@ def test_pretrain_pool_judges_and_writes_only_accepted_pools(tiny_team, tmp_path
 
 
 @pytest.mark.slow
-def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path,
-                                                     monkeypatch: pytest.MonkeyPatch) -> None:
+def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path, every_pool_accepted: None) -> None:
     """The manifest carries the acceptance table, the agreement and each member's frames and wall clock."""
-    from vom_torchrl.pretraining import maddpg as module
-
-    def accept(pool, backend="vmas"):
-        return {"members": [1.0] * len(pool), "scripted_mean": 1.0, "random_mean": 0.0, "threshold": 0.5,
-                "accepted": True, "episodes_per_member": 200, "reference_learner": "test", "rule": "test"}
-
-    monkeypatch.setattr(module, "acceptance", accept)
     config = tiny_team("predator_prey")
     verdict = pretrain_pool(config, [3, 4], tmp_path / "runs", tmp_path / "pools")
     assert verdict["written"], verdict["agreement"]
@@ -93,17 +98,9 @@ def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path,
 
 
 @pytest.mark.slow
-def test_a_named_pool_gets_its_own_file_and_command(tiny_team, tmp_path: Path,
-                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+def test_a_named_pool_gets_its_own_file_and_command(tiny_team, tmp_path: Path, every_pool_accepted: None) -> None:
     """``--name unseen``: one team of a seed kept out of the training pool, in a file of its own,
     and the command that remakes it says so; a scripted pool of that name is never replaced."""
-    from vom_torchrl.pretraining import maddpg as module
-
-    def accept(pool, backend="vmas"):
-        return {"members": [1.0] * len(pool), "scripted_mean": 1.0, "random_mean": 0.0, "threshold": 0.5,
-                "accepted": True, "episodes_per_member": 200, "reference_learner": "test", "rule": "test"}
-
-    monkeypatch.setattr(module, "acceptance", accept)
     verdict = pretrain_pool(tiny_team("predator_prey"), [5], tmp_path / "runs", tmp_path / "pools", name="unseen")
     assert verdict["written"] and not (tmp_path / "pools" / "predator_prey" / "maddpg.json").exists()
     pool = OpponentPool.load(tmp_path / "pools" / "predator_prey" / "unseen.json", task="predator_prey")
@@ -193,14 +190,7 @@ def test_a_convention_is_refused_where_the_task_has_none_and_for_a_learner(tiny,
 
 
 def test_a_shaped_member_says_its_convention_and_its_command_keeps_the_weight(tiny_team, tmp_path: Path,
-                                                                            monkeypatch: pytest.MonkeyPatch) -> None:
-    from vom_torchrl.pretraining import maddpg as module
-
-    def accept(pool, backend="vmas"):
-        return {"members": [1.0] * len(pool), "scripted_mean": 1.0, "random_mean": 0.0, "threshold": 0.5,
-                "accepted": True, "episodes_per_member": 200, "reference_learner": "test", "rule": "test"}
-
-    monkeypatch.setattr(module, "acceptance", accept)
+                                                                            every_pool_accepted: None) -> None:
     config = tiny_team("spread", convention_weight=1.0)
     pretrain_pool(config, [3], tmp_path / "runs", tmp_path / "pools", name="diverse")
     pool = OpponentPool.load(tmp_path / "pools" / "spread" / "diverse.json", task="spread")
