@@ -117,8 +117,8 @@ def _team_actor(config: TrainConfig, team: Team, obs_dim: int, seed: int) -> Ten
 def team_setup(config: TrainConfig) -> Setup:
     """The shared loop's view of pretraining: a team env, its MADDPG actor and critic."""
     spec, team = get_task(config.task), get_team(config.task)
-    if config.convention_weight:
-        member_convention(spec.name, config.seed)  # a task without a convention is refused here
+    # resolved once, for both envs; a task without a convention is refused here
+    convention = get_convention(spec.name) if config.convention_weight else None
     groups = {TEAM: list(team.agents), **({PARTNER: list(team.partner)} if team.partner else {})}
     obs_dim = spec.opponent_obs_dim
     action_dim = MOVE_ACTIONS + (THESIS_SYMBOLS if team.speaks_code else 0)
@@ -138,8 +138,8 @@ def team_setup(config: TrainConfig) -> Setup:
                               state_action_value=(TEAM, "state_action_value"), reward=(TEAM, "reward"))
 
     def env(num_envs: int):
-        shaping = ([get_convention(spec.name).shaping(config.seed, config.convention_weight, (TEAM, "observation"),
-                                                      (TEAM, "reward"))] if config.convention_weight else [])
+        shaping = ([convention.shaping(config.seed, config.convention_weight, (TEAM, "observation"), (TEAM, "reward"))]
+                   if convention is not None else [])
         return multi_agent_env(spec, config.backend, num_envs, config.seed, "vector", groups, shaping,
                                device=torch.device(config.device))
 
@@ -182,7 +182,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
         raise VomError(f"--seeds must be distinct, each {SEED}, got {' '.join(map(str, seeds))}")
     check_plain_name(name, "--name")
     if config.convention_weight:
-        member_convention(spec.name, seeds[0])  # a task without a convention is refused before training
+        get_convention(spec.name)  # a task without a convention is refused before training
     if pool_dir is not None:
         _refuse_replacing_a_scripted_pool(pool_dir / spec.name / f"{name}.json")
     command = pretrain_command(spec.name, seeds, config, name)
