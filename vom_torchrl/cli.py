@@ -83,6 +83,16 @@ def _cmd_cross_play(args: argparse.Namespace) -> None:
     print(report.read_text(), end="")
 
 
+def _cmd_select_pool(args: argparse.Namespace) -> None:
+    from vom_torchrl.config import load_config
+    from vom_torchrl.crossplay.select import SelectPoolConfig, select_pool, selection_summary
+
+    chosen, manifest = select_pool(load_config(SelectPoolConfig(), None, [f"cross_play={args.cross_play}",
+                                                                          *args.overrides]))
+    print(selection_summary(chosen), end="")
+    print(f"pool accepted and written to {manifest}")
+
+
 def _cmd_sweep(args: argparse.Namespace) -> None:
     from vom_torchrl.sweep.config import sweep_config
     from vom_torchrl.sweep.run import run_sweep
@@ -261,6 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
              positional=("task", "a task from `vom tasks`", {}),
              config="a recipe over the embedded default (recipes/cross_play.yaml)",
              overrides="e.g. pool=thesis seeds=[0,1,2]")
+    _command(sub, "select-pool", "from a cross-played pool, the members that most need different responses",
+             _cmd_select_pool, positional=("cross_play", "a vom cross-play folder (runs/cross_play/TASK-POOL)", {}),
+             overrides="e.g. size=5 min_gap_share=0.2 name=diverse")
     _command(sub, "sweep", "a grid or Optuna sweep of vom run over pipeline keys (recipes/sweep_*.yaml)", _cmd_sweep,
              positional=("sweep", "a sweep file, e.g. recipes/sweep_quick.yaml", {}),
              overrides="of the sweep file, e.g. out=runs/s1")

@@ -107,7 +107,7 @@ def test_a_named_pool_gets_its_own_file_and_command(tiny_team, tmp_path: Path, e
     assert pool.name == "unseen" and len(pool) == 1 and pool.command.startswith(
         "vom pretrain-pool predator_prey --seeds 5 --name unseen ")
     OpponentPool.shipped("predator_prey", "scripted").save(tmp_path / "pools" / "predator_prey")
-    with pytest.raises(VomError, match="is a pool of kind 'pursuit', not made by pretrain-pool"):
+    with pytest.raises(VomError, match="was made by vom make-scripted-pools, not vom pretrain-pool"):
         pretrain_pool(tiny_team("predator_prey"), [5], tmp_path / "runs", tmp_path / "pools", name="scripted")
     with pytest.raises(VomError, match="--name '../x' is not a plain name"):
         pretrain_pool(tiny_team("predator_prey"), [5], tmp_path / "runs", tmp_path / "pools", name="../x")

@@ -170,7 +170,8 @@ def run_cross_play(config: CrossPlayConfig) -> Path:
                             "return": sum(floor[m] for m in members) / len(members)}
         nom, rnd = matrix["whole_pool"]["return"][0], matrix["random"]["return"]
         matrix["gap_share_of_random_to_whole_pool"] = matrix["modelling_gap"][0] / (nom - rnd) if nom != rnd else None
-        matrix.update(task=pool.task.name, pool=pool.name, episodes=config.episodes)
+        # the digest lets vom select-pool refuse a pool file changed since it was played
+        matrix.update(task=pool.task.name, pool=pool.name, pool_digest=pool.digest(), episodes=config.episodes)
         atomic_write_text(out / "cross_play.json", json.dumps(matrix, indent=2) + "\n")
         plot_matrix(torch.tensor(matrix["mean"]), torch.tensor(matrix["two_se"]), out / "cross_play.png",
                     f"{pool.task.name}, pool {pool.name}: cross-play")

@@ -264,6 +264,17 @@ MANIFEST_FIELDS: dict[str, type | tuple[type, int, int]] = {
 }
 
 
+def refuse_replacing_another_commands_pool(manifest: Path, command: str) -> None:
+    """A pool file at ``manifest`` that ``command`` (e.g. ``vom pretrain-pool``) did not make, such
+    as a scripted pool, is not overwritten by it: the shipped pools are each one command's output."""
+    if not manifest.is_file():
+        return
+    made_by = " ".join(OpponentPool.load(manifest).command.split()[:2])
+    if made_by != command:
+        raise VomError(f"{manifest} was made by {made_by}, not {command}; "
+                       "the new pool would replace it: choose another name")
+
+
 def _check_manifest(manifest: Any, path: Path, task: str | TaskSpec | None) -> None:
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise VomError(f"{path} is not an opponent pool manifest (format must be {FORMAT!r})")

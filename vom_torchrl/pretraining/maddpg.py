@@ -31,7 +31,7 @@ from vom_torchrl.errors import VomError
 from vom_torchrl.io import check_plain_name
 from vom_torchrl.modules.actor import GumbelOneHot
 from vom_torchrl.modules.agentwise import AgentwiseMLP, CentralCritic
-from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.opponents.pool import OpponentPool, refuse_replacing_another_commands_pool
 from vom_torchrl.pretraining.conventions import get_convention, member_convention
 from vom_torchrl.pretraining.report import acceptance, pool_agreement
 from vom_torchrl.opponents.reference import fleeing_prey
@@ -44,6 +44,7 @@ from vom_torchrl.training.policy_learners import td3_learner
 
 TEAM, PARTNER = "team", "partner"
 POOL_NAME = "maddpg"
+PRETRAIN_COMMAND = "vom pretrain-pool"
 #: the kinds of pool this module writes
 LEARNED_KINDS = ("team_mlp", "team_mlp_code")
 
@@ -184,7 +185,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     if config.convention_weight:
         get_convention(spec.name)  # a task without a convention is refused before training
     if pool_dir is not None:
-        _refuse_replacing_a_scripted_pool(pool_dir / spec.name / f"{name}.json")
+        refuse_replacing_another_commands_pool(pool_dir / spec.name / f"{name}.json", PRETRAIN_COMMAND)
     command = pretrain_command(spec.name, seeds, config, name)
     members: list[dict[str, Any]] = []
     params: list[dict[str, torch.Tensor]] = []
@@ -216,20 +217,10 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     return verdict
 
 
-def _refuse_replacing_a_scripted_pool(manifest: Path) -> None:
-    """A pool file there that pretraining did not make (a scripted pool) is not overwritten."""
-    if not manifest.is_file():
-        return
-    kind = OpponentPool.load(manifest).kind
-    if kind not in LEARNED_KINDS:
-        raise VomError(f"{manifest} is a pool of kind {kind!r}, not made by pretrain-pool; "
-                       "an accepted pool would replace it: choose another --name")
-
-
 def pretrain_command(task: str, seeds: list[int], config: TrainConfig, name: str = POOL_NAME) -> str:
     """The command that regenerates the pool: every key that differs from the embedded default."""
     keep, default = {"task", "seed", "variant", "run_dir"}, pool_config()
     changed = [f"{k}={getattr(config, k)}" for k in asdict(config)
                if k not in keep and getattr(config, k) != getattr(default, k)]
     named = [] if name == POOL_NAME else [f"--name {name}"]
-    return " ".join([f"vom pretrain-pool {task} --seeds {' '.join(map(str, seeds))}", *named, *changed])
+    return " ".join([f"{PRETRAIN_COMMAND} {task} --seeds {' '.join(map(str, seeds))}", *named, *changed])
