@@ -1,6 +1,7 @@
 """Every shipped sweep file runs: its first trial, at a tiny budget that keeps its grid (fewer
-frames, episodes and model steps, every dimension as shipped), through the local executor and
-through submitit's local executor standing in for SLURM."""
+frames, episodes and model steps, every dimension as shipped), through the local executor. The
+files hold no engine keys, so the other engines add nothing per file: a grid on each engine is
+test_sweep.py's, giving the local numbers."""
 
 from __future__ import annotations
 
@@ -20,7 +21,6 @@ RECIPES = Path(__file__).resolve().parents[2] / "recipes"
 #: what shrinks a trial: its budget, never a dimension of the space
 TINY_BUDGET = ["dataset_episodes=4", "opponent_model.steps=5", "train.eval_episodes=2", "identification_episodes=10",
                "iicr_episodes=10", "train.time_limit_s=null"]
-ENGINES = {"local": [], "slurm": ["executor=slurm", "slurm.cluster=local"]}
 
 
 def _tiny(path: Path, out: Path) -> list[str]:
@@ -32,9 +32,8 @@ def _tiny(path: Path, out: Path) -> list[str]:
             f"train.warmup_frames={batch}"]
 
 
-@pytest.mark.parametrize("engine", sorted(ENGINES))
 @pytest.mark.parametrize("path", sorted(RECIPES.glob("sweep_*.yaml")), ids=lambda p: p.name)
-def test_the_first_trial_of_every_shipped_sweep_runs_at_a_tiny_budget(path: Path, engine: str, tmp_path: Path) -> None:
-    table = run_sweep(sweep_config(path, [*_tiny(path, tmp_path / "sweep"), *ENGINES[engine]]))
+def test_the_first_trial_of_every_shipped_sweep_runs_at_a_tiny_budget(path: Path, tmp_path: Path) -> None:
+    table = run_sweep(sweep_config(path, _tiny(path, tmp_path / "sweep")))
     rows = list(csv.DictReader(table.open()))
     assert [(r["trial"], r["status"]) for r in rows] == [("0", "ok")], rows

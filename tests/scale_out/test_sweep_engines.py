@@ -90,15 +90,17 @@ def test_an_optuna_study_on_slurm_is_workers_sharing_one_journal(tmp_path: Path)
 
 def test_two_drivers_given_one_journal_share_one_study(tmp_path: Path) -> None:
     """Two sweep folders, one journal: the second driver's study of three trials already holds the
-    first driver's two, so its workers train the third alone (each folder records its own)."""
+    first driver's two, so its workers train the third alone (each folder records its own). The
+    workers run in this process (submitit's ``debug`` cluster): what is shared is the journal, and
+    workers in processes of their own are the test above."""
     journal = tmp_path / "shared" / "study.journal"
     first, second = tmp_path / "a", tmp_path / "b"
     first.mkdir()
     second.mkdir()
     run_sweep(sweep_config(_sweep_file(first, method="optuna", trials=2, space=RANGE, journal=str(journal)),
-                           ["executor=slurm", "slurm.cluster=local"]))
+                           ["executor=slurm", "slurm.cluster=debug"]))
     run_sweep(sweep_config(_sweep_file(second, method="optuna", trials=3, space=RANGE, journal=str(journal)),
-                           ["executor=slurm", "slurm.cluster=local"]))
+                           ["executor=slurm", "slurm.cluster=debug"]))
     assert [(r["trial"], r["status"]) for r in sweep_rows(first / "sweep")] == [("0", "ok"), ("1", "ok")]
     assert [(r["trial"], r["status"]) for r in sweep_rows(second / "sweep")] == [("2", "ok")]
 

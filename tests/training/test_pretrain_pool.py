@@ -178,6 +178,37 @@ def test_the_landmark_convention_rewards_each_agent_for_the_landmark_its_rule_gi
     torch.testing.assert_close(shaped.get((TEAM, "reward")), (-2.0 - 0.5 * distance).reshape(1, 3, 1))
 
 
+def test_the_landmark_convention_reads_one_view_so_a_near_tie_leaves_the_learner_a_landmark() -> None:
+    """Rule ``leave_learner_nearest`` with landmarks 0 and 1 equally near the learner: agent_2's
+    view, off by 1e-3, makes landmark 1 the learner's nearest where agent_1's makes it 0, and each
+    agent's own view then sends both to landmark 2 (a shaped run failed so on index -1). Read from
+    agent_1's view alone, the rule gives them two landmarks, and agent 0 the third."""
+    from vom_torchrl.opponents.scripted import assigned_landmarks, team_landmarks
+    from vom_torchrl.pretraining.conventions import LandmarkConvention
+
+    agents = torch.tensor([[0.0, 0.0], [-0.9, 0.3], [-0.1, -0.5]])
+    landmarks = torch.tensor([[0.2, 0.4], [-0.2, -0.4], [0.8, 0.8]])
+    seen = _spread_team_observation(agents, landmarks)
+    seen[2, 4:6] += 1e-3
+    assert assigned_landmarks(seen[1:])[4].tolist() == [2, 2]  # each agent's own view
+    assert team_landmarks(seen[1])[4].tolist() == [2, 1]
+    step = TensorDict({(TEAM, "observation"): seen[None], (TEAM, "reward"): torch.zeros(1, 3, 1)}, [1])
+    shaped = LandmarkConvention(4, 1.0, (TEAM, "observation"), (TEAM, "reward"))._step(TensorDict({}, [1]), step)
+    torch.testing.assert_close(shaped.get((TEAM, "reward"))[0, 0, 0], -(landmarks[0] - agents[0]).norm())
+
+
+def test_one_view_and_each_agents_own_agree_where_the_views_agree() -> None:
+    """On consistent views (absolute positions, no tie) :func:`team_landmarks` gives every rule's
+    assignment that each agent computes for itself."""
+    from vom_torchrl.opponents.scripted import assigned_landmarks, team_landmarks
+
+    generator = torch.Generator().manual_seed(0)
+    observations = torch.stack([_spread_team_observation(torch.rand(3, 2, generator=generator) * 2 - 1,
+                                                         torch.rand(3, 2, generator=generator) * 2 - 1)
+                                for _ in range(64)])
+    assert torch.equal(team_landmarks(observations[:, 1]), assigned_landmarks(observations[:, 1:]))
+
+
 def test_a_convention_is_refused_where_the_task_has_none_and_for_a_learner(tiny, tiny_team, tmp_path: Path) -> None:
     from vom_torchrl.train.run import check_config
 

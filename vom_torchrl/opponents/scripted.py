@@ -205,6 +205,22 @@ def assigned_landmarks(obs: torch.Tensor) -> torch.Tensor:
     return _assignments(pos, mate, learner, lm, first)
 
 
+def team_landmarks(obs: torch.Tensor) -> torch.Tensor:
+    """The landmark index ``[K, *B, 2]`` that each rule gives agent_1 and agent_2, both read from
+    agent_1's observation ``[*B, 18]``. One view gives every rule two distinct landmarks; the two
+    agents' own views differ by rounding, and at a near tie (two landmarks equally near the learner)
+    they can send both agents to one landmark, which :func:`assigned_landmarks` allows a scripted
+    team but a shaped reward's "the landmark left over" cannot."""
+    pos = obs[..., 2:4]
+    lm = pos[..., None, :] + obs[..., 4:10].unflatten(-1, (3, 2))
+    learner, mate = pos + obs[..., 10:12], pos + obs[..., 12:14]
+    both = (*obs.shape[:-1], 2)
+    first = torch.zeros(both, dtype=torch.bool, device=obs.device)
+    first[..., 0] = True
+    return _assignments(torch.stack([pos, mate], -2), torch.stack([mate, pos], -2),
+                        learner[..., None, :].expand(*both, 2), lm[..., None, :, :].expand(*both, 3, 2), first)
+
+
 def assignment(obs: torch.Tensor, params: Params) -> torch.Tensor:
     """Each member is one landmark-assignment rule of :data:`ASSIGNMENT_RULES`."""
     choice = assigned_landmarks(obs)  # [K, *B, n_opp]

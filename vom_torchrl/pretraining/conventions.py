@@ -29,7 +29,7 @@ from tensordict.utils import NestedKey
 from torchrl.envs.transforms import Transform
 
 from vom_torchrl.errors import VomError
-from vom_torchrl.opponents.scripted import ASSIGNMENT_RULES, PURSUIT_STRATEGIES, assigned_landmarks, pursuit_targets
+from vom_torchrl.opponents.scripted import ASSIGNMENT_RULES, PURSUIT_STRATEGIES, pursuit_targets, team_landmarks
 from vom_torchrl.registry import Registry
 
 
@@ -55,8 +55,8 @@ class LandmarkConvention(ConventionShaping):
     """spread: agents 1-2 to the landmarks of assignment rule ``seed mod 5``, agent 0 to the one left."""
 
     def distances(self, obs: torch.Tensor) -> torch.Tensor:  # [*B, 3, 18]: agent_0, agent_1, agent_2
-        targets = assigned_landmarks(obs[..., 1:, :])[self.rule]  # [*B, 2]
-        left = 3 - targets.sum(-1, keepdim=True)  # the rules give agents 1-2 two distinct landmarks
+        targets = team_landmarks(obs[..., 1, :])[self.rule]  # [*B, 2], from agent_1's view alone
+        left = 3 - targets.sum(-1, keepdim=True)  # one view: the rule gives agents 1-2 two distinct landmarks
         landmark = torch.cat([left, targets], -1)  # [*B, 3]
         relative = obs[..., 4:10].unflatten(-1, (3, 2))  # each agent's landmarks, relative to it
         gap = relative.gather(-2, landmark[..., None, None].expand(*landmark.shape, 1, 2)).squeeze(-2)
