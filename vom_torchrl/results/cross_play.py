@@ -69,7 +69,8 @@ def render_cross_play(folder: Path) -> str:
     for path in found:
         matrix = read_manifest(path / MATRIX, "cross-play matrix")
         calls = read_manifest(path / "provenance.json", "provenance record").get("calls", [])
-        made = "; ".join(f"`{c.get('command', '?')}` at {str(c.get('commit', '?'))[:7]}" for c in calls)
+        made = "; ".join(dict.fromkeys(f"`{c.get('command', '?')}` at {str(c.get('commit', '?'))[:7]}"
+                                       for c in calls))  # a resumed call once
         parts.append(cross_play_markdown(matrix, "###") + f"\nMade by {made} ({path}).\n")
     return "\n".join(parts)
 
