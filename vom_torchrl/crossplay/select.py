@@ -95,7 +95,8 @@ def select_pool(config: SelectPoolConfig) -> tuple[dict[str, Any], Path]:
     cross_play, matrix = load_cross_play(folder)
     spec = get_task(cross_play.task)
     candidates = resolve_pool(spec, cross_play.pool)
-    if matrix.get("pool_digest", candidates.digest()) != candidates.digest():
+    digest = candidates.digest()
+    if matrix.get("pool_digest", digest) != digest:
         raise VomError(f"pool {cross_play.pool!r} changed since {folder} was played: run vom cross-play again")
     pool_dir = Path(config.pool_dir) if config.pool_dir else SHIPPED_POOLS
     manifest = pool_dir / spec.name / f"{config.name}.json"
@@ -117,7 +118,7 @@ def select_pool(config: SelectPoolConfig) -> tuple[dict[str, Any], Path]:
         member["acceptance_team_return"] = value
     command = select_command(config)
     report = {"acceptance": verdict, "agreement": agreement,
-              "selection": {"candidates": candidates.name, "candidate_digest": candidates.digest(),
+              "selection": {"candidates": candidates.name, "candidate_digest": digest,
                             "cross_play": str(folder), "min_gap_share": config.min_gap_share, **chosen},
               "cross_play": {k: v for k, v in matrix.items() if k != "per_seed"}}
     pool = OpponentPool(spec.name, picked.kind, picked.params, picked.members, command, name=config.name,

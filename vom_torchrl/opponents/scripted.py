@@ -194,12 +194,17 @@ def _assignments(me: torch.Tensor, mate: torch.Tensor, learner: torch.Tensor, lm
     return torch.stack([by_index, rotated, pick(g1, g2), left_right, leave])
 
 
+def _absolute_positions(obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """An opponent's own position ``[*B, 2]``, the landmarks ``[*B, 3, 2]``, the learner's and the
+    mate's positions ``[*B, 2]``, absolute, from its spread observation ``[*B, 18]``."""
+    pos = obs[..., 2:4]
+    return pos, pos[..., None, :] + obs[..., 4:10].unflatten(-1, (3, 2)), pos + obs[..., 10:12], pos + obs[..., 12:14]
+
+
 def assigned_landmarks(obs: torch.Tensor) -> torch.Tensor:
     """The landmark index ``[K, *B, 2]`` that each rule of :data:`ASSIGNMENT_RULES` gives each of the
     two opponents, from their observations ``[*B, 2, 18]`` (agent_1 first)."""
-    pos = obs[..., 2:4]
-    lm = pos[..., None, :] + obs[..., 4:10].unflatten(-1, (3, 2))
-    learner, mate = pos + obs[..., 10:12], pos + obs[..., 12:14]
+    pos, lm, learner, mate = _absolute_positions(obs)
     first = torch.zeros(obs.shape[:-1], dtype=torch.bool, device=obs.device)
     first[..., 0] = True
     return _assignments(pos, mate, learner, lm, first)
@@ -211,9 +216,7 @@ def team_landmarks(obs: torch.Tensor) -> torch.Tensor:
     agents' own views differ by rounding, and at a near tie (two landmarks equally near the learner)
     they can send both agents to one landmark, which :func:`assigned_landmarks` allows a scripted
     team but a shaped reward's "the landmark left over" cannot."""
-    pos = obs[..., 2:4]
-    lm = pos[..., None, :] + obs[..., 4:10].unflatten(-1, (3, 2))
-    learner, mate = pos + obs[..., 10:12], pos + obs[..., 12:14]
+    pos, lm, learner, mate = _absolute_positions(obs)
     both = (*obs.shape[:-1], 2)
     first = torch.zeros(both, dtype=torch.bool, device=obs.device)
     first[..., 0] = True
@@ -225,8 +228,7 @@ def assignment(obs: torch.Tensor, params: Params) -> torch.Tensor:
     """Each member is one landmark-assignment rule of :data:`ASSIGNMENT_RULES`."""
     choice = assigned_landmarks(obs)  # [K, *B, n_opp]
     chosen = choice.gather(0, params["rule"][None, ..., None].expand(1, *choice.shape[1:])).squeeze(0)
-    pos = obs[..., 2:4]
-    lm = pos[..., None, :] + obs[..., 4:10].unflatten(-1, (3, 2))
+    pos, lm, _, _ = _absolute_positions(obs)
     goal = lm.gather(-2, chosen[..., None, None].expand(*chosen.shape, 1, 2)).squeeze(-2)
     return move_towards(goal - pos, obs[..., 0:2])
 
