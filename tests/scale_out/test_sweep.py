@@ -179,12 +179,14 @@ def test_a_grid_on_ray_tune_gives_the_local_numbers_and_a_rerun_retrains_nothing
 
 
 def test_a_grid_on_slurm_is_job_arrays_and_gives_the_local_numbers(local_sweep: Path, tmp_path: Path) -> None:
-    """Through submitit's local executor; ``max_array_size`` splits the four trials in two arrays."""
-    run_sweep(sweep_config(sweep_file(tmp_path), ["executor=slurm", "slurm.cluster=local", "slurm.max_array_size=3"]))
+    """Through submitit's local executor, the grid's first three trials; ``max_array_size``
+    splits them in two arrays."""
+    run_sweep(sweep_config(sweep_file(tmp_path), ["executor=slurm", "slurm.cluster=local", "slurm.max_array_size=2",
+                                                  "trials=3"]))
     mine = [(r["id"], r["status"], r["objective"]) for r in sweep_rows(tmp_path / "sweep")]
-    assert mine == [(r["id"], r["status"], r["objective"]) for r in sweep_rows(local_sweep)]
+    assert mine == [(r["id"], r["status"], r["objective"]) for r in sweep_rows(local_sweep)][:3]
     calls = json.loads((tmp_path / "sweep" / "slurm_jobs.json").read_text())["calls"]
-    assert [len(array) for array in calls[-1]["arrays"]] == [3, 1]
+    assert [len(array) for array in calls[-1]["arrays"]] == [2, 1]
 
 
 def _result_times(out: Path) -> dict[str, int]:

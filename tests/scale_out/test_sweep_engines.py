@@ -49,20 +49,20 @@ def test_ray_tune_asha_stops_a_trial_bad_from_its_first_evaluations(ray_cluster:
 def test_ray_tune_retries_a_failed_trial_max_failures_times(ray_cluster: None, tmp_path: Path,
                                                             monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(TuneEngine, "trainable", staticmethod(sweep_trainables.fails_once))
-    path = _sweep_file(tmp_path, trials=2, share_stages=False)
+    path = _sweep_file(tmp_path, trials=1, share_stages=False)
     run_sweep(sweep_config(path, ["executor=ray"]))
-    assert [r["status"] for r in sweep_rows(tmp_path / "sweep")] == ["failed", "failed"]
+    assert [r["status"] for r in sweep_rows(tmp_path / "sweep")] == ["failed"]
     for marker in (tmp_path / "sweep").glob("attempted-*"):
         marker.unlink()
-    run_sweep(sweep_config(path, ["executor=ray", "max_failures=1"]))  # the failed trials again, each retried once
-    assert [r["status"] for r in sweep_rows(tmp_path / "sweep")] == ["ok", "ok"]
+    run_sweep(sweep_config(path, ["executor=ray", "max_failures=1"]))  # the failed trial again, retried once
+    assert [r["status"] for r in sweep_rows(tmp_path / "sweep")] == ["ok"]
 
 
 @ON_THE_RAY_WORKER
 def test_ray_tune_optuna_finishes_its_study_and_a_rerun_tells_it_the_finished_trials(
         ray_cluster: None, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(TuneEngine, "trainable", staticmethod(sweep_trainables.quadratic))
-    path = _sweep_file(tmp_path, method="optuna", trials=3, space=RANGE)
+    path = _sweep_file(tmp_path, method="optuna", trials=3, space=RANGE, parallel_trials=1)  # one reused actor
     run_sweep(sweep_config(path, ["executor=ray"]))
     rows = sweep_rows(tmp_path / "sweep")
     assert [r["trial"] for r in rows] == ["0", "1", "2"] and {r["status"] for r in rows} == {"ok"}

@@ -175,10 +175,12 @@ class TuneEngine(SweepEngine):
         trainable = tune.with_resources(tune.with_parameters(self.trainable, sweep=self.config, offset=done),
                                         {"cpu": self.config.resources_per_trial.cpu,
                                          "gpu": self.config.resources_per_trial.gpu})
+        # reuse_actors: a trial after the first in a worker pays no new process and no torch import;
+        # Tune reuses a worker only once its last trial's thread has ended, else it starts a new one
         tuner = tune.Tuner(
             trainable, param_space=param_space,
             tune_config=tune.TuneConfig(metric=METRIC, mode=mode, num_samples=samples, search_alg=search,
-                                        scheduler=self._scheduler(), reuse_actors=False,
+                                        scheduler=self._scheduler(), reuse_actors=True,
                                         max_concurrent_trials=self.config.parallel_trials),
             run_config=tune.RunConfig(name="tune", storage_path=str(self.out.resolve()), verbose=0,
                                       failure_config=tune.FailureConfig(max_failures=self.config.max_failures)))
