@@ -12,7 +12,7 @@ from tensordict.nn import TensorDictModule
 from torch import nn
 
 from vom_torchrl.cli import main
-from vom_torchrl.crossplay.run import cross_play_matrix, returns_against_members
+from vom_torchrl.crossplay.run import cross_play_matrix, gap_share, returns_against_members
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.keys import ACTION, OBSERVATION
 from vom_torchrl.opponents.reference import decoding_listener
@@ -56,6 +56,14 @@ TINY = ["pool=cyclic3", "seeds=[0]", "episodes=4", "train.total_frames=500", "tr
 
 
 @pytest.mark.slow
+def test_the_gap_share_has_a_scale_only_where_nom_is_above_random() -> None:
+    """One rule for a whole matrix and for vom select-pool's subsets: a negative share would read
+    as a pool that punishes modelling, where there is only no scale."""
+    assert gap_share(2.0, whole_pool=-10.0, random=-20.0) == pytest.approx(0.2)
+    assert gap_share(2.0, whole_pool=-20.0, random=-20.0) is None
+    assert gap_share(2.0, whole_pool=-25.0, random=-20.0) is None
+
+
 def test_a_tiny_cross_play_runs_end_to_end_and_is_reused(tmp_path: Path, capsys) -> None:
     out = tmp_path / "xp"
     assert main(["cross-play", "speaker_listener", f"out={out}", *TINY]) == 0

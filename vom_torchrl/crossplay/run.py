@@ -124,6 +124,12 @@ def returns_against_members(policy: TensorDictModuleBase | None, pool: OpponentP
     return [returns[f"eval/return_opponent_{member}"] for member in range(len(pool))]
 
 
+def gap_share(gap: float, whole_pool: float, random: float) -> float | None:
+    """The modelling gap as a share of random → whole-pool NOM: the scale on which a pool's gap is
+    judged. None where NOM is not above random, since then there is no scale to read it on."""
+    return gap / (whole_pool - random) if whole_pool > random else None
+
+
 def cross_play_matrix(rows: dict[str, list[float]], members: list[int], seeds: list[int]) -> dict:
     """The matrix over seeds, the modelling gap (mean diagonal − mean off-diagonal, with 2 s.e.
     over seeds of each seed's gap) and the whole-pool agent's row."""
@@ -168,8 +174,9 @@ def run_cross_play(config: CrossPlayConfig) -> Path:
         floor = returns_against_members(None, pool, config.train.backend, config.episodes, CROSS_PLAY_SEED_OFFSET)
         matrix["random"] = {"per_member": [floor[m] for m in members],
                             "return": sum(floor[m] for m in members) / len(members)}
-        nom, rnd = matrix["whole_pool"]["return"][0], matrix["random"]["return"]
-        matrix["gap_share_of_random_to_whole_pool"] = matrix["modelling_gap"][0] / (nom - rnd) if nom != rnd else None
+        matrix["gap_share_of_random_to_whole_pool"] = gap_share(matrix["modelling_gap"][0],
+                                                                matrix["whole_pool"]["return"][0],
+                                                                matrix["random"]["return"])
         # the digest lets vom select-pool refuse a pool file changed since it was played
         matrix.update(task=pool.task.name, pool=pool.name, pool_digest=pool.digest(), episodes=config.episodes)
         atomic_write_text(out / "cross_play.json", json.dumps(matrix, indent=2) + "\n")

@@ -25,6 +25,7 @@ from typing import Any, ClassVar
 
 from vom_torchrl.config import COUNT, UNIT, Interval, load_saved_config
 from vom_torchrl.crossplay.config import CrossPlayConfig
+from vom_torchrl.crossplay.run import gap_share
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se
@@ -61,9 +62,8 @@ def subset_scores(matrix: dict[str, Any], positions: tuple[int, ...]) -> dict[st
     gap, two_se = mean_and_2se(gaps)
     nom = sum(matrix["whole_pool"]["per_member"][i] for i in positions) / len(positions)
     floor = sum(matrix["random"]["per_member"][i] for i in positions) / len(positions)
-    share = gap / (nom - floor) if nom > floor else None
     return {"members": [matrix["members"][i] for i in positions], "modelling_gap": [gap, two_se],
-            "whole_pool_nom": nom, "random": floor, "gap_share": share}
+            "whole_pool_nom": nom, "random": floor, "gap_share": gap_share(gap, nom, floor)}
 
 
 def best_subset(matrix: dict[str, Any], size: int) -> dict[str, Any]:
