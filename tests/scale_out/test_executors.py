@@ -68,23 +68,32 @@ def local_run(tmp_path_factory: pytest.TempPathFactory) -> dict:
     return _numbers(folder / "run")
 
 
-@pytest.mark.parametrize("engine", ["ray", "slurm"], indirect=True)
-def test_the_pipeline_gives_the_local_numbers_on_every_engine(engine: str, local_run: dict, tmp_path: Path) -> None:
-    out = tmp_path / "run"
-    run_pipeline(pipeline_config(tiny_recipe(tmp_path), [f"out={out}", f"executor={engine}", "slurm.cluster=local"]))
+@pytest.fixture(scope="module")
+def ray_run(tmp_path_factory: pytest.TempPathFactory, ray_cluster: None) -> Path:
+    """The tiny pipeline run on the package's Ray cluster, once for the tests that read it."""
+    folder = tmp_path_factory.mktemp("ray")
+    run_pipeline(pipeline_config(tiny_recipe(folder), [f"out={folder / 'run'}", "executor=ray"]))
+    return folder / "run"
+
+
+@pytest.mark.parametrize("engine", ["ray", "slurm"])
+def test_the_pipeline_gives_the_local_numbers_on_every_engine(engine: str, local_run: dict, tmp_path: Path,
+                                                             request: pytest.FixtureRequest) -> None:
+    if engine == "ray":
+        out = request.getfixturevalue("ray_run")
+    else:
+        out = tmp_path / "run"
+        run_pipeline(pipeline_config(tiny_recipe(tmp_path), [f"out={out}", "executor=slurm", "slurm.cluster=local"]))
+        assert any((out / "submitit").rglob("*_log.out"))  # submitit's own files stay in the run folder
     assert _numbers(out) == local_run
     assert sorted(p.name for p in (out / "logs").iterdir()) == [
         "dataset.log", "iicr-tom-s0.log", "model-vae.log", "nom-s0.log", "tom-s0.log"]
-    if engine == "slurm":
-        assert any((out / "submitit").rglob("*_log.out"))  # submitit's own files stay in the run folder
 
 
-def test_a_run_finished_on_one_engine_is_reused_by_another(tmp_path: Path, ray_cluster: None) -> None:
-    out = tmp_path / "run"
-    run_pipeline(pipeline_config(tiny_recipe(tmp_path), [f"out={out}", "executor=ray"]))
-    result = out / "arms" / "tom-s0" / "result.json"
+def test_a_run_finished_on_one_engine_is_reused_by_another(ray_run: Path) -> None:
+    result = ray_run / "arms" / "tom-s0" / "result.json"
     written = result.stat().st_mtime_ns
-    run_pipeline(pipeline_config(tiny_recipe(tmp_path), [f"out={out}", "executor=local"]))
+    run_pipeline(pipeline_config(ray_run.parent / "tiny.yaml", [f"out={ray_run}", "executor=local"]))
     assert result.stat().st_mtime_ns == written  # read back, not trained again
 
 
