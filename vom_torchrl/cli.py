@@ -234,6 +234,22 @@ def _add_results(sub: argparse._SubParsersAction) -> None:
     update.set_defaults(run=_cmd_results_update_docs)
 
 
+class _SeedsThenOverrides(argparse.Action):
+    """``--seeds 0 1 2 total_frames=500000``: the ``key=value`` tokens that an option's ``nargs='+'``
+    would swallow are overrides, as they are after every other option; the rest must be integers."""
+
+    def __call__(self, parser: argparse.ArgumentParser, namespace: argparse.Namespace, values: object,
+                 option_string: str | None = None) -> None:
+        tokens = [str(v) for v in values] if isinstance(values, list) else [str(values)]
+        overrides = [t for t in tokens if "=" in t]
+        seeds = [t for t in tokens if "=" not in t]
+        bad = [t for t in seeds if not t.lstrip("-").isdigit()]
+        if bad or not seeds:
+            parser.error(f"argument {option_string}: seeds are integers, got {' '.join(bad) or 'none'}")
+        namespace.seeds = [int(t) for t in seeds]
+        namespace.overrides = [*(getattr(namespace, "overrides", None) or []), *overrides]
+
+
 def _command(sub: argparse._SubParsersAction, name: str, help: str, run: Callable[[argparse.Namespace], int | None],
              positional: tuple[str, str, dict] | None = None, config: str | None = None,
              overrides: str | None = None) -> argparse.ArgumentParser:
@@ -281,7 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
                         positional=("task", "double_speaker_listener, predator_prey or spread", {}),
                         config="a recipe over the embedded default (recipes/maddpg_pool.yaml)",
                         overrides="e.g. total_frames=500000")
-    pretrain.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3, 4])
+    pretrain.add_argument("--seeds", nargs="+", default=[0, 1, 2, 3, 4], action=_SeedsThenOverrides,
+                          help="one team per seed; key=value overrides may follow them")
     pretrain.add_argument("--runs", default="runs/pools", help="where the per-seed runs go (resumed if present)")
     pretrain.add_argument("--pool-dir", default=None, help="write the accepted pool here (default: the package)")
     pretrain.add_argument("--name", default=None,

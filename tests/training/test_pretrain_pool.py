@@ -119,6 +119,16 @@ def test_acceptance_of_the_scripted_pool_against_random() -> None:
     assert len(random_team(get_task("predator_prey"), 5)) == 5
 
 
+def test_overrides_after_the_seeds_are_overrides_not_seeds() -> None:
+    """``--seeds 0 1 convention_weight=1.0`` (as docs/diverse-pools.md writes it): argparse's
+    ``nargs='+'`` would read the override as a seed and fail on ``int('convention_weight=1.0')``."""
+    from vom_torchrl.cli import build_parser
+
+    args, _ = build_parser().parse_known_args(
+        ["pretrain-pool", "spread", "total_frames=500", "--seeds", "0", "1", "convention_weight=1.0", "--name", "x"])
+    assert args.seeds == [0, 1] and args.overrides == ["total_frames=500", "convention_weight=1.0"] and args.name == "x"
+
+
 def test_speaker_listener_has_no_learned_pool(capsys: pytest.CaptureFixture[str]) -> None:
     with pytest.raises(VomError, match="no learned pool for speaker_listener"):
         get_team("speaker_listener")
