@@ -9,6 +9,7 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
+from vom_torchrl.pretraining.conventions import TERRITORIES
 from vom_torchrl.cli import main
 from vom_torchrl.envs import make_env
 from vom_torchrl.errors import VomError
@@ -226,8 +227,13 @@ def test_a_convention_is_refused_where_the_task_has_none_and_for_a_learner(tiny,
                                        "double_speaker_listener has no convention"):
         pretrain_pool(tiny_team("double_speaker_listener", convention_weight=1.0), [0], tmp_path / "runs")
     assert not (tmp_path / "runs").exists()
-    with pytest.raises(VomError, match="convention_weight shapes the teams of vom pretrain-pool"):
+    with pytest.raises(VomError, match="convention_weight and convention shape the teams of vom pretrain-pool"):
         check_config(tiny(task="spread", convention_weight=1.0))
+    with pytest.raises(VomError, match="convention must be one of pursuit, territory on predator_prey, got 'herd'"):
+        pretrain_pool(tiny_team("predator_prey", convention_weight=1.0, convention="herd"), [0], tmp_path / "runs")
+    with pytest.raises(VomError, match="convention=territory names the shaping that convention_weight weighs"):
+        pretrain_pool(tiny_team("predator_prey", convention="territory"), [0], tmp_path / "runs")
+    assert not (tmp_path / "runs").exists()
 
 
 def test_a_shaped_member_says_its_convention_and_its_command_keeps_the_weight(tiny_team, tmp_path: Path,
@@ -253,3 +259,29 @@ def test_the_pursuit_convention_rewards_each_predator_for_its_strategys_target(s
     shaped = PursuitConvention(seed, 2.0, (TEAM, "observation"), (TEAM, "reward"))._step(TensorDict({}, [4]), step)
     expected = -2.0 * pursuit_targets(obs)[seed].norm(dim=-1, keepdim=True)
     torch.testing.assert_close(shaped.get((TEAM, "reward")), expected)
+
+
+@pytest.mark.parametrize(("seed", "inside", "outside"), [
+    (0, [0.6, 0.2], [-0.6, 0.2]), (1, [-0.3, 0.7], [0.3, 0.7]), (2, [-0.4, -0.5], [0.4, -0.5]),
+    (3, [0.8, -0.1], [0.8, 0.1]), (4, [0.1, -0.1], [0.6, 0.0])], ids=list(TERRITORIES))
+def test_the_territory_convention_charges_a_predator_for_its_depth_inside_its_teams_region(
+        seed: int, inside: list[float], outside: list[float]) -> None:
+    """Member ``seed`` keeps out of region ``seed mod 5``: a quadrant's depth is the lesser
+    coordinate inside it, the centre's how far inside its disc; outside the region it pays nothing."""
+    from vom_torchrl.pretraining.conventions import CENTRE_RADIUS, TerritoryConvention
+
+    obs = torch.zeros(1, 3, 16)
+    on_an_axis = [0.0, 0.9]  # in no quadrant's inside, and outside the centre's disc
+    obs[0, :, 2:4] = torch.tensor([inside, outside, on_an_axis])
+    step = TensorDict({(TEAM, "observation"): obs, (TEAM, "reward"): torch.ones(1, 3, 1)}, [1])
+    shaped = TerritoryConvention(seed, 2.0, (TEAM, "observation"), (TEAM, "reward"))._step(TensorDict({}, [1]), step)
+    depth = CENTRE_RADIUS - torch.tensor(inside).norm() if seed == 4 else torch.tensor(inside).abs().min()
+    torch.testing.assert_close(shaped.get((TEAM, "reward"))[0, :, 0], torch.stack([1 - 2 * depth, torch.tensor(1.),
+                                                                                  torch.tensor(1.)]))
+
+
+def test_a_members_convention_is_named_from_its_family_and_seed() -> None:
+    from vom_torchrl.pretraining.conventions import member_convention
+
+    assert member_convention("predator_prey", "territory", 7) == "territory kept out of 'south_west'"
+    assert member_convention("predator_prey", None, 7) == "pursuit strategy 'surround'"  # the task's first family

@@ -15,7 +15,14 @@ convention among the scripted pool's (seed mod 5):
   each predator is rewarded for closeness to the point the strategy gives it (the prey, a point
   ahead of it, a place on a ring around it, a post), so the prey faces another pursuit per member.
 
-``convention_weight`` (a pretraining key) scales the shaping: ``r_i + w * (-distance_i)``.
+* predator-prey, ``convention=territory``: a region each team keeps out of
+  (:data:`TERRITORIES`: a quadrant of the arena, or its centre); each predator pays for how deep
+  inside it stands. Pursuit strategies measured a gap of 9% at best (docs/diverse-pools.md): every
+  team still chases, and one way of fleeing answers them all. A team that leaves one region alone
+  gives the prey a refuge of its own, which is where a best response goes and the others' do not.
+
+``convention_weight`` (a pretraining key) scales the shaping: ``r_i + w * (-distance_i)``;
+``convention`` picks among a task's families (default: its first).
 """
 
 from __future__ import annotations
@@ -70,28 +77,56 @@ class PursuitConvention(ConventionShaping):
         return pursuit_targets(obs)[self.rule].norm(dim=-1)  # targets are relative to each predator
 
 
+#: predator-prey's regions a territory team keeps out of: four quadrants of the arena and its centre
+TERRITORIES = ("north_east", "north_west", "south_west", "south_east", "centre")
+#: the quadrants' signs (x, y), in the order of :data:`TERRITORIES`; the centre is a disc
+_QUADRANT_SIGNS = ((1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0))
+CENTRE_RADIUS = 0.5
+
+
+class TerritoryConvention(ConventionShaping):
+    """predator-prey: each predator pays for how deep it stands inside region ``seed mod 5`` of
+    :data:`TERRITORIES` (0 outside it): into a quadrant, the lesser of its two coordinates' depths;
+    into the centre, how far inside the disc of :data:`CENTRE_RADIUS`."""
+
+    def distances(self, obs: torch.Tensor) -> torch.Tensor:  # [*B, 3, 16]: the three predators
+        pos = obs[..., 2:4]  # absolute positions
+        if self.rule == len(_QUADRANT_SIGNS):
+            return (CENTRE_RADIUS - pos.norm(dim=-1)).clamp(min=0)
+        signs = torch.tensor(_QUADRANT_SIGNS[self.rule], dtype=pos.dtype, device=pos.device)
+        return (pos * signs).clamp(min=0).amin(-1)
+
+
 @dataclass(frozen=True)
 class Convention:
-    """A task's conventions: the shaping, and the names of the five it picks from."""
+    """A family of conventions: the shaping, and the names of the five it picks from."""
 
     shaping: Callable[[int, float, NestedKey, NestedKey], ConventionShaping]
     kind: str
     names: tuple[str, ...]
 
 
-CONVENTIONS: Registry[Convention] = Registry.of("convention", {
-    "spread": Convention(LandmarkConvention, "landmark-assignment rule", ASSIGNMENT_RULES),
-    "predator_prey": Convention(PursuitConvention, "pursuit strategy", PURSUIT_STRATEGIES),
+#: each task's convention families, the first its default
+CONVENTIONS: Registry[dict[str, Convention]] = Registry.of("convention", {
+    "spread": {"landmarks": Convention(LandmarkConvention, "landmark-assignment rule", ASSIGNMENT_RULES)},
+    "predator_prey": {"pursuit": Convention(PursuitConvention, "pursuit strategy", PURSUIT_STRATEGIES),
+                      "territory": Convention(TerritoryConvention, "territory kept out of", TERRITORIES)},
 })
 
 
-def get_convention(task: str) -> Convention:
+def get_convention(task: str, family: str | None = None) -> Convention:
+    """Task ``task``'s convention family ``family`` (None: its first)."""
     if task not in CONVENTIONS:
         raise VomError(f"convention_weight shapes the teams of {', '.join(CONVENTIONS)}; {task} has no convention")
-    return CONVENTIONS[task]
+    families = CONVENTIONS[task]
+    if family is None:
+        return next(iter(families.values()))
+    if family not in families:
+        raise VomError(f"convention must be one of {', '.join(families)} on {task}, got {family!r}")
+    return families[family]
 
 
-def member_convention(task: str, seed: int) -> str:
+def member_convention(task: str, family: str | None, seed: int) -> str:
     """What the team of ``seed`` is shaped toward, in words (the pool manifest's description)."""
-    convention = get_convention(task)
+    convention = get_convention(task, family)
     return f"{convention.kind} {convention.names[seed % len(convention.names)]!r}"

@@ -119,7 +119,7 @@ def team_setup(config: TrainConfig) -> Setup:
     """The shared loop's view of pretraining: a team env, its MADDPG actor and critic."""
     spec, team = get_task(config.task), get_team(config.task)
     # resolved once, for both envs; a task without a convention is refused here
-    convention = get_convention(spec.name) if config.convention_weight else None
+    convention = get_convention(spec.name, config.convention) if config.convention_weight else None
     groups = {TEAM: list(team.agents), **({PARTNER: list(team.partner)} if team.partner else {})}
     obs_dim = spec.opponent_obs_dim
     action_dim = MOVE_ACTIONS + (THESIS_SYMBOLS if team.speaks_code else 0)
@@ -182,8 +182,11 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     if bad or len(set(seeds)) != len(seeds):
         raise VomError(f"--seeds must be distinct, each {SEED}, got {' '.join(map(str, seeds))}")
     check_plain_name(name, "--name")
+    if config.convention is not None and not config.convention_weight:
+        raise VomError(f"convention={config.convention} names the shaping that convention_weight weighs, and "
+                       "convention_weight is 0: set it above 0")
     if config.convention_weight:
-        get_convention(spec.name)  # a task without a convention is refused before training
+        get_convention(spec.name, config.convention)  # refused before training: a task without one, a bad name
     if pool_dir is not None:
         refuse_replacing_another_commands_pool(pool_dir / spec.name / f"{name}.json", PRETRAIN_COMMAND)
     command = pretrain_command(spec.name, seeds, config, name)
@@ -198,7 +201,8 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
         members.append({
             "id": len(members), "made_by": "maddpg", "seed": seed,
             "description": f"MADDPG team, seed {seed}" + (
-                f", shaped toward {member_convention(spec.name, seed)}" if config.convention_weight else ""),
+                f", shaped toward {member_convention(spec.name, config.convention, seed)}"
+                if config.convention_weight else ""),
             "frames": result.frames, "updates": result.updates, "wall_clock_s": round(result.wall_clock_s, 1),
             "final_team_return": result.final_eval["eval/return_mean"], "command": command,
         })

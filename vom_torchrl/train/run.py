@@ -80,8 +80,9 @@ def _check_sizes(config: TrainConfig) -> None:
     if config.learner != "gumbel_td3" and gumbel != {k: getattr(TrainConfig, k) for k in gumbel}:
         raise VomError(f"{', '.join(k for k in gumbel if gumbel[k] != getattr(TrainConfig, k))} set the Gumbel-softmax "
                        f"actor of learner gumbel_td3; learner {config.learner} has none")
-    if config.convention_weight:
-        raise VomError("convention_weight shapes the teams of vom pretrain-pool; a learner trains on the task's reward")
+    if config.convention_weight or config.convention is not None:
+        raise VomError("convention_weight and convention shape the teams of vom pretrain-pool; a learner trains on "
+                       "the task's reward")
     if config.recurrent and config.learner != "gumbel_td3":
         raise VomError(f"recurrent: true builds gumbel_td3's recurrent actor and critics; learner {config.learner} "
                        "has none (set recurrent=false or learner=gumbel_td3)")

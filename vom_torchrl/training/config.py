@@ -70,6 +70,8 @@ class TrainConfig:
     # member's team toward its own convention (pretraining/conventions.py); 0 trains on the task's
     # reward alone, as the shipped maddpg pools were
     convention_weight: float = 0.0
+    # which of the task's convention families (pretraining/conventions.py); None: the task's first
+    convention: str | None = None
     # evaluation: greedy episodes, spread evenly over the pool (thesis: every 2500 steps, 100 episodes)
     eval_every: int = 2_500
     eval_episodes: int = 100
