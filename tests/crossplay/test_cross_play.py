@@ -55,7 +55,6 @@ TINY = ["pool=cyclic3", "seeds=[0]", "episodes=4", "train.total_frames=500", "tr
         "train.width=16", "progress=false", "jobs=1"]
 
 
-@pytest.mark.slow
 def test_the_gap_share_has_a_scale_only_where_nom_is_above_random() -> None:
     """One rule for a whole matrix and for vom select-pool's subsets: a negative share would read
     as a pool that punishes modelling, where there is only no scale."""
@@ -64,6 +63,7 @@ def test_the_gap_share_has_a_scale_only_where_nom_is_above_random() -> None:
     assert gap_share(2.0, whole_pool=-25.0, random=-20.0) is None
 
 
+@pytest.mark.slow
 def test_a_tiny_cross_play_runs_end_to_end_and_is_reused(tmp_path: Path, capsys) -> None:
     out = tmp_path / "xp"
     assert main(["cross-play", "speaker_listener", f"out={out}", *TINY]) == 0

@@ -9,11 +9,11 @@ import torch
 from tensordict import TensorDict
 from torchrl.envs.utils import ExplorationType, set_exploration_type
 
-from vom_torchrl.pretraining.conventions import TERRITORIES
 from vom_torchrl.cli import main
 from vom_torchrl.envs import make_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponents import OpponentPool
+from vom_torchrl.pretraining.conventions import TERRITORIES
 from vom_torchrl.pretraining.maddpg import TEAM, get_team, member_params, pretrain_pool, team_setup
 from vom_torchrl.pretraining.report import acceptance, random_team
 from vom_torchrl.tasks import get_task
