@@ -31,3 +31,8 @@ liam: {variant: liam}
 # goal, where the action term holds the heard symbol alone (docs/results.md, "What the local encoder learns")
 liam_obs: {variant: liam, variant_settings: {liam: {action_weight: 0.0}}}
 one_step: {variant: one_step}
+# the same with the policy's gradient reaching the encoder too (detach_embedding: false): the critics'
+# and the actor's losses train it beside the reconstruction
+liam_policy_grad: {variant: liam, variant_settings: {liam: {detach_embedding: false}}}
+liam_obs_policy_grad: {variant: liam, variant_settings: {liam: {action_weight: 0.0, detach_embedding: false}}}
+one_step_policy_grad: {variant: one_step, variant_settings: {one_step: {detach_embedding: false}}}
