@@ -28,7 +28,7 @@ def _load(path: Path):
     if name.startswith("sweep_"):  # and the pipeline every trial runs
         sweep = sweep_config(path)
         return sweep, pipeline_config(sweep.recipe, sweep.overrides)
-    if name.startswith("run_") or name == "thesis":
+    if name.startswith(("run_", "thesis")):  # pipeline recipes
         return pipeline_config(path)
     if name == "cross_play":
         return cross_play_config(path)
@@ -68,7 +68,7 @@ def _baseline(path: Path):
     below = [path.parent / base] if base else []
     if name.startswith("sweep_") or name == "arms":  # no config keys: a sweep's space, arm definitions
         return None
-    if name.startswith("run_") or name == "thesis":
+    if name.startswith(("run_", "thesis")):  # pipeline recipes
         return PipelineConfig() if name == "run_quick" else pipeline_config(below[0] if below else None)
     if name == "cross_play":
         return CrossPlayConfig(train=pipeline_config().train)
