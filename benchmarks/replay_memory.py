@@ -70,7 +70,7 @@ def opponent_model(task: str, pool_name: str, backend: str, config, folder: Path
     def factory(num_envs: int, ids: list[int], env_seed: int):
         return make_env(pool.task.name, backend, num_envs, pool, seed=env_seed, opponent_id=ids)
 
-    dataset = collect_opponent_dataset(factory, pool.task.name, pool.name, len(pool), 4, learner,
+    dataset = collect_opponent_dataset(factory, pool.task, pool.name, len(pool), 4, learner,
                                        reference_name(learner), 0.5, 0)
     model_config = replace(config, kind="vae", steps=1, log_every=1)
     model = train_opponent_model(dataset, model_config)

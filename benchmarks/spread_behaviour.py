@@ -26,7 +26,7 @@ from vom_torchrl.envs import make_env
 from vom_torchrl.keys import ACTION, OBSERVATION, REWARD
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import uncovered_landmark_agent
-from vom_torchrl.tasks import MOVE_ACTIONS
+from vom_torchrl.tasks import MOVE_ACTIONS, get_task
 from vom_torchrl.train.run import restore
 
 
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=None, help="also write the table here (markdown)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    pool = OpponentPool.shipped("spread", args.pool)
+    pool = OpponentPool.shipped(get_task("spread"), args.pool)
     keys = {"in_keys": [OBSERVATION], "out_keys": [ACTION]}
     policies: dict[str, tuple[TensorDictModuleBase, list]] = {
         "uncovered-landmark agent": (uncovered_landmark_agent(), []),

@@ -181,9 +181,10 @@ def _cmd_make_scripted_pools(args: argparse.Namespace) -> None:
 
 def _cmd_pools(args: argparse.Namespace) -> None:
     from vom_torchrl.opponents.pool import SHIPPED_POOLS, OpponentPool
+    from vom_torchrl.tasks import get_task
 
     for manifest in sorted(SHIPPED_POOLS.glob("*/*.json")):
-        pool = OpponentPool.load(manifest)
+        pool = OpponentPool.load(manifest, get_task(manifest.parent.name))
         print(f"{pool.task.name}/{pool.name}: {len(pool)} members, kind {pool.kind}, made by `{pool.command}`")
         for member in pool.members:
             print(f"  {member['id']}: {member['description']}")

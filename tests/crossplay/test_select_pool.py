@@ -14,6 +14,9 @@ from vom_torchrl.crossplay.config import CrossPlayConfig
 from vom_torchrl.crossplay.select import SelectPoolConfig, best_subset, select_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.tasks import get_task
+
+SPEAKER_LISTENER = get_task("speaker_listener")
 
 #: members 0, 2 and 4 are each answered badly by the others' best responses (-20); members 1 and
 #: 3 are answered almost as well by any best response (-9) as by their own (-8)
@@ -35,7 +38,7 @@ def _cross_play_folder(folder: Path, pool: str = "scripted") -> Path:
     matrix = {"members": list(range(5)), "seeds": [0, 1], "per_seed": per_seed,
               "whole_pool": {"per_member": [-10.0] * 5}, "random": {"per_member": [-40.0] * 5},
               "task": "speaker_listener", "pool": pool,
-              "pool_digest": OpponentPool.shipped("speaker_listener", pool).digest()}
+              "pool_digest": OpponentPool.shipped(SPEAKER_LISTENER, pool).digest()}
     (folder / "cross_play.json").write_text(json.dumps(matrix))
     return folder
 
@@ -53,9 +56,9 @@ def test_a_chosen_pool_is_judged_and_written_with_its_command_acceptance_and_mat
     folder = _cross_play_folder(tmp_path / "xp")
     chosen, manifest = select_pool(SelectPoolConfig(cross_play=str(folder), size=3, pool_dir=str(tmp_path / "pools"),
                                                     acceptance_episodes=20))
-    pool = OpponentPool.load(manifest, task="speaker_listener")
+    pool = OpponentPool.load(manifest, SPEAKER_LISTENER)
     assert pool.name == "diverse" and [m["source_id"] for m in pool.members] == [0, 2, 4]
-    assert pool.params["code"].equal(OpponentPool.shipped("speaker_listener").params["code"][[0, 2, 4]])
+    assert pool.params["code"].equal(OpponentPool.shipped(SPEAKER_LISTENER).params["code"][[0, 2, 4]])
     assert pool.command == f"vom select-pool {folder} size=3 pool_dir={tmp_path / 'pools'} acceptance_episodes=20"
     assert pool.report["acceptance"]["accepted"] and pool.report["agreement"]["distinct"]
     assert pool.report["selection"]["members"] == chosen["members"] and "mean" not in pool.report["selection"]
@@ -75,7 +78,7 @@ def test_bad_input_and_an_unmet_bar_are_refused_in_one_line_and_write_no_pool(
     folder = _cross_play_folder(tmp_path / "xp")
     pools = tmp_path / "pools"
     if "name=scripted" in overrides:
-        OpponentPool.shipped("speaker_listener").save(pools / "speaker_listener")
+        OpponentPool.shipped(SPEAKER_LISTENER).save(pools / "speaker_listener")
     before = sorted(pools.rglob("*")) if pools.exists() else []
     assert main(["select-pool", str(folder), "size=3", f"pool_dir={pools}", *overrides]) == 2
     err = capsys.readouterr().err

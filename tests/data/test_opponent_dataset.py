@@ -11,13 +11,16 @@ from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_
 from vom_torchrl.envs import make_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponents.reference import centroid_listener
+from vom_torchrl.tasks import get_task
+
+SPEAKER_LISTENER = get_task("speaker_listener")
 
 
 def _dataset(episodes: int = 5) -> OpponentDataset:
     def factory(num_envs, ids, seed):
         return make_env("speaker_listener", "vmas", num_envs, seed=seed, opponent_id=ids)
 
-    return collect_opponent_dataset(factory, "speaker_listener", "scripted", 5, episodes,
+    return collect_opponent_dataset(factory, SPEAKER_LISTENER, "scripted", 5, episodes,
                                     centroid_listener(), "centroid listener", held_out_fraction=0.4)
 
 
@@ -46,14 +49,14 @@ def test_algorithm_one_triplets() -> None:
 def test_save_load_and_bad_input(tmp_path: Path) -> None:
     data = _dataset(episodes=3)
     path = data.save(tmp_path / "sl")
-    loaded = OpponentDataset.load(path, task="speaker_listener", pool="scripted")
+    loaded = OpponentDataset.load(path, SPEAKER_LISTENER, pool="scripted")
     assert (loaded.episodes == data.episodes).all() and torch.equal(loaded.held_out, data.held_out)
     with pytest.raises(VomError, match="collected on speaker_listener, not spread"):
-        OpponentDataset.load(path, task="spread")
+        OpponentDataset.load(path, get_task("spread"))
     with pytest.raises(VomError, match="against pool 'scripted', not 'maddpg'"):
-        OpponentDataset.load(path, pool="maddpg")
+        OpponentDataset.load(path, SPEAKER_LISTENER, pool="maddpg")
     with pytest.raises(VomError, match="opponent dataset file not found"):
-        OpponentDataset.load(tmp_path / "missing")
+        OpponentDataset.load(tmp_path / "missing", SPEAKER_LISTENER)
     path.write_bytes(b"garbage")
     with pytest.raises(VomError, match="corrupt opponent dataset"):
-        OpponentDataset.load(path)
+        OpponentDataset.load(path, SPEAKER_LISTENER)

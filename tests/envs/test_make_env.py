@@ -9,7 +9,7 @@ from torchrl.envs.utils import check_env_specs
 from vom_torchrl.envs import make_env, opponent_sampling
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponents import OpponentPool
-from vom_torchrl.tasks import TASKS
+from vom_torchrl.tasks import TASKS, get_task
 
 CONFIGS = [
     ("mpe2", 1, "none"),
@@ -92,7 +92,7 @@ def test_bad_input_gets_one_line_errors() -> None:
         (dict(task="spread", backend="gym"), "unknown backend 'gym'"),
         (dict(task="spread", num_envs=0), "num_envs must be a positive integer"),
         (dict(task="spread", num_envs=2, batching="none"), "batching='none'"),
-        (dict(task="spread", pool=OpponentPool.scripted("predator_prey")), "made for task predator_prey"),
+        (dict(task="spread", pool=OpponentPool.scripted(get_task("predator_prey"))), "made for task predator_prey"),
         (dict(task="spread", pool="missing"), "no shipped pool 'missing'"),
         (dict(task="spread", pool="/nowhere/pool.json"), "opponent pool file not found"),
         (dict(task="spread", opponent_id=5), "opponent id out of range"),

@@ -68,8 +68,9 @@ def test_keys_are_constructor_arguments() -> None:
     from vom_torchrl.envs.make_env import group_map, multi_agent_env
     from vom_torchrl.envs.opponent_sampling import OpponentSampling
     from vom_torchrl.opponents.pool import OpponentPool
+    from vom_torchrl.tasks import get_task
 
-    pool = OpponentPool.shipped("speaker_listener", "cyclic3")
+    pool = OpponentPool.shipped(get_task("speaker_listener"), "cyclic3")
     sampling = OpponentSampling(pool, opponent_id=1, opponent_id_key="who")
     env = multi_agent_env(pool.task, "vmas", 2, 0, "serial", group_map(pool.task), [sampling])
     td = env.rollout(3)

@@ -14,6 +14,7 @@ from vom_torchrl.opponents.reference import (
     fleeing_prey,
     uncovered_landmark_agent,
 )
+from vom_torchrl.tasks import get_task
 from vom_torchrl.training.evaluate import evaluate
 
 
@@ -23,7 +24,7 @@ def _returns(task: str, policy, reward_key=("agent", "reward")) -> float:
 
 
 def test_speaker_listener_floor_and_ceiling() -> None:
-    pool = OpponentPool.shipped("speaker_listener")
+    pool = OpponentPool.shipped(get_task("speaker_listener"))
     env = make_env("speaker_listener", "vmas", num_envs=50, seed=0, opponent_id=[i % 5 for i in range(50)])
     torch.manual_seed(0)
     random = env.rollout(25, break_when_any_done=False)["next", "agent", "reward"].sum(1).mean().item()
@@ -36,5 +37,5 @@ def test_speaker_listener_floor_and_ceiling() -> None:
 def test_partners_for_pool_acceptance_do_their_job() -> None:
     assert _returns("predator_prey", fleeing_prey()) > _returns("predator_prey", stand_still) + 10
     assert _returns("spread", uncovered_landmark_agent()) > _returns("spread", stand_still) + 3
-    codes = OpponentPool.shipped("double_speaker_listener").params["code"]
+    codes = OpponentPool.shipped(get_task("double_speaker_listener")).params["code"]
     assert _returns("double_speaker_listener", code_partner(codes)) > -10

@@ -12,6 +12,7 @@ from tests.pipeline.conftest import tiny_pipeline
 from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.config import PipelineConfig
 from vom_torchrl.pipeline.run import arm_config, plan, run_pipeline
+from vom_torchrl.tasks import get_task
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.variants import get_variant
 
@@ -59,7 +60,6 @@ def test_a_killed_arm_resumes_to_the_same_numbers(finished: Path, tmp_path: Path
     import torch
 
     from vom_torchrl.train.run import train
-    from vom_torchrl.tasks import get_task
     from vom_torchrl.training.loop import CHECKPOINT, RESULT
 
     out = tmp_path / "again"
@@ -134,8 +134,8 @@ def test_stages_one_and_two_are_reused_only_with_their_settings(finished: Path) 
                                        r"\(opponent_model.steps: 20 -> 21\)"):
         run_pipeline(tiny_pipeline(finished, opponent_model=model))
     assert (finished / "pipeline.yaml").read_bytes() == written
-    pool = OpponentPool.shipped("speaker_listener", "cyclic3")
-    same_name = OpponentPool(pool.task.name, pool.kind, {"code": pool.params["code"].roll(1, 0)}, pool.members,
+    pool = OpponentPool.shipped(get_task("speaker_listener"), "cyclic3")
+    same_name = OpponentPool(pool.task, pool.kind, {"code": pool.params["code"].roll(1, 0)}, pool.members,
                              pool.command, name=pool.name)
     with pytest.raises(VomError, match=r"pool_digest: 'sha256:\w+' -> 'sha256:\w+'"):
         refuse_changed_stages(finished, dataset_settings(same_name, "vmas", 8, 0.2), {})

@@ -22,6 +22,7 @@ from tests.training.conftest import TINY
 from vom_torchrl.cli import main
 from vom_torchrl.errors import MESSAGE_LIMIT
 from vom_torchrl.opponents.pool import OpponentPool
+from vom_torchrl.tasks import get_task
 
 TRAIN = [f"{k}={v}" for k, v in TINY.items()]
 TINY_RUN = """
@@ -179,7 +180,7 @@ def _inputs(folder: Path) -> None:
     (folder / "tiny_run.yaml").write_text(TINY_RUN)
     (folder / "huge.yaml").write_text("".join(f"key_{i}: {i}\n" for i in range(80_000)))
     (folder / "passwd").write_text("".join(f"user{i}:x:{i}:{i}:User {i}:/home/user{i}:/bin/sh\n" for i in range(60)))
-    pool = OpponentPool.shipped("speaker_listener")
+    pool = OpponentPool.shipped(get_task("speaker_listener"))
     manifest = pool.manifest()
     codes = pool.params["code"]
 

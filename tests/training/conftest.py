@@ -13,6 +13,7 @@ from vom_torchrl.envs import make_env
 from vom_torchrl.opponent_models.config import OpponentModelConfig
 from vom_torchrl.opponent_models.train import train_opponent_model
 from vom_torchrl.opponents.reference import centroid_listener
+from vom_torchrl.tasks import get_task
 from vom_torchrl.training.config import TrainConfig
 
 TINY = dict(
@@ -35,7 +36,7 @@ def dataset():
     def factory(num_envs, ids, seed):
         return make_env("speaker_listener", "vmas", num_envs, seed=seed, opponent_id=ids)
 
-    return collect_opponent_dataset(factory, "speaker_listener", "scripted", 5, 12, centroid_listener(),
+    return collect_opponent_dataset(factory, get_task("speaker_listener"), "scripted", 5, 12, centroid_listener(),
                                     "centroid listener", held_out_fraction=0.25)
 
 

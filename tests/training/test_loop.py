@@ -193,14 +193,15 @@ def test_resume_refuses_another_run(tiny, tmp_path: Path) -> None:
 def test_resume_refuses_a_pool_changed_at_the_same_path(tiny, tmp_path: Path) -> None:
     """The pool is part of the run by what its members do, not by its file name."""
     from vom_torchrl.opponents.pool import OpponentPool
+    from vom_torchrl.tasks import get_task
 
-    pool = OpponentPool.shipped("speaker_listener")
+    pool = OpponentPool.shipped(get_task("speaker_listener"))
     manifest = pool.save(tmp_path / "pools")
     train(tiny(total_frames=200, pool=str(manifest)))
-    renamed = OpponentPool.load(manifest)
+    renamed = OpponentPool.load(manifest, pool.task)
     renamed.name = "moved"
     train(tiny(total_frames=300, pool=str(renamed.save(tmp_path / "elsewhere"))), resume=True)  # same members
-    changed = OpponentPool(pool.task.name, pool.kind, {"code": pool.params["code"].roll(1, 0)}, pool.members,
+    changed = OpponentPool(pool.task, pool.kind, {"code": pool.params["code"].roll(1, 0)}, pool.members,
                            pool.command, name=pool.name)
     changed.save(tmp_path / "pools")
     with pytest.raises(VomError, match="belongs to another run: pool='sha256:"):

@@ -9,6 +9,7 @@ import pytest
 from vom_torchrl.errors import VomError
 from vom_torchrl.opponent_models.config import OpponentModelConfig
 from vom_torchrl.opponent_models.train import train_opponent_model
+from vom_torchrl.tasks import get_task
 
 #: integration checks: opponent models and the variants that read them, trained; `pytest -m "not slow"` leaves them out
 pytestmark = pytest.mark.slow
@@ -105,9 +106,8 @@ def test_the_opponent_model_is_a_learner_of_its_triplet_batches(dataset, registe
     from vom_torchrl.objectives import TripletLoss
     from vom_torchrl.opponent_models.kinds import point_encoder
     from vom_torchrl.opponent_models.learner import OpponentModelLoss, TripletBatches, opponent_model_learner
-    from vom_torchrl.tasks import get_task
 
-    encoder = point_encoder(get_task(dataset.task), OpponentModelConfig(width=16, z_dim=4))
+    encoder = point_encoder(dataset.task, OpponentModelConfig(width=16, z_dim=4))
     batches = TripletBatches(dataset, 1, torch.Generator().manual_seed(0))
     state = batches.state_dict()
     first = batches.sample()
@@ -144,9 +144,9 @@ def test_embedding_variant_bad_input(saved_models, tiny) -> None:
     with pytest.raises(VomError, match="needs a 'grover' opponent model"):
         train(tiny(variant="grover", opponent_model=str(saved_models["vae"])))
     with pytest.raises(VomError, match="was trained on speaker_listener against pool 'scripted', not spread"):
-        load_opponent_model(saved_models["vae"], "spread", "scripted")
+        load_opponent_model(saved_models["vae"], get_task("spread"), "scripted")
     with pytest.raises(VomError, match="opponent model file not found"):
-        load_opponent_model("/nowhere/model", "spread", "scripted")
+        load_opponent_model("/nowhere/model", get_task("spread"), "scripted")
 
 
 def inference(**settings) -> dict:
@@ -212,8 +212,8 @@ def test_model_of_another_pool_size_or_embedding_size(dataset, saved_models, tin
     from vom_torchrl.train.run import restore, train
 
     # a pool file of the model's pool name, given by path, that has since lost three members
-    two = OpponentPool.shipped("speaker_listener").subset([0, 1])
-    manifest = OpponentPool("speaker_listener", two.kind, two.params, two.members, two.command,
+    two = OpponentPool.shipped(get_task("speaker_listener")).subset([0, 1])
+    manifest = OpponentPool(get_task("speaker_listener"), two.kind, two.params, two.members, two.command,
                             name="scripted").save(tmp_path / "pools")
     with pytest.raises(VomError, match="was trained against 5 opponents; pool 'scripted' has 2"):
         train(tiny(variant="tom", opponent_model=str(saved_models["vae"]), pool=str(manifest)))

@@ -12,11 +12,14 @@ from vom_torchrl.opponents import OpponentPool
 from vom_torchrl.pretraining.report import MAX_AGREEMENT, acceptance, pool_agreement
 from vom_torchrl.opponents.scripted import N_COLOURS, OVERLAPPING_CODES
 from vom_torchrl.pretraining import report as pool_report
+from vom_torchrl.tasks import get_task
+
+SPEAKER_LISTENER = get_task("speaker_listener")
 
 
 def _speakers(*codes: tuple[int, int, int]) -> OpponentPool:
     members = [{"id": i, "description": "test speaker"} for i in range(len(codes))]
-    return OpponentPool("speaker_listener", "speaker_code", {"code": torch.tensor(codes)}, members, "test", name="test")
+    return OpponentPool(SPEAKER_LISTENER, "speaker_code", {"code": torch.tensor(codes)}, members, "test", name="test")
 
 
 def test_action_agreement_counts_a_step_only_when_every_head_agrees() -> None:
@@ -64,7 +67,7 @@ def test_overlapping_codes_overlap_as_the_thesis_speakers_do() -> None:
     for colour in range(N_COLOURS):
         said = [code[colour] for code in codes]
         assert len(set(said)) < len(said), f"colour {colour}: no two speakers share a symbol"
-    pool = OpponentPool.shipped("speaker_listener", "overlapping")
+    pool = OpponentPool.shipped(SPEAKER_LISTENER, "overlapping")
     result = pool_agreement(pool)
     assert 0.0 < result["mean"] and result["max"] <= MAX_AGREEMENT and result["distinct"]
 
@@ -77,7 +80,7 @@ def test_acceptance_bar_is_half_the_random_to_scripted_gap(monkeypatch: pytest.M
         return returns.get(pool.name, returns["candidate"])
 
     monkeypatch.setattr(pool_report, "team_return", fake_team_return)
-    candidate = OpponentPool.shipped("spread").subset([0, 1])
+    candidate = OpponentPool.shipped(get_task("spread")).subset([0, 1])
     candidate.name = "candidate"
     returns["candidate"] = [-37.5, -10.0]  # bar: -50 + 0.5 * (-25 + 50) = -37.5
     verdict = acceptance(candidate)
@@ -88,13 +91,13 @@ def test_acceptance_bar_is_half_the_random_to_scripted_gap(monkeypatch: pytest.M
 
 def test_thesis_pool_alias() -> None:
     """``thesis`` names the overlapping speakers on speaker-listener, the learned teams elsewhere."""
-    pool = OpponentPool.shipped("speaker_listener", "thesis")
+    pool = OpponentPool.shipped(SPEAKER_LISTENER, "thesis")
     assert pool.name == "overlapping" and torch.equal(pool.params["code"], torch.tensor(OVERLAPPING_CODES))
 
 
 @pytest.mark.parametrize("task", ["double_speaker_listener", "predator_prey", "spread"])
 def test_shipped_learned_pools_were_accepted_and_differ(task: str) -> None:
-    pool = OpponentPool.shipped(task, "thesis")
+    pool = OpponentPool.shipped(get_task(task), "thesis")
     assert pool.name == "maddpg" and len(pool) == 5
     report = pool.report
     assert report["acceptance"]["accepted"] and report["agreement"]["distinct"]

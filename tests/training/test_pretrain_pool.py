@@ -19,6 +19,8 @@ from vom_torchrl.pretraining.report import acceptance, random_team
 from vom_torchrl.tasks import get_task
 from vom_torchrl.training.loop import run
 
+PREDATOR_PREY = get_task("predator_prey")
+
 TASKS = ["double_speaker_listener", "predator_prey", "spread"]
 
 
@@ -51,7 +53,7 @@ def test_pool_members_act_as_the_trained_team(task: str, tiny_team) -> None:
     params = member_params(config)
     kind = "team_mlp_code" if get_team(task).speaks_code else "team_mlp"
     members = [{"id": 0, "description": "test"}]
-    pool = OpponentPool(task, kind, {k: v[None] for k, v in params.items()}, members, "test")
+    pool = OpponentPool(get_task(task), kind, {k: v[None] for k, v in params.items()}, members, "test")
 
     setup = team_setup(config)
     setup.learner.loss.load_state_dict(torch.load(result.run_dir / "checkpoint.pt",
@@ -89,7 +91,7 @@ def test_an_accepted_pool_is_written_with_its_report(tiny_team, tmp_path: Path, 
     config = tiny_team("predator_prey")
     verdict = pretrain_pool(config, [3, 4], tmp_path / "runs", tmp_path / "pools")
     assert verdict["written"], verdict["agreement"]
-    pool = OpponentPool.load(tmp_path / "pools" / "predator_prey" / "maddpg.json", task="predator_prey")
+    pool = OpponentPool.load(tmp_path / "pools" / "predator_prey" / "maddpg.json", PREDATOR_PREY)
     assert (pool.report["acceptance"]["accepted"]
             and pool.report["agreement"]["matrix"] == verdict["agreement"]["matrix"])
     assert [m["seed"] for m in pool.members] == [3, 4]
@@ -104,10 +106,10 @@ def test_a_named_pool_gets_its_own_file_and_command(tiny_team, tmp_path: Path, e
     and the command that remakes it says so; a scripted pool of that name is never replaced."""
     verdict = pretrain_pool(tiny_team("predator_prey"), [5], tmp_path / "runs", tmp_path / "pools", name="unseen")
     assert verdict["written"] and not (tmp_path / "pools" / "predator_prey" / "maddpg.json").exists()
-    pool = OpponentPool.load(tmp_path / "pools" / "predator_prey" / "unseen.json", task="predator_prey")
+    pool = OpponentPool.load(tmp_path / "pools" / "predator_prey" / "unseen.json", PREDATOR_PREY)
     assert pool.name == "unseen" and len(pool) == 1 and pool.command.startswith(
         "vom pretrain-pool predator_prey --seeds 5 --name unseen ")
-    OpponentPool.shipped("predator_prey", "scripted").save(tmp_path / "pools" / "predator_prey")
+    OpponentPool.shipped(PREDATOR_PREY, "scripted").save(tmp_path / "pools" / "predator_prey")
     with pytest.raises(VomError, match="was made by vom make-scripted-pools, not vom pretrain-pool"):
         pretrain_pool(tiny_team("predator_prey"), [5], tmp_path / "runs", tmp_path / "pools", name="scripted")
     with pytest.raises(VomError, match="--name '../x' is not a plain name"):
@@ -115,9 +117,9 @@ def test_a_named_pool_gets_its_own_file_and_command(tiny_team, tmp_path: Path, e
 
 
 def test_acceptance_of_the_scripted_pool_against_random() -> None:
-    verdict = acceptance(OpponentPool.shipped("predator_prey"))
+    verdict = acceptance(OpponentPool.shipped(PREDATOR_PREY))
     assert verdict["scripted_mean"] > verdict["random_mean"]
-    assert len(random_team(get_task("predator_prey"), 5)) == 5
+    assert len(random_team(PREDATOR_PREY, 5)) == 5
 
 
 def test_overrides_after_the_seeds_are_overrides_not_seeds() -> None:
@@ -155,11 +157,11 @@ def test_the_unseen_predator_team_was_accepted_and_acts_unlike_every_training_te
     pool's, competent by the same rule, and distinct from each training team by the same bar."""
     from vom_torchrl.pretraining.report import MAX_AGREEMENT, pool_agreement
 
-    training, unseen = OpponentPool.shipped("predator_prey", "maddpg"), OpponentPool.shipped("predator_prey", "unseen")
+    training, unseen = OpponentPool.shipped(PREDATOR_PREY, "maddpg"), OpponentPool.shipped(PREDATOR_PREY, "unseen")
     assert unseen.report["acceptance"]["accepted"] and unseen.command.endswith("--name unseen")
     assert {m["seed"] for m in unseen.members}.isdisjoint(m["seed"] for m in training.members)
     params = {k: torch.cat([training.params[k], unseen.params[k]]) for k in training.params}
-    both = OpponentPool("predator_prey", training.kind, params,
+    both = OpponentPool(PREDATOR_PREY, training.kind, params,
                         [*training.members, {**unseen.members[0], "id": len(training)}], "test", name="test")
     assert max(pool_agreement(both)["matrix"][-1][:-1]) <= MAX_AGREEMENT
 
@@ -240,7 +242,7 @@ def test_a_shaped_member_says_its_convention_and_its_command_keeps_the_weight(ti
                                                                             every_pool_accepted: None) -> None:
     config = tiny_team("spread", convention_weight=1.0)
     pretrain_pool(config, [3], tmp_path / "runs", tmp_path / "pools", name="diverse")
-    pool = OpponentPool.load(tmp_path / "pools" / "spread" / "diverse.json", task="spread")
+    pool = OpponentPool.load(tmp_path / "pools" / "spread" / "diverse.json", get_task("spread"))
     assert pool.members[0]["description"] == ("MADDPG team, seed 3, shaped toward landmark-assignment rule "
                                               "'left_to_right'")
     assert "convention_weight=1.0" in pool.command

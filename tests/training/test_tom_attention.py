@@ -23,6 +23,7 @@ from vom_torchrl.opponent_models.store import save_opponent_model
 from vom_torchrl.opponent_models.train import train_opponent_model
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import reference_learner
+from vom_torchrl.tasks import get_task
 from vom_torchrl.train.run import check_config, learner_setup
 from vom_torchrl.training.config import TrainConfig
 
@@ -94,12 +95,12 @@ def test_the_attention_does_not_depend_on_the_opponents_order() -> None:
 @pytest.fixture(scope="module")
 def per_agent_model(tmp_path_factory: pytest.TempPathFactory) -> str:
     """A tiny ``vae_agents`` network on predator-prey's shipped teams."""
-    pool = OpponentPool.shipped("predator_prey", "maddpg")
+    pool = OpponentPool.shipped(get_task("predator_prey"), "maddpg")
 
     def factory(num_envs: int, ids: list[int], seed: int):
         return make_env("predator_prey", "vmas", num_envs, pool, seed=seed, opponent_id=ids)
 
-    dataset = collect_opponent_dataset(factory, "predator_prey", "maddpg", len(pool), 4, reference_learner(pool),
+    dataset = collect_opponent_dataset(factory, pool.task, "maddpg", len(pool), 4, reference_learner(pool),
                                        "fleeing prey", held_out_fraction=0.25)
     config = OpponentModelConfig(kind="vae_agents", steps=5, width=16, z_dim=4, log_every=5)
     folder = tmp_path_factory.mktemp("vae_agents")

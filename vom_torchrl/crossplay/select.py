@@ -121,7 +121,7 @@ def select_pool(config: SelectPoolConfig) -> tuple[dict[str, Any], Path]:
               "selection": {"candidates": candidates.name, "candidate_digest": digest,
                             "cross_play": str(folder), "min_gap_share": config.min_gap_share, **chosen},
               "cross_play": {k: v for k, v in matrix.items() if k != "per_seed"}}
-    pool = OpponentPool(spec.name, picked.kind, picked.params, picked.members, command, name=config.name,
+    pool = OpponentPool(spec, picked.kind, picked.params, picked.members, command, name=config.name,
                         report=report)
     return chosen, pool.save(pool_dir / spec.name)
 

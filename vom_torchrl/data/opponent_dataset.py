@@ -21,7 +21,7 @@ from torchrl.envs.utils import ExplorationType, set_exploration_type
 from vom_torchrl.errors import VomError
 from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_tensors, require_keys
 from vom_torchrl.keys import IS_INIT, OPPONENT_ACTION, OPPONENT_ID, OPPONENT_OBSERVATION
-from vom_torchrl.tasks import get_task
+from vom_torchrl.tasks import TaskSpec
 
 KEYS = (OPPONENT_OBSERVATION, OPPONENT_ACTION, IS_INIT, OPPONENT_ID)
 FORMAT = "vom-torchrl/opponent-dataset"
@@ -31,7 +31,7 @@ FORMAT = "vom-torchrl/opponent-dataset"
 class OpponentDataset:
     """Episodes ``[N, T]`` of the opponents' observations and actions, labelled by member id."""
 
-    task: str
+    task: TaskSpec  # its name is what the manifest keeps
     pool: str
     pool_size: int
     learner: str
@@ -74,23 +74,24 @@ class OpponentDataset:
                    for k in KEYS}
         tensors["held_out"] = self.held_out
         atomic_write(path, lambda p: save_file(tensors, str(p)))
-        manifest = {"format": FORMAT, "task": self.task, "pool": self.pool, "pool_size": self.pool_size,
+        manifest = {"format": FORMAT, "task": self.task.name, "pool": self.pool, "pool_size": self.pool_size,
                     "learner": self.learner, "episodes": int(self.episodes.shape[0]),
                     "held_out": int(self.held_out.sum()), "made_with": self.made_with}
         atomic_write_text(path.with_suffix(".json"), json.dumps(manifest, indent=2) + "\n")
         return path
 
     @classmethod
-    def load(cls, path: str | Path, task: str | None = None, pool: str | None = None) -> OpponentDataset:
+    def load(cls, path: str | Path, task: TaskSpec, pool: str | None = None) -> OpponentDataset:
+        """The dataset at ``path``; one collected on another task, or against another pool when
+        ``pool`` is given, is refused."""
         path = Path(path).with_suffix(".safetensors")
         manifest_path = path.with_suffix(".json")
         manifest, tensors = read_manifest_and_tensors(manifest_path, path, "opponent dataset")
         if manifest.get("format") != FORMAT:
             raise VomError(f"{manifest_path} is not an opponent dataset manifest")
         require_keys(manifest, ("task", "pool", "pool_size", "learner"), "opponent dataset", manifest_path)
-        wanted = get_task(task).name if task is not None else manifest["task"]
-        if wanted != manifest["task"]:
-            raise VomError(f"opponent dataset {path} was collected on {manifest['task']}, not {wanted}")
+        if manifest["task"] != task.name:
+            raise VomError(f"opponent dataset {path} was collected on {manifest['task']}, not {task.name}")
         if pool is not None and pool != manifest["pool"]:
             raise VomError(f"opponent dataset {path} was collected against pool {manifest['pool']!r}, not {pool!r}")
         try:
@@ -99,7 +100,7 @@ class OpponentDataset:
             episodes = TensorDict(data, batch_size=held_out.shape[:1] + data["is_init"].shape[1:2])
         except (KeyError, RuntimeError) as err:
             raise VomError(f"opponent dataset {path} does not hold [N, T] episodes: {err}") from None
-        return cls(manifest["task"], manifest["pool"], manifest["pool_size"], manifest["learner"], episodes, held_out,
+        return cls(task, manifest["pool"], manifest["pool_size"], manifest["learner"], episodes, held_out,
                    manifest.get("made_with", {}))
 
 
@@ -125,7 +126,7 @@ def check_dataset_split(episodes_per_member: int, held_out_fraction: float) -> N
 
 def collect_opponent_dataset(
     env_factory: Any,
-    task: str,
+    task: TaskSpec,
     pool_name: str,
     pool_size: int,
     episodes_per_member: int,
@@ -139,7 +140,7 @@ def collect_opponent_dataset(
     ``env_factory(num_envs, opponent_id, seed)`` builds the learner's env (``make_env`` with the
     task and pool bound); ``learner=None`` plays uniformly at random.
     """
-    spec = get_task(task)
+    spec = task
     ids = [m for m in range(pool_size) for _ in range(episodes_per_member)]
     env = env_factory(len(ids), ids, seed)
     torch.manual_seed(seed)
@@ -153,4 +154,4 @@ def collect_opponent_dataset(
     for m in range(pool_size):  # the last episodes of every member are held out
         start = (m + 1) * episodes_per_member - per_member
         held_out[start : (m + 1) * episodes_per_member] = True
-    return OpponentDataset(spec.name, pool_name, pool_size, learner_name, episodes, held_out)
+    return OpponentDataset(spec, pool_name, pool_size, learner_name, episodes, held_out)

@@ -41,7 +41,7 @@ def random_learner_episodes(
     action and reward), so the episodes hold every entry the variant's losses read.
 
     Examples:
-        >>> pool = OpponentPool.shipped("speaker_listener", "cyclic3")
+        >>> pool = OpponentPool.shipped(get_task("speaker_listener"), "cyclic3")
         >>> chunks = list(random_learner_episodes(pool.task, "vmas", pool, 8, 4))
         >>> [list(c.shape) for c in chunks]
         [[4, 50]]

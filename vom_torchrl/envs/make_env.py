@@ -100,7 +100,7 @@ def resolve_pool(task: TaskSpec, pool: str | Path | OpponentPool) -> OpponentPoo
             raise VomError(f"pool {text!r}: members after ':' must be integers like 0,1,2") from None
         return resolve_pool(task, base).subset(ids)
     if Path(text).suffix:  # a file name; a bare word names a shipped pool
-        return OpponentPool.load(text, task=task)
+        return OpponentPool.load(text, task)
     return OpponentPool.shipped(task, text)
 
 

@@ -16,7 +16,7 @@ from vom_torchrl.io import atomic_write, atomic_write_text, read_manifest_and_te
 from vom_torchrl.opponent_models.config import OpponentModelConfig
 from vom_torchrl.opponent_models.kinds import get_opponent_model
 from vom_torchrl.opponent_models.train import OpponentModel
-from vom_torchrl.tasks import get_task
+from vom_torchrl.tasks import TaskSpec
 
 MODEL_FORMAT = "vom-torchrl/opponent-model"
 
@@ -29,7 +29,7 @@ def save_opponent_model(path: str | Path, model: OpponentModel, dataset: Opponen
     weights = {k: v.contiguous() for k, v in model.encoder.state_dict().items()}
     atomic_write(path, lambda p: save_file(weights, str(p)))
     manifest = {
-        "format": MODEL_FORMAT, "kind": model.kind, "task": dataset.task, "pool": dataset.pool,
+        "format": MODEL_FORMAT, "kind": model.kind, "task": dataset.task.name, "pool": dataset.pool,
         "pool_size": dataset.pool_size, "z_dim": config.z_dim, "width": config.width,
         "iicr_held_out": model.history[-1]["opponent_model/iicr_held_out"],
         **({"made_with": made_with} if made_with else {}),
@@ -38,7 +38,7 @@ def save_opponent_model(path: str | Path, model: OpponentModel, dataset: Opponen
     return path
 
 
-def load_opponent_model(path: str | Path, task: str, pool: str) -> tuple[TensorDictModuleBase, dict[str, Any]]:
+def load_opponent_model(path: str | Path, task: TaskSpec, pool: str) -> tuple[TensorDictModuleBase, dict[str, Any]]:
     """The trained encoder and its manifest; refuses a model of another task or pool."""
     path = Path(path).with_suffix(".safetensors")
     manifest, weights = read_manifest_and_tensors(path.with_suffix(".json"), path, "opponent model")
@@ -47,7 +47,7 @@ def load_opponent_model(path: str | Path, task: str, pool: str) -> tuple[TensorD
     require_fields(manifest, {"kind": str, "task": str, "pool": str, "z_dim": (int, 1, 4096),
                               "width": (int, 1, 65_536), "iicr_held_out": float}, "opponent model",
                    path.with_suffix(".json"))
-    spec = get_task(task)
+    spec = task
     if manifest["task"] != spec.name or manifest["pool"] != pool:
         raise VomError(f"opponent model {path} was trained on {manifest['task']} against pool "
                        f"{manifest['pool']!r}, not {spec.name} against {pool!r}")

@@ -25,7 +25,6 @@ from vom_torchrl.evaluation.metrics import iicr
 from vom_torchrl.opponent_models.config import OpponentModelConfig
 from vom_torchrl.opponent_models.kinds import get_opponent_model
 from vom_torchrl.opponent_models.learner import OpponentModelLoss, TripletBatches, opponent_model_learner
-from vom_torchrl.tasks import get_task
 
 
 @dataclass
@@ -49,7 +48,7 @@ def train_opponent_model(dataset: OpponentDataset, config: OpponentModelConfig,
     same :class:`~vom_torchrl.training.learner.Learner` as the policy; the held-out IICR logged every
     ``log_every`` steps."""
     kind = get_opponent_model(config.kind)
-    spec = get_task(dataset.task)
+    spec = dataset.task
     torch.manual_seed(config.seed)
     encoder = kind.encoder(spec, config)
     loss = OpponentModelLoss(kind.losses(spec, config, encoder))

@@ -23,12 +23,13 @@ from vom_torchrl.io import (
     atomic_write,
     atomic_write_text,
     check_plain_name,
+    read_manifest,
     read_manifest_and_tensors,
     require_fields,
 )
 from vom_torchrl.opponents.learned import LEARNED_KINDS
 from vom_torchrl.opponents.scripted import SCRIPTED_KINDS, scripted_families
-from vom_torchrl.tasks import TASKS, TaskSpec, get_task
+from vom_torchrl.tasks import TASKS, TaskSpec
 
 FORMAT = "vom-torchrl/opponent-pool"
 FORMAT_VERSION = 1
@@ -58,7 +59,7 @@ class OpponentPool:
         report: how the pool was judged (acceptance table, member agreement), kept in the manifest.
 
     Examples:
-        >>> pool = OpponentPool.shipped("speaker_listener")
+        >>> pool = OpponentPool.shipped(get_task("speaker_listener"))
         >>> obs = torch.eye(3)[None, :1].expand(4, 1, 3)      # goal colour red, 4 sub-envs
         >>> pool.act(obs, torch.tensor([0, 1, 2, 3])).argmax(-1).squeeze(-1)
         tensor([0, 1, 2, 3])
@@ -66,7 +67,7 @@ class OpponentPool:
 
     def __init__(
         self,
-        task: str | TaskSpec,
+        task: TaskSpec,
         kind: str,
         params: Mapping[str, torch.Tensor],
         members: list[dict[str, Any]],
@@ -74,7 +75,7 @@ class OpponentPool:
         name: str = "pool",
         report: dict[str, Any] | None = None,
     ) -> None:
-        self.task: TaskSpec = get_task(task)
+        self.task = task
         if kind not in POLICY_KINDS:
             raise VomError(f"unknown opponent policy kind {kind!r}; known kinds: {', '.join(POLICY_KINDS)}")
         if not members:
@@ -144,7 +145,7 @@ class OpponentPool:
         moved = {k: v.to(device) for k, v in self.params.items()}
         if all(moved[k] is v for k, v in self.params.items()):  # ``cuda`` names the ``cuda:0`` they are on
             return self
-        return OpponentPool(self.task.name, self.kind, moved, self.members, self.command, self.name, self.report)
+        return OpponentPool(self.task, self.kind, moved, self.members, self.command, self.name, self.report)
 
     def check_ids(self, ids: torch.Tensor) -> None:
         if ids.numel() and (int(ids.min()) < 0 or int(ids.max()) >= len(self)):
@@ -164,7 +165,7 @@ class OpponentPool:
             raise VomError(f"pool {self.name!r} has members 0..{len(self) - 1}; cannot take the subset {ids}")
         index = torch.tensor(ids)
         members = [{**self.members[i], "id": new, "source_id": i} for new, i in enumerate(ids)]
-        return OpponentPool(self.task.name, self.kind, {k: v[index] for k, v in self.params.items()}, members,
+        return OpponentPool(self.task, self.kind, {k: v[index] for k, v in self.params.items()}, members,
                             self.command, name=f"{self.name}:{','.join(map(str, ids))}")
 
     def digest(self) -> str:
@@ -207,17 +208,16 @@ class OpponentPool:
         return manifest
 
     @classmethod
-    def load(cls, path: str | Path, task: str | TaskSpec | None = None) -> OpponentPool:
-        """Load a pool from its manifest path (``.json``; the ``.safetensors`` beside it).
-
-        With ``task`` given, a pool made for another task, or with other dims, is refused.
+    def load(cls, path: str | Path, task: TaskSpec) -> OpponentPool:
+        """Load a pool of ``task`` from its manifest path (``.json``; the ``.safetensors`` beside
+        it); a pool made for another task, or with other dims, is refused.
         """
         manifest_path = Path(path).with_suffix(".json")
         manifest, params = read_manifest_and_tensors(manifest_path, manifest_path.with_suffix(".safetensors"),
                                                      "opponent pool")
         _check_manifest(manifest, manifest_path, task)
         return cls(
-            task=manifest["task"],
+            task=task,
             kind=manifest["kind"],
             params=params,
             members=manifest["members"],
@@ -227,13 +227,13 @@ class OpponentPool:
         )
 
     @classmethod
-    def shipped(cls, task: str | TaskSpec, name: str = "scripted") -> OpponentPool:
+    def shipped(cls, task: TaskSpec, name: str = "scripted") -> OpponentPool:
         """A pool that ships with the package (``vom_torchrl/opponents/pools/TASK/NAME``).
 
         ``name`` may be an alias of :data:`POOL_ALIASES`: ``thesis`` is the pool of the thesis's own
         experiment on every task.
         """
-        spec = get_task(task)
+        spec = task
         name = POOL_ALIASES.get(name, {}).get(spec.name, name)
         check_plain_name(name, "shipped pool name")  # ../ would load a file from outside the package
         path = SHIPPED_POOLS / spec.name / f"{name}.json"
@@ -241,20 +241,20 @@ class OpponentPool:
             available = sorted(p.stem for p in (SHIPPED_POOLS / spec.name).glob("*.json"))
             raise VomError(f"no shipped pool {name!r} for task {spec.name}; "
                            f"available: {', '.join(available) or 'none'}")
-        return cls.load(path, task=spec.name)
+        return cls.load(path, spec)
 
     @classmethod
-    def scripted(cls, task: str, name: str = "scripted") -> OpponentPool:
+    def scripted(cls, task: TaskSpec, name: str = "scripted") -> OpponentPool:
         """Build a scripted pool of a task from code (what ``vom make-scripted-pools`` writes)."""
         families = scripted_families(task)
         if name not in families:
-            raise VomError(f"no scripted pool {name!r} for task {get_task(task).name}; known: {', '.join(families)}")
+            raise VomError(f"no scripted pool {name!r} for task {task.name}; known: {', '.join(families)}")
         family = families[name]
         members = [
             {"id": i, "description": d, "made_by": "scripted", "command": SCRIPTED_COMMAND}
             for i, d in enumerate(family.descriptions)
         ]
-        return cls(family.task, family.kind, family.params, members, SCRIPTED_COMMAND, name=name)
+        return cls(task, family.kind, family.params, members, SCRIPTED_COMMAND, name=name)
 
 
 #: every field of a pool manifest and its JSON type
@@ -269,13 +269,13 @@ def refuse_replacing_another_commands_pool(manifest: Path, command: str) -> None
     as a scripted pool, is not overwritten by it: the shipped pools are each one command's output."""
     if not manifest.is_file():
         return
-    made_by = " ".join(OpponentPool.load(manifest).command.split()[:2])
+    made_by = " ".join(str(read_manifest(manifest, "opponent pool").get("command", "")).split()[:2])
     if made_by != command:
         raise VomError(f"{manifest} was made by {made_by}, not {command}; "
                        "the new pool would replace it: choose another name")
 
 
-def _check_manifest(manifest: Any, path: Path, task: str | TaskSpec | None) -> None:
+def _check_manifest(manifest: Any, path: Path, spec: TaskSpec) -> None:
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise VomError(f"{path} is not an opponent pool manifest (format must be {FORMAT!r})")
     require_fields(manifest, MANIFEST_FIELDS, "opponent pool", path)
@@ -284,10 +284,8 @@ def _check_manifest(manifest: Any, path: Path, task: str | TaskSpec | None) -> N
                        f"{FORMAT_VERSION!r})")
     if not isinstance(manifest["members"], list) or not all(isinstance(m, dict) for m in manifest["members"]):
         raise VomError(f"opponent pool {path}: members must be a list of objects, got {manifest['members']!r:.60}")
-    spec = get_task(manifest["task"])
-    wanted_task = get_task(task).name if task is not None else spec.name
-    if wanted_task != spec.name:
-        raise VomError(f"opponent pool {path} was made for task {spec.name}, not {wanted_task}")
+    if manifest["task"] != spec.name:
+        raise VomError(f"opponent pool {path} was made for task {manifest['task']}, not {spec.name}")
     found = (list(manifest["opponent_agents"]), manifest["opponent_obs_dim"], list(manifest["opponent_action_heads"]))
     wanted = (list(spec.opponents), spec.opponent_obs_dim, list(spec.opponent_action_heads))
     if found != wanted:
@@ -301,5 +299,5 @@ def _check_manifest(manifest: Any, path: Path, task: str | TaskSpec | None) -> N
 
 def write_scripted_pools(directory: str | Path = SHIPPED_POOLS) -> list[Path]:
     """Regenerate every task's scripted pools under ``directory/TASK/`` (``vom make-scripted-pools``)."""
-    return [OpponentPool.scripted(task, name).save(Path(directory) / task)
-            for task in TASKS for name in scripted_families(task)]
+    return [OpponentPool.scripted(spec, name).save(Path(directory) / spec.name)
+            for spec in TASKS.values() for name in scripted_families(spec)]

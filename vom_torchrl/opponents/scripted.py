@@ -20,7 +20,7 @@ import torch
 import torch.nn.functional as F
 
 from vom_torchrl.opponents.control import move_towards
-from vom_torchrl.tasks import THESIS_SYMBOLS, get_task
+from vom_torchrl.tasks import THESIS_SYMBOLS, TaskSpec
 
 Params = dict[str, torch.Tensor]
 ActFn = Callable[[torch.Tensor, Params], torch.Tensor]
@@ -244,9 +244,9 @@ class ScriptedFamily:
     descriptions: tuple[str, ...]
 
 
-def scripted_families(task: str) -> dict[str, ScriptedFamily]:
+def scripted_families(task: TaskSpec) -> dict[str, ScriptedFamily]:
     """Every scripted pool of a task, by pool name: ``scripted`` (five members) and smaller ones."""
-    name = get_task(task).name
+    name = task.name
     families = {"scripted": _five_members(name)}
     if name == "speaker_listener":
         families["overlapping"] = ScriptedFamily(name, "speaker_code", {"code": overlapping_codes()}, tuple(

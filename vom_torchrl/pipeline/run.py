@@ -242,7 +242,7 @@ class Pipeline:
             self.out, self.pool, config.train.backend, config.dataset_episodes, config.held_out_fraction),
             log=str(logs / "dataset.log"))
         models = [Step(self.key("models", name), f"opponent model ({c.kind})", model_job,
-                       (self.out, self.pool.task.name, self.pool.name, c, name), needs=(dataset.key,),
+                       (self.out, self.pool.task, self.pool.name, c, name), needs=(dataset.key,),
                        log=str(logs / f"model-{name}.log")) for name, c in self.models.items()]
         longest_first = sorted(self.jobs, key=lambda j: -j.variant.relative_cost)  # no worker idles at the end
         arms = [Step(job.run_dir, "variants", train_job, (job.config,),

@@ -24,7 +24,7 @@ from tensordict import TensorDictBase
 
 from vom_torchrl.config import load_saved_config
 from vom_torchrl.data.opponent_dataset import OpponentDataset, collect_opponent_dataset
-from vom_torchrl.envs.make_env import make_env
+from vom_torchrl.envs.make_env import learner_env
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.identification import Identification, identification_from_rollout
 from vom_torchrl.evaluation.metrics import iicr
@@ -34,6 +34,7 @@ from vom_torchrl.opponent_models.store import load_opponent_model, save_opponent
 from vom_torchrl.opponent_models.train import embed_last_step, train_opponent_model
 from vom_torchrl.opponents.pool import OpponentPool
 from vom_torchrl.opponents.reference import reference_learner, reference_name
+from vom_torchrl.tasks import TaskSpec
 from vom_torchrl.training.checkpoint import identity_changes, run_identity
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.loop import run_dir_of
@@ -77,13 +78,13 @@ def dataset_stage(out: Path, pool: OpponentPool, backend: str, episodes: int, he
     already in ``out`` if there is one (checked by :func:`refuse_changed_stages`)."""
     path = out / f"{DATASET}.safetensors"
     if path.is_file():
-        return OpponentDataset.load(path, pool.task.name, pool.name)
+        return OpponentDataset.load(path, pool.task, pool.name)
     learner = reference_learner(pool)
 
     def factory(num_envs: int, ids: list[int], env_seed: int):
-        return make_env(pool.task.name, backend, num_envs, pool, seed=env_seed, opponent_id=ids)
+        return learner_env(pool.task, backend, num_envs, pool, env_seed, torch.device("cpu"), opponent_id=ids)
 
-    dataset = collect_opponent_dataset(factory, pool.task.name, pool.name, len(pool), episodes, learner,
+    dataset = collect_opponent_dataset(factory, pool.task, pool.name, len(pool), episodes, learner,
                                        reference_name(learner), held_out_fraction, seed)
     dataset = replace(dataset, made_with=dataset_settings(pool, backend, episodes, held_out_fraction, seed))
     dataset.save(path)
@@ -112,7 +113,7 @@ class ModelSummary:
     held_out_labels: torch.Tensor  # [N]
 
 
-def model_job(out: Path, task: str, pool: str, config: OpponentModelConfig, name: str) -> None:
+def model_job(out: Path, task: TaskSpec, pool: str, config: OpponentModelConfig, name: str) -> None:
     """Stage 2 as a step: train the ``config.kind`` embedding network as ``models/NAME`` on the
     dataset in ``out``, unless it is there already."""
     path = out / "models" / f"{name}.safetensors"

@@ -208,7 +208,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
         })
     kind = LEARNED_KINDS[1] if team.speaks_code else LEARNED_KINDS[0]
     stacked = {k: torch.stack([p[k] for p in params]) for k in params[0]}
-    pool = OpponentPool(spec.name, kind, stacked, members, command, name=name)
+    pool = OpponentPool(spec, kind, stacked, members, command, name=name)
     verdict = acceptance(pool, config.backend)
     agreement = pool_agreement(pool, config.backend)
     verdict.update(agreement=agreement, written=verdict["accepted"] and agreement["distinct"] and pool_dir is not None)

@@ -137,12 +137,12 @@ def shipped_pools_report(episodes: int = ACCEPT_EPISODES) -> str:
            f"choose the same action on more than {MAX_AGREEMENT:.0%} of {AGREEMENT_EPISODES * 25} shared opponent",
            "observations (100 episodes against the reference learner, members spread evenly). An agreement",
            "of 0% means a single step names the opponent; the thesis's speakers overlap.", ""]
-    for task in TASKS:
+    for task, spec in TASKS.items():
         thesis = POOL_ALIASES["thesis"][task]
         out += [f"## {task}", "", f"`thesis` is `{thesis}` here.", ""]
         rows, matrices = [], []
         for manifest in sorted((SHIPPED_POOLS / task).glob("*.json")):
-            pool = OpponentPool.load(manifest)
+            pool = OpponentPool.load(manifest, spec)
             verdict = acceptance(pool, episodes=episodes)
             agreement = pool_agreement(pool)
             returns = ", ".join(f"{v:.2f}" for v in verdict["members"])

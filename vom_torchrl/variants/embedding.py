@@ -19,7 +19,7 @@ def load_model(pool: OpponentPool, config: TrainConfig, kind: str) -> TensorDict
     """``config.opponent_model``, checked against the pool and the kind the variant needs."""
     if config.opponent_model is None:
         raise VomError(f"variant {config.variant!r} needs a trained opponent model: set opponent_model=PATH")
-    encoder, manifest = load_opponent_model(config.opponent_model, config.task, pool.name)
+    encoder, manifest = load_opponent_model(config.opponent_model, pool.task, pool.name)
     if manifest["pool_size"] != len(pool):
         raise VomError(f"opponent model {config.opponent_model} was trained against {manifest['pool_size']} opponents; "
                        f"pool {pool.name!r} has {len(pool)}")
