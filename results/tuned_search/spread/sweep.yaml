@@ -1,4 +1,4 @@
-recipe: /work/campaign/vom_torchrl/recipes/thesis.yaml
+recipe: vom_torchrl/recipes/thesis.yaml
 overrides:
 - arms=[nom,oracle_id]
 - seeds=[0]

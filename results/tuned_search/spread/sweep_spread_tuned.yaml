@@ -4,7 +4,7 @@
 # (oracle_id) runs beside it in every trial, so each cell also says how the gap moves.
 #   vom sweep recipes/sweep_thesis_tuned.yaml task=spread out=runs/tuned_search/spread
 # Run it again to resume; the rows land in OUT/trials.csv, the figure beside them.
-recipe: /work/campaign/vom_torchrl/recipes/thesis.yaml
+recipe: vom_torchrl/recipes/thesis.yaml
 overrides:
   - arms=[nom,oracle_id]
   - seeds=[0]
