@@ -100,7 +100,7 @@ def select_pool(config: SelectPoolConfig) -> tuple[dict[str, Any], Path]:
         raise VomError(f"pool {cross_play.pool!r} changed since {folder} was played: run vom cross-play again")
     pool_dir = Path(config.pool_dir) if config.pool_dir else SHIPPED_POOLS
     manifest = pool_dir / spec.name / f"{config.name}.json"
-    refuse_replacing_another_commands_pool(manifest, SELECT_COMMAND)
+    refuse_replacing_another_commands_pool(manifest, spec, SELECT_COMMAND)
     chosen = best_subset(matrix, config.size)
     bar = f"{config.min_gap_share:.0%} of random -> whole-pool NOM"
     if chosen["gap_share"] is None or chosen["gap_share"] < config.min_gap_share:

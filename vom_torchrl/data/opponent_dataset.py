@@ -140,12 +140,11 @@ def collect_opponent_dataset(
     ``env_factory(num_envs, opponent_id, seed)`` builds the learner's env (``make_env`` with the
     task and pool bound); ``learner=None`` plays uniformly at random.
     """
-    spec = task
     ids = [m for m in range(pool_size) for _ in range(episodes_per_member)]
     env = env_factory(len(ids), ids, seed)
     torch.manual_seed(seed)
     with torch.no_grad(), set_exploration_type(ExplorationType.DETERMINISTIC):
-        rollout = env.rollout(spec.episode_length, learner, break_when_any_done=False)
+        rollout = env.rollout(task.episode_length, learner, break_when_any_done=False)
     env.close(raise_if_closed=False)
     # rebuilt leaf by leaf, so that nested entries carry the episode batch only, as after a load
     episodes = TensorDict({k: rollout.get(k).clone() for k in KEYS}, batch_size=rollout.shape)
@@ -154,4 +153,4 @@ def collect_opponent_dataset(
     for m in range(pool_size):  # the last episodes of every member are held out
         start = (m + 1) * episodes_per_member - per_member
         held_out[start : (m + 1) * episodes_per_member] = True
-    return OpponentDataset(spec, pool_name, pool_size, learner_name, episodes, held_out)
+    return OpponentDataset(task, pool_name, pool_size, learner_name, episodes, held_out)

@@ -47,12 +47,11 @@ def load_opponent_model(path: str | Path, task: TaskSpec, pool: str) -> tuple[Te
     require_fields(manifest, {"kind": str, "task": str, "pool": str, "z_dim": (int, 1, 4096),
                               "width": (int, 1, 65_536), "iicr_held_out": float}, "opponent model",
                    path.with_suffix(".json"))
-    spec = task
-    if manifest["task"] != spec.name or manifest["pool"] != pool:
+    if manifest["task"] != task.name or manifest["pool"] != pool:
         raise VomError(f"opponent model {path} was trained on {manifest['task']} against pool "
-                       f"{manifest['pool']!r}, not {spec.name} against {pool!r}")
+                       f"{manifest['pool']!r}, not {task.name} against {pool!r}")
     recorded = OpponentModelConfig(kind=manifest["kind"], z_dim=manifest["z_dim"], width=manifest["width"])
-    encoder = get_opponent_model(recorded.kind).encoder(spec, recorded)
+    encoder = get_opponent_model(recorded.kind).encoder(task, recorded)
     try:
         encoder.load_state_dict(weights)
     except RuntimeError as err:

@@ -23,7 +23,6 @@ from vom_torchrl.io import (
     atomic_write,
     atomic_write_text,
     check_plain_name,
-    read_manifest,
     read_manifest_and_tensors,
     require_fields,
 )
@@ -233,15 +232,14 @@ class OpponentPool:
         ``name`` may be an alias of :data:`POOL_ALIASES`: ``thesis`` is the pool of the thesis's own
         experiment on every task.
         """
-        spec = task
-        name = POOL_ALIASES.get(name, {}).get(spec.name, name)
+        name = POOL_ALIASES.get(name, {}).get(task.name, name)
         check_plain_name(name, "shipped pool name")  # ../ would load a file from outside the package
-        path = SHIPPED_POOLS / spec.name / f"{name}.json"
+        path = SHIPPED_POOLS / task.name / f"{name}.json"
         if not path.is_file():
-            available = sorted(p.stem for p in (SHIPPED_POOLS / spec.name).glob("*.json"))
-            raise VomError(f"no shipped pool {name!r} for task {spec.name}; "
+            available = sorted(p.stem for p in (SHIPPED_POOLS / task.name).glob("*.json"))
+            raise VomError(f"no shipped pool {name!r} for task {task.name}; "
                            f"available: {', '.join(available) or 'none'}")
-        return cls.load(path, spec)
+        return cls.load(path, task)
 
     @classmethod
     def scripted(cls, task: TaskSpec, name: str = "scripted") -> OpponentPool:
@@ -264,12 +262,13 @@ MANIFEST_FIELDS: dict[str, type | tuple[type, int, int]] = {
 }
 
 
-def refuse_replacing_another_commands_pool(manifest: Path, command: str) -> None:
-    """A pool file at ``manifest`` that ``command`` (e.g. ``vom pretrain-pool``) did not make, such
-    as a scripted pool, is not overwritten by it: the shipped pools are each one command's output."""
+def refuse_replacing_another_commands_pool(manifest: Path, task: TaskSpec, command: str) -> None:
+    """A pool file of ``task`` at ``manifest`` that ``command`` (e.g. ``vom pretrain-pool``) did not
+    make, such as a scripted pool, is not overwritten by it: the shipped pools are each one
+    command's output."""
     if not manifest.is_file():
         return
-    made_by = " ".join(str(read_manifest(manifest, "opponent pool").get("command", "")).split()[:2])
+    made_by = " ".join(OpponentPool.load(manifest, task).command.split()[:2])
     if made_by != command:
         raise VomError(f"{manifest} was made by {made_by}, not {command}; "
                        "the new pool would replace it: choose another name")

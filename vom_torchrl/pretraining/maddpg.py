@@ -188,7 +188,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     if config.convention_weight:
         get_convention(spec.name, config.convention)  # refused before training: a task without one, a bad name
     if pool_dir is not None:
-        refuse_replacing_another_commands_pool(pool_dir / spec.name / f"{name}.json", PRETRAIN_COMMAND)
+        refuse_replacing_another_commands_pool(pool_dir / spec.name / f"{name}.json", spec, PRETRAIN_COMMAND)
     command = pretrain_command(spec.name, seeds, config, name)
     members: list[dict[str, Any]] = []
     params: list[dict[str, torch.Tensor]] = []
