@@ -1,9 +1,14 @@
-"""The tiny pipeline and its finished run folder, shared by the pipeline tests of this package."""
+"""The tiny pipeline and its finished run folder, shared by the pipeline tests of this package, and the
+benchmark scripts that read a finished folder, imported as modules."""
 
 from __future__ import annotations
 
+import importlib.util
+import sys
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
+from types import ModuleType
 
 import pytest
 
@@ -33,3 +38,21 @@ def finished(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("pipeline")
     run_pipeline(tiny_pipeline(out))
     return out
+
+
+BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
+
+
+@pytest.fixture
+def benchmark_script(monkeypatch: pytest.MonkeyPatch) -> Callable[[str], ModuleType]:
+    """``benchmarks/NAME.py`` as a module, with ``benchmarks/`` on the path for ``benchmark_machine``."""
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+
+    def load(name: str) -> ModuleType:
+        spec = importlib.util.spec_from_file_location(name, BENCHMARKS / f"{name}.py")
+        script = importlib.util.module_from_spec(spec)
+        monkeypatch.setitem(sys.modules, name, script)
+        spec.loader.exec_module(script)
+        return script
+
+    return load

@@ -5,24 +5,16 @@ steps alone."""
 
 from __future__ import annotations
 
-import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
-
-BENCHMARKS = Path(__file__).resolve().parents[2] / "benchmarks"
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("pipeline")]
 
 
 def test_retrained_to_the_folder_s_steps_the_network_is_the_folder_s_own(finished: Path, tmp_path: Path,
-                                                                         monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.syspath_prepend(str(BENCHMARKS))  # the script imports benchmark_machine beside it
-    spec = importlib.util.spec_from_file_location("opponent_model_steps", BENCHMARKS / "opponent_model_steps.py")
-    script = importlib.util.module_from_spec(spec)
-    monkeypatch.setitem(sys.modules, "opponent_model_steps", script)
-    spec.loader.exec_module(script)
+                                                                         benchmark_script) -> None:
+    script = benchmark_script("opponent_model_steps")
     out = tmp_path / "steps.md"
     assert script.main([str(finished), "--steps", "20", "--out", str(out)]) == 0
     own, retrained = [line.split("|")[3:5] for line in out.read_text().splitlines() if "| 20 |" in line]

@@ -1,0 +1,78 @@
+"""The hand-written reference learner's return on a results folder's own evaluation episodes.
+
+Issue 31's bar for a protocol that "learns" is that NOM and oracle-id reach the mean return of the
+task's hand-written reference learner with the same pool. docs/pools.md gives the *opponents'* team
+return against that learner, which is the learner's own return only on the cooperative tasks; on
+predator-prey the learner is the prey, whose reward is not the predators'. This script plays the
+reference learner (the fleeing prey, the uncovered-landmark agent, the decoding listener, the code
+partner: ``opponents/reference.py``) greedily on each seed's evaluation env of one arm in a
+committed results folder (its ``config.yaml``: pool, episodes and seed), so its return is read on
+the very episodes the arm's final greedy return was.
+
+    python benchmarks/reference_learner_return.py results/thesis_tuned/predator_prey \\
+        --out results/benchmarks/reference_learner_return/DATE_predator_prey_thesis_tuned.md
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from benchmark_machine import write_result
+from vom_torchrl.config import load_saved_config
+from vom_torchrl.errors import VomError
+from vom_torchrl.evaluation.curves import mean_and_2se
+from vom_torchrl.opponents.reference import reference_learner, reference_name
+from vom_torchrl.train.run import resolve
+from vom_torchrl.training.config import TrainConfig
+from vom_torchrl.training.evaluate import evaluate
+from vom_torchrl.training.loop import EVAL_SEED_OFFSET, make_eval_env
+
+
+def reference_return(config: TrainConfig) -> tuple[str, float]:
+    """(the reference learner's name, its mean greedy return on ``config``'s evaluation episodes)."""
+    run = resolve(config)
+    learner = reference_learner(run.pool)
+    env = make_eval_env(config, run.pool)
+    metrics = evaluate(env, learner, run.task.episode_length, config.seed + EVAL_SEED_OFFSET)
+    env.close(raise_if_closed=False)
+    return reference_name(learner), metrics["eval/return_mean"]
+
+
+def arm_folders(results: Path, arm: str) -> list[Path]:
+    """``results/arms/ARM-sS`` for every seed, in seed order."""
+    folders = sorted((results / "arms").glob(f"{arm}-s*"), key=lambda p: int(p.name.rsplit("-s", 1)[1]))
+    if not folders:
+        raise VomError(f"no arm {arm!r} in {results / 'arms'}")
+    return folders
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("results", type=Path, help="a committed results folder (vom results collect)")
+    parser.add_argument("--arm", default="nom", help="whose evaluation episodes, per seed")
+    parser.add_argument("--out", type=Path, default=None, help="also write the table here (markdown)")
+    args = parser.parse_args(argv)
+    torch.set_num_threads(1)
+    rows = ["| seed | reference learner | its return | the arm's final greedy return |", "|---:|---|---:|---:|"]
+    own, theirs, name = [], [], ""
+    for folder in arm_folders(args.results, args.arm):
+        config = load_saved_config(TrainConfig(), folder / "config.yaml")
+        name, value = reference_return(config)
+        final = json.loads((folder / "result.json").read_text())["final_eval"]["eval/return_mean"]
+        own.append(value)
+        theirs.append(final)
+        rows.append(f"| {config.seed} | {name} | {value:.2f} | {final:.2f} |")
+    (mean, se2), (arm_mean, arm_se2) = mean_and_2se(own), mean_and_2se(theirs)
+    rows.append(f"| mean ± 2 s.e. | {name} | {mean:.2f} ± {se2:.2f} | {arm_mean:.2f} ± {arm_se2:.2f} |")
+    write_result(args.out, f"The reference learner of {args.results} (task {config.task}, pool {config.pool!r}), "
+                 f"played greedily on the evaluation episodes of arm {args.arm} ({config.eval_episodes} per seed, "
+                 "the arm's own seeds), beside that arm's final greedy return.", rows)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
