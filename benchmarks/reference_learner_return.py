@@ -53,24 +53,27 @@ def arm_folders(results: Path, arm: str) -> list[Path]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("results", type=Path, help="a committed results folder (vom results collect)")
-    parser.add_argument("--arm", default="nom", help="whose evaluation episodes, per seed")
+    parser.add_argument("--arms", nargs="+", default=["nom", "oracle_id"],
+                        help="the arms beside it; the first one's evaluation episodes, per seed, are played")
     parser.add_argument("--out", type=Path, default=None, help="also write the table here (markdown)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    rows = ["| seed | reference learner | its return | the arm's final greedy return |", "|---:|---|---:|---:|"]
-    own, theirs, name = [], [], ""
-    for folder in arm_folders(args.results, args.arm):
-        config = load_saved_config(TrainConfig(), folder / "config.yaml")
+    rows = ["| seed | reference learner | its return | " + " | ".join(args.arms) + " |",
+            "|---:|---|---:|" + "---:|" * len(args.arms)]
+    columns: list[list[float]] = [[] for _ in range(1 + len(args.arms))]
+    for folders in zip(*(arm_folders(args.results, arm) for arm in args.arms), strict=True):
+        config = load_saved_config(TrainConfig(), folders[0] / "config.yaml")
         name, value = reference_return(config)
-        final = json.loads((folder / "result.json").read_text())["final_eval"]["eval/return_mean"]
-        own.append(value)
-        theirs.append(final)
-        rows.append(f"| {config.seed} | {name} | {value:.2f} | {final:.2f} |")
-    (mean, se2), (arm_mean, arm_se2) = mean_and_2se(own), mean_and_2se(theirs)
-    rows.append(f"| mean ± 2 s.e. | {name} | {mean:.2f} ± {se2:.2f} | {arm_mean:.2f} ± {arm_se2:.2f} |")
+        finals = [json.loads((f / "result.json").read_text())["final_eval"]["eval/return_mean"] for f in folders]
+        for column, number in zip(columns, [value, *finals], strict=True):
+            column.append(number)
+        rows.append(f"| {config.seed} | {name} | " + " | ".join(f"{v:.2f}" for v in [value, *finals]) + " |")
+    means = [mean_and_2se(column) for column in columns]
+    rows.append(f"| mean ± 2 s.e. | {name} | " + " | ".join(f"{m:.2f} ± {e:.2f}" for m, e in means) + " |")
     write_result(args.out, f"The reference learner of {args.results} (task {config.task}, pool {config.pool!r}), "
-                 f"played greedily on the evaluation episodes of arm {args.arm} ({config.eval_episodes} per seed, "
-                 "the arm's own seeds), beside that arm's final greedy return.", rows)
+                 f"played greedily on the evaluation episodes of arm {args.arms[0]} ({config.eval_episodes} per "
+                 "seed, the arm's own seeds, which every arm of the folder shares), beside each arm's final greedy "
+                 "return.", rows)
     return 0
 
 

@@ -19,7 +19,7 @@ def test_the_reference_learner_scores_on_the_arm_s_episodes_what_its_figure_line
         finished: Path, tmp_path: Path, benchmark_script) -> None:
     script = benchmark_script("reference_learner_return")
     out = tmp_path / "reference.md"
-    assert script.main([str(finished), "--arm", "nom", "--out", str(out)]) == 0
+    assert script.main([str(finished), "--arms", "nom", "tom", "--out", str(out)]) == 0
     rows = [line.split("|")[1:-1] for line in out.read_text().splitlines() if line.startswith("| 0 |")
             or line.startswith("| 1 |")]
     assert [r[1].strip() for r in rows] == ["decoding listener"] * 2
