@@ -1,15 +1,18 @@
-"""Does the embedding network separate a pool's members better when it trains longer?
+"""Does the embedding network separate a pool's members better when it trains longer, or is larger?
 
 TOM reads the VAE's embedding; where TOM stays near NOM while oracle-id stands well above it (double
 speaker-listener on ``recipes/thesis_tuned.yaml``), the embedding is the first suspect. This script
 takes a finished ``vom run`` folder, retrains its embedding network on the folder's own dataset with
-the folder's own settings and seed (``pipeline.yaml``) except the number of steps, and reports, at
-each listed step count, the held-out IICR (eq. 5.3) and how well k-means on the held-out last-step
+the folder's own settings and seed (``pipeline.yaml``) except the number of steps and the
+``--set`` changes (``width=200 z_dim=20``: the ``opponent_model:`` keys), and reports, at each listed
+step count, the held-out IICR (eq. 5.3) and how well k-means on the held-out last-step
 embeddings names the member that played (clusters matched to members by the Hungarian assignment;
 chance is one over the pool's size). The folder's own model at its own step count is the first row.
 
     python benchmarks/opponent_model_steps.py runs/thesis_tuned/double_speaker_listener \\
         --steps 2000 4000 8000 --out results/benchmarks/opponent_model_steps/DATE_TASK.md
+    python benchmarks/opponent_model_steps.py runs/thesis_tuned/double_speaker_listener \
+        --steps 2000 --set width=200 --out results/benchmarks/opponent_model_steps/DATE_TASK_width.md
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from pathlib import Path
 import torch
 
 from benchmark_machine import write_result
-from vom_torchrl.config import load_saved_config
+from vom_torchrl.config import load_config, load_saved_config
 from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.evaluation.metrics import iicr, kmeans_clusters, true_id_accuracy
 from vom_torchrl.opponent_models.store import load_opponent_model
@@ -47,6 +50,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="train a fresh network to each of these step counts")
     parser.add_argument("--seed", type=int, default=0,
                         help="with one model per learner seed, which (the folder's vae-sSEED)")
+    parser.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
+                        help="opponent_model keys changed for the retrained networks (e.g. width=200 z_dim=20)")
     parser.add_argument("--out", type=Path, default=None, help="also write the table here (markdown)")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
@@ -54,6 +59,9 @@ def main(argv: list[str] | None = None) -> int:
     dataset = OpponentDataset.load(args.run / "dataset.safetensors", get_task(pipeline.task))
     per_seed = pipeline.opponent_model_per_seed
     config = replace(pipeline.opponent_model, seed=args.seed) if per_seed else pipeline.opponent_model
+    changed = load_config(config, None, args.set, run_imports=False)  # checked as a recipe's keys are
+    label = f"retrained ({', '.join(args.set)})" if args.set else "retrained"
+    but = f" but {', '.join(args.set)}" if args.set else ""
     rows = ["| network | steps | held-out IICR | true-id accuracy (k-means, Hungarian) | seconds |",
             "|---|---:|---:|---:|---:|"]
     name = f"{config.kind}-s{config.seed}" if per_seed else config.kind
@@ -63,13 +71,13 @@ def main(argv: list[str] | None = None) -> int:
     print(rows[-1], flush=True)
     for steps in args.steps:
         started = time.perf_counter()
-        model = train_opponent_model(dataset, replace(config, steps=steps, log_every=steps))
+        model = train_opponent_model(dataset, replace(changed, steps=steps, log_every=steps))
         score, accuracy = separation(model.encoder, dataset, config.kind, config.seed)
-        rows.append(f"| retrained | {steps} | {score:.3f} | {accuracy:.3f} | {time.perf_counter() - started:.0f} |")
+        rows.append(f"| {label} | {steps} | {score:.3f} | {accuracy:.3f} | {time.perf_counter() - started:.0f} |")
         print(rows[-1], flush=True)
     write_result(args.out, f"The {config.kind} network of {args.run.name} (pool {dataset.pool!r}, "
                  f"{dataset.pool_size} members, chance {1 / dataset.pool_size:.3f}), model seed {config.seed}, "
-                 f"retrained on the folder's dataset with its settings to each step count; measured on the "
+                 f"retrained on the folder's dataset with its settings{but} to each step count; measured on the "
                  f"{int(dataset.held_out.sum())} held-out episodes.", rows)
     return 0
 
