@@ -7,7 +7,8 @@ the folder's own settings and seed (``pipeline.yaml``) except the number of step
 ``--set`` changes (``width=200 z_dim=20``: the ``opponent_model:`` keys), and reports, at each listed
 step count, the held-out IICR (eq. 5.3) and how well k-means on the held-out last-step
 embeddings names the member that played (clusters matched to members by the Hungarian assignment;
-chance is one over the pool's size). The folder's own model at its own step count is the first row.
+chance is one over the pool's size). The folder's own model at its own step count comes first, per seed;
+``--steps`` with no count reports the folder's own models only.
 
     python benchmarks/opponent_model_steps.py runs/thesis_tuned/double_speaker_listener \\
         --steps 2000 4000 8000 --out results/benchmarks/opponent_model_steps/DATE_TASK.md
@@ -46,10 +47,10 @@ def separation(encoder, dataset: OpponentDataset, kind: str, seed: int) -> tuple
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("run", type=Path, help="a finished vom run folder with a dataset")
-    parser.add_argument("--steps", type=int, nargs="+", default=[2000, 4000, 8000],
-                        help="train a fresh network to each of these step counts")
-    parser.add_argument("--seed", type=int, default=0,
-                        help="with one model per learner seed, which (the folder's vae-sSEED)")
+    parser.add_argument("--steps", type=int, nargs="*", default=[2000, 4000, 8000],
+                        help="train a fresh network to each of these step counts (none: the folder's own only)")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0],
+                        help="with one model per learner seed, which (the folder's vae-sSEED), one after another")
     parser.add_argument("--set", nargs="+", default=[], metavar="KEY=VALUE",
                         help="opponent_model keys changed for the retrained networks (e.g. width=200 z_dim=20)")
     parser.add_argument("--out", type=Path, default=None, help="also write the table here (markdown)")
@@ -58,26 +59,28 @@ def main(argv: list[str] | None = None) -> int:
     pipeline = load_saved_config(PipelineConfig(), args.run / "pipeline.yaml")
     dataset = OpponentDataset.load(args.run / "dataset.safetensors", get_task(pipeline.task))
     per_seed = pipeline.opponent_model_per_seed
-    config = replace(pipeline.opponent_model, seed=args.seed) if per_seed else pipeline.opponent_model
-    changed = load_config(config, None, args.set, run_imports=False)  # checked as a recipe's keys are
     label = f"retrained ({', '.join(args.set)})" if args.set else "retrained"
-    but = f" but {', '.join(args.set)}" if args.set else ""
-    rows = ["| network | steps | held-out IICR | true-id accuracy (k-means, Hungarian) | seconds |",
-            "|---|---:|---:|---:|---:|"]
-    name = f"{config.kind}-s{config.seed}" if per_seed else config.kind
-    own, _ = load_opponent_model(args.run / "models" / f"{name}.safetensors", dataset.task, dataset.pool)
-    score, accuracy = separation(own, dataset, config.kind, config.seed)
-    rows.append(f"| the folder's models/{name} | {config.steps} | {score:.3f} | {accuracy:.3f} | |")
-    print(rows[-1], flush=True)
-    for steps in args.steps:
-        started = time.perf_counter()
-        model = train_opponent_model(dataset, replace(changed, steps=steps, log_every=steps))
-        score, accuracy = separation(model.encoder, dataset, config.kind, config.seed)
-        rows.append(f"| {label} | {steps} | {score:.3f} | {accuracy:.3f} | {time.perf_counter() - started:.0f} |")
+    rows = ["| network | seed | steps | held-out IICR | true-id accuracy (k-means, Hungarian) | seconds |",
+            "|---|---:|---:|---:|---:|---:|"]
+    for seed in args.seeds if per_seed else [pipeline.opponent_model.seed]:
+        config = replace(pipeline.opponent_model, seed=seed)
+        changed = load_config(config, None, args.set, run_imports=False)  # checked as a recipe's keys are
+        name = f"{config.kind}-s{seed}" if per_seed else config.kind
+        own, _ = load_opponent_model(args.run / "models" / f"{name}.safetensors", dataset.task, dataset.pool)
+        score, accuracy = separation(own, dataset, config.kind, seed)
+        rows.append(f"| the folder's models/{name} | {seed} | {config.steps} | {score:.3f} | {accuracy:.3f} | |")
         print(rows[-1], flush=True)
+        for steps in args.steps:
+            started = time.perf_counter()
+            model = train_opponent_model(dataset, replace(changed, steps=steps, log_every=steps))
+            score, accuracy = separation(model.encoder, dataset, config.kind, seed)
+            seconds = time.perf_counter() - started
+            rows.append(f"| {label} | {seed} | {steps} | {score:.3f} | {accuracy:.3f} | {seconds:.0f} |")
+            print(rows[-1], flush=True)
+    but = f" but {', '.join(args.set)}" if args.set else ""
     write_result(args.out, f"The {config.kind} network of {args.run.name} (pool {dataset.pool!r}, "
-                 f"{dataset.pool_size} members, chance {1 / dataset.pool_size:.3f}), model seed {config.seed}, "
-                 f"retrained on the folder's dataset with its settings{but} to each step count; measured on the "
+                 f"{dataset.pool_size} members, chance {1 / dataset.pool_size:.3f}), each model seed retrained on "
+                 f"the folder's dataset with its settings{but} to each listed step count; measured on the "
                  f"{int(dataset.held_out.sum())} held-out episodes.", rows)
     return 0
 

@@ -19,7 +19,7 @@ def test_retrained_to_the_folder_s_steps_the_network_is_the_folder_s_own(finishe
     script = benchmark_script("opponent_model_steps")
     out = tmp_path / "steps.md"
     assert script.main([str(finished), "--steps", "20", "--out", str(out)]) == 0
-    own, retrained = [line.split("|")[3:5] for line in out.read_text().splitlines() if "| 20 |" in line]
+    own, retrained = [line.split("|")[4:6] for line in out.read_text().splitlines() if "| 0 | 20 |" in line]
     assert own == retrained
 
 
@@ -28,6 +28,6 @@ def test_set_changes_the_retrained_networks_keys_and_refuses_one_out_of_range(fi
     script = benchmark_script("opponent_model_steps")
     out = tmp_path / "wider.md"
     assert script.main([str(finished), "--steps", "20", "--set", "width=8", "z_dim=2", "--out", str(out)]) == 0
-    assert "| retrained (width=8, z_dim=2) | 20 |" in out.read_text()
+    assert "| retrained (width=8, z_dim=2) | 0 | 20 |" in out.read_text()
     with pytest.raises(VomError, match="width must be at least 1"):
         script.main([str(finished), "--steps", "20", "--set", "width=0"])
