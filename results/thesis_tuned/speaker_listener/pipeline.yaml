@@ -94,6 +94,7 @@ train:
 arms:
 - nom
 - oracle_id
+- tom
 define_arms: {}
 identification_episodes: 1000
 iicr_arm: tom
