@@ -94,6 +94,7 @@ train:
 arms:
 - random
 - tom
+- inference_vae_critics
 define_arms: {}
 identification_episodes: 1000
 iicr_arm: tom
