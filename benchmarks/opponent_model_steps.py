@@ -12,7 +12,7 @@ chance is one over the pool's size). The folder's own model at its own step coun
 
     python benchmarks/opponent_model_steps.py runs/thesis_tuned/double_speaker_listener \\
         --steps 2000 4000 8000 --out results/benchmarks/opponent_model_steps/DATE_TASK.md
-    python benchmarks/opponent_model_steps.py runs/thesis_tuned/double_speaker_listener \
+    python benchmarks/opponent_model_steps.py runs/thesis_tuned/double_speaker_listener \\
         --steps 2000 --set width=200 --out results/benchmarks/opponent_model_steps/DATE_TASK_width.md
 """
 

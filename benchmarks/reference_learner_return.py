@@ -23,23 +23,21 @@ import torch
 
 from benchmark_machine import write_result
 from vom_torchrl.config import load_saved_config
+from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se
 from vom_torchrl.opponents.reference import reference_learner, reference_name
-from vom_torchrl.train.run import resolve
+from vom_torchrl.pretraining.references import evaluation_returns
+from vom_torchrl.tasks import get_task
 from vom_torchrl.training.config import TrainConfig
-from vom_torchrl.training.evaluate import evaluate
-from vom_torchrl.training.loop import EVAL_SEED_OFFSET, make_eval_env
 
 
 def reference_return(config: TrainConfig) -> tuple[str, float]:
     """(the reference learner's name, its mean greedy return on ``config``'s evaluation episodes)."""
-    run = resolve(config)
-    learner = reference_learner(run.pool)
-    env = make_eval_env(config, run.pool)
-    metrics = evaluate(env, learner, run.task.episode_length, config.seed + EVAL_SEED_OFFSET)
-    env.close(raise_if_closed=False)
-    return reference_name(learner), metrics["eval/return_mean"]
+    pool = resolve_pool(get_task(config.task), config.pool)
+    learner = reference_learner(pool)
+    name = reference_name(learner)
+    return name, evaluation_returns(config, pool, {name: learner})[name]
 
 
 def arm_folders(results: Path, arm: str) -> list[Path]:
@@ -60,15 +58,14 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     rows = ["| seed | reference learner | its return | " + " | ".join(args.arms) + " |",
             "|---:|---|---:|" + "---:|" * len(args.arms)]
-    columns: list[list[float]] = [[] for _ in range(1 + len(args.arms))]
+    table = []  # per seed: the reference's return, then each arm's
     for folders in zip(*(arm_folders(args.results, arm) for arm in args.arms), strict=True):
         config = load_saved_config(TrainConfig(), folders[0] / "config.yaml")
         name, value = reference_return(config)
-        finals = [json.loads((f / "result.json").read_text())["final_eval"]["eval/return_mean"] for f in folders]
-        for column, number in zip(columns, [value, *finals], strict=True):
-            column.append(number)
-        rows.append(f"| {config.seed} | {name} | " + " | ".join(f"{v:.2f}" for v in [value, *finals]) + " |")
-    means = [mean_and_2se(column) for column in columns]
+        table.append([value, *(json.loads((f / "result.json").read_text())["final_eval"]["eval/return_mean"]
+                               for f in folders)])
+        rows.append(f"| {config.seed} | {name} | " + " | ".join(f"{v:.2f}" for v in table[-1]) + " |")
+    means = [mean_and_2se(list(column)) for column in zip(*table)]
     rows.append(f"| mean ± 2 s.e. | {name} | " + " | ".join(f"{m:.2f} ± {e:.2f}" for m, e in means) + " |")
     write_result(args.out, f"The reference learner of {args.results} (task {config.task}, pool {config.pool!r}), "
                  f"played greedily on the evaluation episodes of arm {args.arms[0]} ({config.eval_episodes} per "
