@@ -12,7 +12,9 @@ from vom_torchrl.cli import main
 from vom_torchrl.errors import VomError
 from vom_torchrl.results.collect import collect_results
 from vom_torchrl.results.doc_blocks import blocks, update_blocks
-from vom_torchrl.results.tables import render
+from vom_torchrl.evaluation.curves import mean_and_2se
+from vom_torchrl.results.read import read_task_results
+from vom_torchrl.results.tables import merged, render
 
 COMMIT = "a" * 40
 #: final greedy returns per arm and seed: NOM −10 ± 1.15, oracle-id −4 ± 1.15 (2 s.e.), so the gap
@@ -20,20 +22,24 @@ COMMIT = "a" * 40
 FINALS = {"nom": [-9.0, -10.0, -11.0], "oracle_id": [-3.0, -4.0, -5.0], "tom": [-6.0, -7.0, -8.0]}
 
 
-def make_run_folder(folder: Path, finals: dict[str, list[float]], commits: dict[str, str] | None = None) -> Path:
-    """What a finished ``vom run`` leaves that ``collect`` reads, written by hand."""
+def make_run_folder(folder: Path, finals: dict[str, list[float]], commits: dict[str, str] | None = None,
+                    first_seed: int = 0, settings: str = "", summary: dict | None = None) -> Path:
+    """What a finished ``vom run`` leaves that ``collect`` reads, written by hand: ``finals`` from seed
+    ``first_seed`` on, ``settings`` (YAML lines) in every arm's config, TOM reading the VAE of its
+    seed, and ``summary`` in place of the results table's IICR and identification."""
     folder.mkdir(parents=True)
     (folder / "pipeline.yaml").write_text("task: spread\narms:\n" + "".join(f"- {a}\n" for a in finals))
     (folder / "report.md").write_text("# spread\n")
     (folder / "provenance.json").write_text(json.dumps({"calls": [{"command": "vom run spread", "commit": COMMIT}]}))
     (folder / "results.json").write_text(json.dumps({
-        "task": "spread", "pool": "thesis", "returns": {}, "iicr": {},
-        "identification": {"tom": {"mean": 0.5, "se": 0.01, "true_id": {"mean": 0.4, "se": 0.02}}}}))
+        "task": "spread", "pool": "thesis", "returns": {}, **(summary or {
+            "iicr": {}, "identification": {"tom": {"mean": 0.5, "se": 0.01, "true_id": {"mean": 0.4, "se": 0.02}}}})}))
     for arm, values in finals.items():
-        for seed, value in enumerate(values):
+        for seed, value in enumerate(values, start=first_seed):
             run = folder / "arms" / f"{arm}-s{seed}"
             run.mkdir(parents=True)
-            (run / "config.yaml").write_text(f"variant: {arm}\nseed: {seed}\n")
+            model = f"opponent_model: {folder}/models/vae-s{seed}.safetensors\n" if arm == "tom" else ""
+            (run / "config.yaml").write_text(f"variant: {arm}\nseed: {seed}\nrun_dir: {run}\n{model}{settings}")
             commit = (commits or {}).get(f"{arm}-s{seed}", COMMIT)
             (run / "result.json").write_text(json.dumps({"final_eval": {"eval/return_mean": value},
                                                          "code": {"commit": commit, "dirty": False}}))
@@ -109,7 +115,7 @@ def test_arms_of_another_folder_join_the_ceiling_of_one_labelled_by_commit(tmp_p
     assert "commit aaaaaaa, bbbbbbb" in text and "Accepted with --allow-mixed-commits" in text
     summary = render(ceiling.parent, summary=True, allow_mixed_commits=True, more=[arms.parent])
     assert "| spread | -10.00 ± 1.15 | -4.00 ± 1.15 | +6.00 ± 1.63 | -7.00 ± 1.15 (50%) |  |" in summary
-    with pytest.raises(VomError, match="both hold arm"):
+    with pytest.raises(VomError, match="both hold arm nom at seed"):
         render(ceiling.parent, allow_mixed_commits=True, more=[ceiling.parent])
     # a second --with adds its arms too, through the CLI as through render
     grover = tmp_path / "results" / "thesis_warm" / "spread"
@@ -117,6 +123,43 @@ def test_arms_of_another_folder_join_the_ceiling_of_one_labelled_by_commit(tmp_p
     assert main(["results", "table", str(ceiling.parent), "--with", str(arms.parent), "--with", str(grover.parent),
                  "--allow-mixed-commits"]) == 0
     assert "| grover | grover | -7.00 ± 1.15 |" in capsys.readouterr().out
+
+
+def _measures(agreement: list[float], true_id: list[float], kl: float, iicr: list[float]) -> dict:
+    """A results table's identification and IICR rows over hand-picked per-seed values."""
+    def row(values: list[float], spread: str) -> dict:
+        mean, two_se = mean_and_2se(values)
+        return {"mean": mean, spread: two_se if spread == "two_se" else two_se / 2}
+
+    return {"identification": {"tom": {"per_seed": agreement, **row(agreement, "se"), "kl_replay": kl, "kl_fresh": kl,
+                                       "true_id": {"per_seed": true_id, **row(true_id, "se")}}},
+            "iicr": {"vae": {"models": len(iicr), "held_out": {"per_model": iicr, **row(iicr, "two_se")},
+                             "against_agent_sample": {"per_seed": iicr, **row(iicr, "two_se")}}}}
+
+
+def test_more_seeds_of_the_same_arms_in_another_folder_pool_into_one_row(tmp_path: Path) -> None:
+    """Seeds 3 and 4 run later beside seeds 0-2: one row per arm over five seeds, its identification
+    and the VAEs' IICR pooled; the same seed twice, or other settings, is refused."""
+    first = tmp_path / "results" / "thesis_tuned" / "spread"
+    collect_results(make_run_folder(tmp_path / "run", FINALS, summary=_measures(
+        [0.4, 0.5, 0.6], [0.3, 0.4, 0.5], 1.0, [0.7, 0.8, 0.9])), first)
+    more = tmp_path / "results" / "thesis_tuned_seeds" / "spread"
+    collect_results(make_run_folder(tmp_path / "more", {arm: [sum(v) / 3] * 2 for arm, v in FINALS.items()},
+                                    first_seed=3, summary=_measures([0.5, 0.5], [0.4, 0.4], 2.0, [0.8, 0.8])), more)
+    text = render(first.parent, more=[more.parent])
+    assert "learner seeds [0, 1, 2, 3, 4]" in text and "Available gap (oracle-id − NOM): +6.00 ± 0.89 (2 s.e.)." in text
+    assert "| nom | nom | -10.00 ± 0.63 | -9.00 / -10.00 / -11.00 / -10.00 / -10.00 | 0% |" in text
+    assert ("| tom | tom | -7.00 ± 0.63 | -6.00 / -7.00 / -8.00 / -7.00 / -7.00 | 50% | 50.0 ± 3.2% | 40.0 ± 3.2% |"
+            in text)
+    assert "last-step sample against the trained agents): 0.800 ± 0.063 (2 s.e.)." in text
+    pooled = merged(read_task_results(first), read_task_results(more)).summary
+    assert pooled["identification"]["tom"]["kl_replay"] == pytest.approx(1.4) and pooled["iicr"]["vae"]["models"] == 5
+    with pytest.raises(VomError, match="both hold arm nom at seed"):
+        render(first.parent, more=[first.parent])
+    other = tmp_path / "results" / "gamma" / "spread"
+    collect_results(make_run_folder(tmp_path / "gamma", {"tom": [-7.0]}, first_seed=3, settings="gamma: 0.9\n"), other)
+    with pytest.raises(VomError, match="arm tom in .* differs in gamma, not only in its seeds"):
+        render(first.parent, more=[other.parent])
 
 
 @pytest.mark.parametrize(("damage", "named"), [

@@ -15,7 +15,12 @@ from omegaconf.errors import OmegaConfBaseException
 from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import read_manifest, require_keys
 from vom_torchrl.results.collect import CURVE, FOLDER_FILES
+from vom_torchrl.training.checkpoint import REPORTING_KEYS
 from vom_torchrl.training.logger import read_metrics
+
+#: the config keys in which two seeds of one arm differ and are still one experiment: where they
+#: live and report, the seed, and the opponent model's file (one per seed)
+PER_SEED_KEYS = (*REPORTING_KEYS, "seed", "opponent_model")
 
 
 @dataclass(frozen=True)
@@ -27,6 +32,10 @@ class ArmRun:
     variant: str
     final_return: float
     commit: str  # the git commit, "+dirty" when tracked files differed from it, "unknown" outside git
+    #: the config but :data:`PER_SEED_KEYS`, with only the arm's own variant settings: what two seeds
+    #: of one arm must share to be tabled as one experiment
+    settings: dict[str, Any]
+    opponent_model: str | None  # the model file's stem ("vae-s0"), for arms that read one
 
 
 @dataclass(frozen=True)
@@ -76,6 +85,14 @@ def _commit(code: Any, path: Path) -> str:
     return f"{commit}+dirty" if code.get("dirty") else str(commit)
 
 
+def _settings(config: dict[str, Any]) -> dict[str, Any]:
+    settings = {k: v for k, v in config.items() if k not in PER_SEED_KEYS}
+    by_variant = settings.pop("variant_settings", None)
+    if isinstance(by_variant, dict) and config["variant"] in by_variant:
+        settings["variant_settings"] = by_variant[config["variant"]]
+    return settings
+
+
 def read_arm_run(folder: Path) -> ArmRun:
     result_path, config_path = folder / "result.json", folder / "config.yaml"
     result = read_manifest(result_path, "run result")
@@ -93,7 +110,9 @@ def read_arm_run(folder: Path) -> ArmRun:
     if not (folder / CURVE).is_file():
         raise VomError(f"results file not found: {folder / CURVE}")
     read_metrics(folder / CURVE)  # refuses a damaged curve in one line
-    return ArmRun(arm, int(seed), str(config["variant"]), final, _commit(result["code"], result_path))
+    model = config.get("opponent_model")
+    return ArmRun(arm, int(seed), str(config["variant"]), final, _commit(result["code"], result_path),
+                  _settings(config), Path(str(model)).stem if model else None)
 
 
 def read_task_results(folder: Path) -> TaskResults:

@@ -12,6 +12,7 @@ import argparse
 from collections.abc import Sequence
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se
@@ -145,19 +146,81 @@ def summary_table(tasks: list[TaskResults]) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _more_seeds(base: TaskResults, extra: TaskResults, arm: str) -> None:
+    """Refuses ``extra``'s runs of ``arm`` unless they are more seeds of ``base``'s experiment: other
+    seeds, the same settings."""
+    ours = {r.seed: r for r in base.runs if r.arm == arm}
+    theirs = [r for r in extra.runs if r.arm == arm]
+    twice = sorted(r.seed for r in theirs if r.seed in ours)
+    if twice:
+        raise VomError(f"{base.folder} and {extra.folder} both hold arm {arm} at seed(s) "
+                       f"{', '.join(map(str, twice))}: table them apart")
+    first = next(iter(ours.values())).settings
+    for run in theirs:
+        changed = sorted(k for k in first.keys() | run.settings.keys() if first.get(k) != run.settings.get(k))
+        if changed:
+            raise VomError(f"arm {arm} in {base.folder} and {extra.folder} differs in {', '.join(changed)}, not only "
+                           "in its seeds: table them apart")
+
+
+def _pooled(first: dict[str, Any], second: dict[str, Any], values: str, spread: str) -> dict[str, Any]:
+    """Two folders' rows of one measure (a mean and its ``spread`` over the ``values`` list), as one
+    row over both lists; ``spread`` is ``two_se`` or ``se``."""
+    pooled = [*first[values], *second[values]]
+    mean, two_se = mean_and_2se(pooled)
+    return {**first, values: pooled, "mean": mean, spread: two_se if spread == "two_se" else two_se / 2}
+
+
+def _pooled_identification(first: dict[str, Any], second: dict[str, Any]) -> dict[str, Any]:
+    """One inference arm's table 5.4 row over the seeds of two folders: agreement (where the arm has
+    an embedding network to agree with), true-id accuracy, and the KLs weighted by seeds."""
+    true_id = _pooled(first["true_id"], second["true_id"], "per_seed", "se")
+    if "mean" not in first:
+        return {**first, "per_seed": [*first["per_seed"], *second["per_seed"]], "true_id": true_id}
+    n, m = len(first["per_seed"]), len(second["per_seed"])
+    return {**_pooled(first, second, "per_seed", "se"), "true_id": true_id,
+            **{kl: (n * first[kl] + m * second[kl]) / (n + m) for kl in ("kl_replay", "kl_fresh")}}
+
+
+def _merged_iicr(base: TaskResults, extra: TaskResults) -> dict[str, Any]:
+    """Table 5.3's rows: pooled per embedding kind where the two folders trained models of other
+    seeds (more seeds of one experiment); else, for the same models, ``extra``'s measures where it
+    has them and ``base``'s for the rest (the IICR against the trained agents is measured in the
+    folder that trained TOM)."""
+    def models(task: TaskResults, kind: str) -> set[str]:
+        return {r.opponent_model for r in task.runs if r.opponent_model and r.opponent_model.startswith(f"{kind}-")}
+
+    iicr = dict(base.summary["iicr"])
+    for kind, row in extra.summary["iicr"].items():
+        if kind not in iicr or not models(base, kind) or not models(base, kind).isdisjoint(models(extra, kind)):
+            iicr[kind] = {**iicr.get(kind, {}), **row}  # base's IICR against its agents stays where extra has none
+            continue
+        pooled = {**iicr[kind], "models": iicr[kind]["models"] + row["models"],
+                  "held_out": _pooled(iicr[kind]["held_out"], row["held_out"], "per_model", "two_se")}
+        for against in ("against_agent_sample", "against_agent_mean"):
+            if against in iicr[kind] and against in row:
+                pooled[against] = _pooled(iicr[kind][against], row[against], "per_seed", "two_se")
+        iicr[kind] = pooled
+    return iicr
+
+
 def merged(base: TaskResults, extra: TaskResults) -> TaskResults:
-    """``base`` with the arms of ``extra``, another folder of the same task and pool (more arms run
-    later, at another commit): the tables then read the ceiling of one and the arms of the other."""
+    """``base`` with the runs of ``extra``, another folder of the same task and pool: more arms run
+    later, at another commit (the tables then read the ceiling of one and the arms of the other), or
+    more seeds of its arms, with the same settings (their returns, identification and IICR pooled)."""
     if (extra.task, extra.pool) != (base.task, base.pool):
         raise VomError(f"{extra.folder} holds {extra.task} against pool {extra.pool!r}; {base.folder} holds "
                        f"{base.task} against {base.pool!r}: only folders of one task and pool are tabled together")
-    shared = [a for a in extra.arms if a in base.arms]
-    if shared:
-        raise VomError(f"{base.folder} and {extra.folder} both hold arm(s) {', '.join(shared)}: table them apart")
-    summary = {**base.summary, "identification": {**base.summary["identification"], **extra.summary["identification"]},
-               "iicr": extra.summary["iicr"] if extra.summary["iicr"] else base.summary["iicr"]}
-    return replace(base, arms=[*base.arms, *extra.arms], runs=[*base.runs, *extra.runs], summary=summary,
-                   command=f"{base.command}`; `{extra.command}")
+    for arm in extra.arms:
+        if arm in base.arms:
+            _more_seeds(base, extra, arm)
+    identification = dict(base.summary["identification"])
+    for arm, row in extra.summary["identification"].items():
+        shared = arm in base.arms and arm in extra.arms and arm in identification
+        identification[arm] = _pooled_identification(identification[arm], row) if shared else row
+    summary = {**base.summary, "identification": identification, "iicr": _merged_iicr(base, extra)}
+    return replace(base, arms=[*base.arms, *(a for a in extra.arms if a not in base.arms)],
+                   runs=[*base.runs, *extra.runs], summary=summary, command=f"{base.command}`; `{extra.command}")
 
 
 def render_arguments(args: argparse.Namespace) -> str:
