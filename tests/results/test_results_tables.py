@@ -139,7 +139,8 @@ def _measures(agreement: list[float], true_id: list[float], kl: float, iicr: lis
 
 def test_more_seeds_of_the_same_arms_in_another_folder_pool_into_one_row(tmp_path: Path) -> None:
     """Seeds 3 and 4 run later beside seeds 0-2: one row per arm over five seeds, its identification
-    and the VAEs' IICR pooled; the same seed twice, or other settings, is refused."""
+    and the VAEs' IICR pooled; arms left with fewer seeds are named with theirs; the same seed twice,
+    or other settings, is refused."""
     first = tmp_path / "results" / "thesis_tuned" / "spread"
     collect_results(make_run_folder(tmp_path / "run", FINALS, summary=_measures(
         [0.4, 0.5, 0.6], [0.3, 0.4, 0.5], 1.0, [0.7, 0.8, 0.9])), first)
@@ -156,6 +157,10 @@ def test_more_seeds_of_the_same_arms_in_another_folder_pool_into_one_row(tmp_pat
     assert pooled["identification"]["tom"]["kl_replay"] == pytest.approx(1.4) and pooled["iicr"]["vae"]["models"] == 5
     with pytest.raises(VomError, match="both hold arm nom at seed"):
         render(first.parent, more=[first.parent])
+    only_nom = tmp_path / "results" / "nom_seeds" / "spread"
+    collect_results(make_run_folder(tmp_path / "nom", {"nom": [-10.0]}, first_seed=3), only_nom)
+    assert "learner seeds [0, 1, 2, 3]; oracle_id [0, 1, 2]; tom [0, 1, 2], commit" in render(first.parent,
+                                                                                               more=[only_nom.parent])
     other = tmp_path / "results" / "gamma" / "spread"
     collect_results(make_run_folder(tmp_path / "gamma", {"tom": [-7.0]}, first_seed=3, settings="gamma: 0.9\n"), other)
     with pytest.raises(VomError, match="arm tom in .* differs in gamma, not only in its seeds"):

@@ -97,8 +97,11 @@ def _identification(task: TaskResults, arm: str, key: str | None) -> str:
 
 def task_table(task: TaskResults, ceiling: str = CEILING) -> str:
     seeds = sorted({r.seed for r in task.runs})
+    fewer = {arm: sorted(r.seed for r in task.runs if r.arm == arm) for arm in task.arms}
+    fewer = {arm: got for arm, got in fewer.items() if got != seeds}
     commits = ", ".join(c[:7] if "+" not in c else c[:7] + "+dirty" for c in task.commits)
-    head = f"**{task.task}** (pool `{task.pool}`, learner seeds {seeds}, commit {commits}). "
+    head = f"**{task.task}** (pool `{task.pool}`, learner seeds {seeds}"
+    head += "".join(f"; {arm} {got}" for arm, got in fewer.items()) + f", commit {commits}). "
     head += gap_sentence(task, ceiling)
     lines = [head, "",
              f"| arm | variant | final greedy return (mean ± 2 s.e.) | per seed | share of NOM → {label(ceiling)} | "
