@@ -97,8 +97,8 @@ def _identification(task: TaskResults, arm: str, key: str | None) -> str:
 
 def task_table(task: TaskResults, ceiling: str = CEILING) -> str:
     seeds = sorted({r.seed for r in task.runs})
-    fewer = {arm: sorted(r.seed for r in task.runs if r.arm == arm) for arm in task.arms}
-    fewer = {arm: got for arm, got in fewer.items() if got != seeds}
+    per_arm = {arm: sorted(r.seed for r in task.runs if r.arm == arm) for arm in task.arms}
+    fewer = {arm: got for arm, got in per_arm.items() if got != seeds}
     commits = ", ".join(c[:7] if "+" not in c else c[:7] + "+dirty" for c in task.commits)
     head = f"**{task.task}** (pool `{task.pool}`, learner seeds {seeds}"
     head += "".join(f"; {arm} {got}" for arm, got in fewer.items()) + f", commit {commits}). "
@@ -195,7 +195,8 @@ def _merged_iicr(base: TaskResults, extra: TaskResults) -> dict[str, Any]:
 
     iicr = dict(base.summary["iicr"])
     for kind, row in extra.summary["iicr"].items():
-        if kind not in iicr or not models(base, kind) or not models(base, kind).isdisjoint(models(extra, kind)):
+        ours = models(base, kind)
+        if kind not in iicr or not ours or not ours.isdisjoint(models(extra, kind)):  # the same models
             iicr[kind] = {**iicr.get(kind, {}), **row}  # base's IICR against its agents stays where extra has none
             continue
         pooled = {**iicr[kind], "models": iicr[kind]["models"] + row["models"],
