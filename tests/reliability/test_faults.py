@@ -50,6 +50,12 @@ def _children(pid: int) -> list[int]:
     return [int(c) for task in Path(f"/proc/{pid}/task").glob("*") for c in (task / "children").read_text().split()]
 
 
+def _pool_processes(pid: int) -> list[int]:
+    """The fork server that ``pid`` started and the pool's workers, its children."""
+    servers = [c for c in _children(pid) if "multiprocessing.forkserver" in Path(f"/proc/{c}/cmdline").read_text()]
+    return servers + [w for server in servers for w in _children(server)]
+
+
 def _alive(pid: int) -> bool:
     try:
         state = Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0]
@@ -93,8 +99,8 @@ def _start_and_kill(tmp_path: Path, sig: int) -> tuple[int, list[int], str]:
     while time.monotonic() < deadline and proc.poll() is None and not all(logged_in_this_attempt(a) for a in arms):
         time.sleep(0.1)
     assert proc.poll() is None, f"the pipeline ended before it could be killed: {proc.stderr.read()}"
-    workers = [c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]
-    assert len(workers) >= 2, _children(proc.pid)
+    workers = _pool_processes(proc.pid)
+    assert len(workers) >= 3, _children(proc.pid)
     os.kill(proc.pid, sig)
     proc.wait(timeout=60)
     deadline = time.monotonic() + 30
@@ -116,7 +122,7 @@ def test_a_killed_pipeline_leaves_no_worker_and_resumes(tmp_path: Path, uninterr
     watch), and a third attempt ends with the numbers of an uninterrupted run."""
     for sig in (signal.SIGTERM, signal.SIGKILL):
         code, workers, err = _start_and_kill(tmp_path, sig)
-        assert not [w for w in workers if _alive(w)], f"workers outlived the pipeline ({sig.name})"
+        assert not [w for w in workers if _alive(w)], f"the fork server or workers outlived the pipeline ({sig.name})"
         if sig == signal.SIGTERM:
             assert code == 130 and err.strip().count("\n") == 0 and "interrupted" in err and "Traceback" not in err
     again = subprocess.run(_command(tmp_path), capture_output=True, text=True, timeout=600)

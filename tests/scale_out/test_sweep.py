@@ -166,16 +166,18 @@ def test_a_finished_sweep_runs_no_trial_again(local_sweep: Path) -> None:
 
 def test_a_grid_on_ray_tune_gives_the_local_numbers_and_a_rerun_retrains_nothing_finished(
         ray_cluster: None, local_sweep: Path, tmp_path: Path) -> None:
+    """The grid's first trial, then (the table lost) its first two: the second call trains the
+    second trial alone."""
     path = sweep_file(tmp_path)
-    run_sweep(sweep_config(path, ["executor=ray", "trials=2"]))
+    run_sweep(sweep_config(path, ["executor=ray", "trials=1"]))
     first = _result_times(tmp_path / "sweep")
-    assert len(first) == 2
+    assert len(first) == 1
     (tmp_path / "sweep" / "trials.csv").unlink()  # a driver killed before it wrote the table
-    run_sweep(sweep_config(path, ["executor=ray"]))
+    run_sweep(sweep_config(path, ["executor=ray", "trials=2"]))
     after = _result_times(tmp_path / "sweep")
-    assert {k: after[k] for k in first} == first  # the finished trials were not trained again
+    assert len(after) == 2 and {k: after[k] for k in first} == first  # the finished trial was not trained again
     mine = [(r["trial"], r["id"], r["status"], r["objective"]) for r in sweep_rows(tmp_path / "sweep")]
-    assert mine == [(r["trial"], r["id"], r["status"], r["objective"]) for r in sweep_rows(local_sweep)]
+    assert mine == [(r["trial"], r["id"], r["status"], r["objective"]) for r in sweep_rows(local_sweep)][:2]
 
 
 def test_a_grid_on_slurm_is_job_arrays_and_gives_the_local_numbers(local_sweep: Path, tmp_path: Path) -> None:

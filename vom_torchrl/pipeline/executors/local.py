@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import select
 import signal
 import sys
+import threading
+import time
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from typing import Any
+from typing import Any, ClassVar
 
 from vom_torchrl.errors import first_line
 from vom_torchrl.pipeline.executors.base import EXECUTORS, ExecutorSettings, PollingExecutor
@@ -25,8 +28,18 @@ if _QUIET_TRACKER not in sys.warnoptions:
 
 @EXECUTORS.register("local")
 class LocalExecutor(PollingExecutor):
-    """Each step in a fresh (spawned) interpreter of a process pool: no forked torch state, and a
-    worker that outlives the pipeline is impossible (see :func:`_die_with_parent`)."""
+    """Each step in a worker of a process pool, forked from a server process that has imported the
+    library and done nothing else (``forkserver``): no forked torch state (no threads, no
+    computation), without paying the library's import (seconds) in every worker of every
+    pipeline; a worker that outlives the pipeline is impossible (see :func:`_die_with_parent`).
+
+    The server starts with the first pool of the driver process and serves every later one; it
+    copies the driver's environment variables then (later changes do not reach the workers),
+    while each worker takes the driver's current ``sys.path`` and working folder.
+    ``start_method = "spawn"`` in a subclass gives every worker a fresh interpreter instead
+    (``benchmarks/pipeline_workers.py`` times the two)."""
+
+    start_method: ClassVar[str] = "forkserver"
 
     def __init__(self, settings: ExecutorSettings) -> None:
         super().__init__(settings)
@@ -35,7 +48,7 @@ class LocalExecutor(PollingExecutor):
     def _workers(self) -> ProcessPoolExecutor:
         if self._pool is None:
             self._pool = ProcessPoolExecutor(max_workers=self.settings.jobs,
-                                             mp_context=multiprocessing.get_context("spawn"),
+                                             mp_context=_context(self.start_method),
                                              initializer=_die_with_parent, initargs=(os.getpid(),))
         return self._pool
 
@@ -67,14 +80,45 @@ class LocalExecutor(PollingExecutor):
             self._pool = None
 
 
-def _die_with_parent(parent: int) -> None:
-    """A worker's initializer: it ends with the pipeline. Ctrl-C is the parent's to handle (it
-    stops the workers), and on Linux the kernel sends SIGTERM to the worker if the parent dies
-    however it dies, SIGKILL included, so that no orphan trains on and writes into the folder."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)
-    if sys.platform.startswith("linux"):
-        import ctypes
+#: what the fork server imports once, before it forks any worker: the steps' runner and the stages it runs
+_PRELOAD = ["vom_torchrl.pipeline.steps", "vom_torchrl.pipeline.stages"]
 
-        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:  # the parent died before the watch was set
-        os._exit(1)
+
+def _context(method: str) -> multiprocessing.context.BaseContext:
+    context = multiprocessing.get_context(method)
+    if method == "forkserver":
+        context.set_forkserver_preload(_PRELOAD)
+    return context
+
+
+def _die_with_parent(driver: int) -> None:
+    """A worker's initializer: it ends with the pipeline. Ctrl-C is the driver's to handle (it
+    stops the workers). A thread of the worker waits for the driver to exit, however it exits
+    (SIGKILL included), and then ends the worker as SIGTERM would, so that no orphan trains on and
+    writes into the folder. The wait is on the driver itself: the worker's parent is the fork
+    server, which outlives the driver while any worker holds its end of the server's pipe."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    threading.Thread(target=_end_with, args=(driver,), name="vom-driver-watch", daemon=True).start()
+
+
+def _end_with(driver: int) -> None:
+    """Return only to end this process, once ``driver`` has exited: at once on Linux (a pidfd turns
+    readable when its process exits), within a second elsewhere."""
+    try:
+        watch = os.pidfd_open(driver)
+    except (AttributeError, OSError):  # no pidfd (not Linux), or the driver has already exited
+        while _alive(driver):
+            time.sleep(1.0)
+    else:
+        select.select([watch], [], [])
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # alive, under another user
+        return True
+    return True
