@@ -96,6 +96,9 @@ arms:
 - oracle_id
 - tom
 - inference_vae_critics
+- random
+- grover
+- inference_vae_critics_warm
 define_arms: {}
 identification_episodes: 1000
 iicr_arm: tom
