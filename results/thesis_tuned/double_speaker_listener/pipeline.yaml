@@ -99,6 +99,8 @@ arms:
 - random
 - grover
 - inference_vae_critics_warm
+- inference
+- inference_warm
 define_arms: {}
 identification_episodes: 1000
 iicr_arm: tom
