@@ -75,12 +75,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     ratios = [f / s for f, s in zip(fork, spawn)]
     rows = ["| round | spawn (s) | forkserver (s) | forkserver / spawn |", "|---:|---:|---:|---:|",
             *(f"| {i} | {s:.1f} | {f:.1f} | {f / s:.2f} |" for i, (s, f) in enumerate(zip(spawn, fork)))]
-    later = ratios[1:] or ratios
+    first = 1 if len(ratios) > 1 else 0  # round 0 pays the server's start: left out where later rounds exist
     write_result(args.out, "A tiny pipeline (two arms, one seed, two workers) per start method, taking turns; "
                            "round 0's forkserver run starts the server. Every run's report, its wall clock "
                            "aside, must be the same.", rows)
     same = all(r == reports[0] for r in reports)
-    print(f"summary: forkserver/spawn={statistics.median(later):.2f} (median of rounds {1 if ratios[1:] else 0}"
+    print(f"summary: forkserver/spawn={statistics.median(ratios[first:]):.2f} (median of rounds {first}"
           f"-{len(ratios) - 1}) first_round={ratios[0]:.2f} same_numbers={'yes' if same else 'NO'}")
     return 0 if same else 1
 

@@ -29,9 +29,10 @@ if _QUIET_TRACKER not in sys.warnoptions:
 @EXECUTORS.register("local")
 class LocalExecutor(PollingExecutor):
     """Each step in a worker of a process pool, forked from a server process that has imported the
-    library and done nothing else (``forkserver``): no forked torch state (no threads, no
-    computation), without paying the library's import (seconds) in every worker of every
-    pipeline; a worker that outlives the pipeline is impossible (see :func:`_die_with_parent`).
+    library and done nothing else (``forkserver``): no forked torch state (no computation, no
+    torch thread; the one other thread is numpy's OpenBLAS pool, which OpenBLAS rebuilds after a
+    fork), without paying the library's import (seconds) in every worker of every pipeline; a
+    worker that outlives the pipeline is impossible (see :func:`_die_with_parent`).
 
     The server starts with the first pool of the driver process and serves every later one; it
     copies the driver's environment variables then (later changes do not reach the workers),
