@@ -14,7 +14,10 @@ from tests.scale_out.conftest import tiny_recipe
 from vom_torchrl.cli import main
 from vom_torchrl.errors import VomError
 from vom_torchrl.pipeline.config import PipelineConfig, pipeline_config
-from vom_torchrl.pipeline.executors import ExecutorSettings, SlurmSettings, executor_settings, make_executor
+from vom_torchrl.pipeline.executors import (
+    Executor, ExecutorSettings, SlurmSettings, executor_settings, make_executor,
+)
+from vom_torchrl.pipeline.executors.in_process import InProcessExecutor
 from vom_torchrl.pipeline.run import run_pipeline
 from vom_torchrl.pipeline.steps import Step, StepFailed, StepOutcome, check_graph
 
@@ -25,13 +28,21 @@ pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("ray")]
 ENGINES = ["local", "ray", "slurm"]
 
 
+def _executor(name: str, folder: Path) -> Executor:
+    """Engine ``name``'s executor, or ``in_process``: the steps of a one-CPU sweep trial, run where
+    the trial's job runs."""
+    if name == "in_process":
+        return InProcessExecutor(_settings("local", folder))
+    return make_executor(_settings(name, folder))
+
+
 def _settings(name: str, folder: Path, cluster: str | None = "local") -> ExecutorSettings:
     """A pipeline's executor keys as ``vom run`` reads them, with engine ``name``."""
     keys = PipelineConfig(executor=name, jobs=2, slurm=SlurmSettings(cluster=cluster), progress=False)
     return executor_settings(keys, folder)
 
 
-@pytest.mark.parametrize("engine", ENGINES, indirect=True)
+@pytest.mark.parametrize("engine", [*ENGINES, "in_process"], indirect=True)
 def test_a_failed_job_is_reported_with_its_log_and_the_others_finish(engine: str, tmp_path: Path) -> None:
     logs = tmp_path / "logs"
     steps = [
@@ -40,7 +51,7 @@ def test_a_failed_job_is_reported_with_its_log_and_the_others_finish(engine: str
         Step("c", "s", graph_steps.write, (str(tmp_path / "c.txt"), "C"), needs=("b",), log=str(logs / "c.log")),
         Step("d", "s", graph_steps.write, (str(tmp_path / "d.txt"), "D"), needs=("a",), log=str(logs / "d.log")),
     ]
-    result = make_executor(_settings(engine, tmp_path)).run(steps, [])
+    result = _executor(engine, tmp_path).run(steps, [])
     outcomes = result.outcomes
     assert outcomes["a"].ok and outcomes["d"].ok and outcomes["d"].value == "D"
     assert (tmp_path / "a.txt").read_text() == "A" and (tmp_path / "d.txt").read_text() == "D"

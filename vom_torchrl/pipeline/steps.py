@@ -16,7 +16,7 @@ import sys
 import time
 import traceback
 from collections.abc import Callable, Iterator, Mapping
-from contextlib import contextmanager
+from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -104,8 +104,10 @@ def _message(err: Exception) -> str:
 
 @contextmanager
 def _logged_to(log: str | None) -> Iterator[None]:
-    """Send this process's output (Python's and the C libraries', file descriptors 1 and 2) to the
-    end of ``log`` for the duration, then give it back: an engine's worker may run other steps."""
+    """Send this process's output (the C libraries', file descriptors 1 and 2, and Python's
+    ``sys.stdout`` and ``sys.stderr``, which need not write to those, e.g. under a test runner's
+    capture) to the end of ``log`` for the duration, then give it back: an engine's worker, or the
+    process of a sweep trial, may run other steps."""
     if log is None:
         yield
         return
@@ -113,14 +115,15 @@ def _logged_to(log: str | None) -> Iterator[None]:
     sys.stdout.flush()
     sys.stderr.flush()
     saved = os.dup(1), os.dup(2)
-    with open(log, "ab", buffering=0) as target:
+    with open(log, "ab", buffering=0) as target, open(target.fileno(), "w", buffering=1, closefd=False) as text:
         os.dup2(target.fileno(), 1)
         os.dup2(target.fileno(), 2)
         try:
-            yield
+            with redirect_stdout(text), redirect_stderr(text):
+                yield
         finally:
-            sys.stdout.flush()
-            sys.stderr.flush()
+            for stream in (text, sys.stdout, sys.stderr):  # and the streams a logging handler may hold
+                stream.flush()
             os.dup2(saved[0], 1)
             os.dup2(saved[1], 2)
             os.close(saved[0])

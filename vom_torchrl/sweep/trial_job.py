@@ -1,7 +1,7 @@
 """One trial run to its end in one process, wherever an engine puts it (a Ray Tune worker, a SLURM
-array task, an Optuna journal worker): its pipeline's steps on a local executor of ``cpus``
-workers, its dataset and embedding networks linked from their owner, its record written in its
-folder.
+array task, an Optuna journal worker): its pipeline's steps in this process at one CPU (on a local
+executor of ``cpus`` workers above that), its dataset and embedding networks linked from their
+owner, its record written in its folder.
 
 A trial found finished (a requeued array task, a second driver) returns its record and trains
 nothing; one cut off mid-run resumes from its pipeline's checkpoints, since the same point names
@@ -16,6 +16,7 @@ from typing import Any
 
 from vom_torchrl.io import folder_lock, read_manifest
 from vom_torchrl.pipeline.executors import executor_settings
+from vom_torchrl.pipeline.executors.in_process import InProcessExecutor
 from vom_torchrl.pipeline.executors.local import LocalExecutor
 from vom_torchrl.sweep.config import SweepConfig
 from vom_torchrl.sweep.records import RECORD, is_finished, write_record
@@ -45,7 +46,8 @@ def run_prepared(trial: Trial, config: SweepConfig, space: Space, cpus: int) -> 
     with folder_lock(folder, "pipeline folder"):
         trial.pipeline.start()
         keys = replace(trial.pipeline.config, executor="local", jobs=cpus, progress=False)
-        executor = LocalExecutor(executor_settings(keys, folder))
+        settings = executor_settings(keys, folder)
+        executor = InProcessExecutor(settings) if cpus == 1 else LocalExecutor(settings)
         result = executor.run(steps, list(trial.pipeline.config.imports))
         row = trial_row(trial, result, config, space)
         write_record(folder, row)
