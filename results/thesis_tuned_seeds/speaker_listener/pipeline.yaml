@@ -94,6 +94,12 @@ arms:
 - nom
 - oracle_id
 - tom
+- random
+- grover
+- inference_vae_critics_warm
+- inference_vae_critics
+- inference
+- inference_warm
 define_arms: {}
 identification_episodes: 1000
 iicr_arm: tom
