@@ -97,6 +97,7 @@ arms:
 - random
 - grover
 - inference_vae_critics_warm
+- inference_warm
 define_arms: {}
 identification_episodes: 1000
 iicr_arm: tom
