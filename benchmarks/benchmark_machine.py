@@ -4,12 +4,15 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import torch
 import torchrl
 
 from vom_torchrl.envs.make_env import BACKENDS
+from vom_torchrl.errors import VomError, bounded
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.provenance import code_version, invoked_command
 from vom_torchrl.tasks import TASKS
@@ -39,3 +42,13 @@ def add_task_arguments(parser: argparse.ArgumentParser, tasks: list[str]) -> Non
     """``--tasks`` (default ``tasks``) and ``--backends`` (default all), checked against the registries."""
     parser.add_argument("--tasks", nargs="+", default=tasks, choices=list(TASKS))
     parser.add_argument("--backends", nargs="+", default=list(BACKENDS), choices=list(BACKENDS))
+
+
+def script_exit(main: Callable[[], int]) -> int:
+    """``main()``'s exit code, with a refusal (``VomError``: a folder that lacks what the script
+    reads) printed as one line naming the script, exit code 2, as the ``vom`` commands do."""
+    try:
+        return main()
+    except VomError as err:
+        print(f"{Path(sys.argv[0]).name}: error: {bounded(str(err))}", file=sys.stderr)
+        return 2

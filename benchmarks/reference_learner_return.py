@@ -21,7 +21,7 @@ from pathlib import Path
 
 import torch
 
-from benchmark_machine import write_result
+from benchmark_machine import script_exit, write_result
 from vom_torchrl.config import load_saved_config
 from vom_torchrl.envs.make_env import resolve_pool
 from vom_torchrl.errors import VomError
@@ -75,4 +75,4 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    raise SystemExit(script_exit(main))
