@@ -95,6 +95,8 @@ arms:
 - random
 - tom
 - inference_vae_critics
+- inference
+- liam
 define_arms: {}
 identification_episodes: 1000
 iicr_arm: tom
