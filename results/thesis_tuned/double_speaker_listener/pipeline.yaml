@@ -95,12 +95,13 @@ arms:
 - nom
 - oracle_id
 - tom
-- inference_vae_critics
 - random
 - grover
 - inference_vae_critics_warm
+- inference_vae_critics
 - inference
 - inference_warm
+- liam
 define_arms: {}
 identification_episodes: 1000
 iicr_arm: tom
