@@ -14,22 +14,24 @@ from the committed files rather than typed:
 from __future__ import annotations
 
 import argparse
-import json
-from collections import defaultdict
 from pathlib import Path
 
 from benchmark_machine import script_exit, write_result
 from vom_torchrl.errors import VomError
+from vom_torchrl.io import read_manifest, require_keys
+from vom_torchrl.results.read import read_task_results
 
 
 def wall_clocks(folder: Path) -> dict[str, list[float]]:
-    """Arm name -> the wall clock of each of its runs (seconds), from ``folder/arms/ARM-sS/result.json``."""
-    runs = sorted((folder / "arms").glob("*-s*/result.json"))
-    if not runs:
-        raise VomError(f"no arm results under {folder / 'arms'}")
-    clocks: dict[str, list[float]] = defaultdict(list)
-    for path in runs:
-        clocks[path.parent.name.rsplit("-s", 1)[0]].append(float(json.loads(path.read_text())["wall_clock_s"]))
+    """Arm name (in the pipeline's order) -> the wall clock of each of its runs, seconds: the runs
+    as ``vom results table`` reads and checks them, each ``result.json``'s ``wall_clock_s``."""
+    results = read_task_results(folder)
+    clocks: dict[str, list[float]] = {arm: [] for arm in results.arms}
+    for run in sorted(results.runs, key=lambda r: r.seed):
+        path = folder / "arms" / f"{run.arm}-s{run.seed}" / "result.json"
+        result = read_manifest(path, "run result")
+        require_keys(result, ("wall_clock_s",), "run result", path)
+        clocks.setdefault(run.arm, []).append(float(result["wall_clock_s"]))
     return clocks
 
 
