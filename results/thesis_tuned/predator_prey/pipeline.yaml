@@ -94,6 +94,9 @@ train:
 arms:
 - nom
 - oracle_id
+- tom
+- inference_vae_critics
+- inference
 define_arms: {}
 identification_episodes: 1000
 iicr_arm: tom
