@@ -18,7 +18,6 @@ from pathlib import Path
 
 from benchmark_machine import script_exit, write_result
 from vom_torchrl.errors import VomError
-from vom_torchrl.io import read_manifest, require_keys
 from vom_torchrl.results.read import read_task_results
 
 
@@ -28,10 +27,10 @@ def wall_clocks(folder: Path) -> dict[str, list[float]]:
     results = read_task_results(folder)
     clocks: dict[str, list[float]] = {arm: [] for arm in results.arms}
     for run in sorted(results.runs, key=lambda r: r.seed):
-        path = folder / "arms" / f"{run.arm}-s{run.seed}" / "result.json"
-        result = read_manifest(path, "run result")
-        require_keys(result, ("wall_clock_s",), "run result", path)
-        clocks.setdefault(run.arm, []).append(float(result["wall_clock_s"]))
+        if run.wall_clock_s is None:
+            raise VomError(f"run result manifest {folder / 'arms' / f'{run.arm}-s{run.seed}' / 'result.json'} "
+                           "lacks wall_clock_s")
+        clocks.setdefault(run.arm, []).append(run.wall_clock_s)
     return clocks
 
 

@@ -36,6 +36,7 @@ class ArmRun:
     #: of one arm must share to be tabled as one experiment
     settings: dict[str, Any]
     opponent_model: str | None  # the model file's stem ("vae-s0"), for arms that read one
+    wall_clock_s: float | None = None  # the run's training wall clock, where its result.json records one
 
 
 @dataclass(frozen=True)
@@ -111,8 +112,10 @@ def read_arm_run(folder: Path) -> ArmRun:
         raise VomError(f"results file not found: {folder / CURVE}")
     read_metrics(folder / CURVE)  # refuses a damaged curve in one line
     model = config.get("opponent_model")
+    clock = result.get("wall_clock_s")
     return ArmRun(arm, int(seed), str(config["variant"]), final, _commit(result["code"], result_path),
-                  _settings(config), Path(str(model)).stem if model else None)
+                  _settings(config), Path(str(model)).stem if model else None,
+                  _number(clock, result_path, "wall_clock_s") if clock is not None else None)
 
 
 def read_task_results(folder: Path) -> TaskResults:
