@@ -167,6 +167,43 @@ def test_more_seeds_of_the_same_arms_in_another_folder_pool_into_one_row(tmp_pat
         render(first.parent, more=[other.parent])
 
 
+def _played(finals: dict[str, list[float]], ids: dict[str, list[float]]) -> dict:
+    """``results.json``'s ``eval_pools`` row per arm: ``finals`` played against ``unseen``."""
+    return {arm: {"mean": mean_and_2se(v)[0], "two_se": mean_and_2se(v)[1], "per_seed": v,
+                  "own_pool": list(mean_and_2se(FINALS.get(arm, FINALS["tom"]))), "true_id_accuracy": ids.get(arm)}
+            for arm, v in finals.items()}
+
+
+def test_pools_played_after_training_are_tabled_below_the_arms_and_their_games_collected(tmp_path: Path) -> None:
+    """``eval_pools``: the report's table, generated from the committed results.json; each game's
+    file is collected; another folder's arms join a pool both played; an arm played twice is refused."""
+    unseen = _played({"nom": [-12.0, -13.0, -14.0], "tom": [-9.0, -10.0, -11.0]}, {"tom": [0.5, 0.1]})
+    summary = {"iicr": {}, "identification": {}, "eval_pools": {"unseen": unseen}}
+    run = make_run_folder(tmp_path / "run", FINALS, summary=summary)
+    (run / "eval_pools" / "unseen").mkdir(parents=True)
+    (run / "eval_pools" / "unseen" / "nom-s0.json").write_text('{"return": [-12.0, 0.0]}')
+    dest = tmp_path / "results" / "generalisation" / "spread"
+    collect_results(run, dest)
+    assert (dest / "eval_pools" / "unseen" / "nom-s0.json").read_text() == '{"return": [-12.0, 0.0]}'
+    text = render(dest.parent)
+    assert "**Against `unseen`** (after training; the run's eval_pools game files)" in text
+    assert "| nom | -13.00 ± 1.15 | -10.00 ± 1.15 | 3 |  |" in text
+    assert "| oracle_id | not played: it reads its own pool's member ids | | | |" in text
+    assert "| tom | -10.00 ± 1.15 | -7.00 ± 1.15 | 3 | 50.0 ± 10.0% |" in text
+    later = tmp_path / "results" / "generalisation_arms" / "spread"
+    collect_results(make_run_folder(tmp_path / "later", {"grover": FINALS["tom"]}, summary={
+        "iicr": {}, "identification": {}, "eval_pools": {"unseen": _played({"grover": [-8.0]}, {})}}), later)
+    assert "| grover | -8.00 ± 0.00 |" in render(dest.parent, more=[later.parent])
+    seeds = tmp_path / "results" / "generalisation_seeds" / "spread"
+    collect_results(make_run_folder(tmp_path / "seeds", {"nom": [-10.0]}, first_seed=3, summary={
+        "iicr": {}, "identification": {}, "eval_pools": {"unseen": _played({"nom": [-12.0]}, {})}}), seeds)
+    with pytest.raises(VomError, match="both played nom against 'unseen' after training"):
+        render(dest.parent, more=[seeds.parent])
+    (run / "eval_pools" / "unseen" / "nom-s0.json").unlink()
+    collect_results(run, dest)  # dest stays the run folder's image
+    assert not (dest / "eval_pools" / "unseen" / "nom-s0.json").exists()
+
+
 @pytest.mark.parametrize(("damage", "named"), [
     (lambda d: (d / "results.json").unlink(), "results.json"),
     (lambda d: (d / "arms" / "tom-s1" / "result.json").write_text("{not json"), "tom-s1/result.json"),
@@ -175,6 +212,9 @@ def test_more_seeds_of_the_same_arms_in_another_folder_pool_into_one_row(tmp_pat
     (lambda d: (d / "arms" / "nom-s0" / "config.yaml").write_text("variant: [unclosed"), "nom-s0/config.yaml"),
     (lambda d: (d / "arms" / "nom-s0" / "curve.csv").write_text("a,b\n1,2\n"), "nom-s0"),
     (lambda d: (d / "provenance.json").write_text("[]"), "provenance.json"),
+    (lambda d: (d / "results.json").write_text(json.dumps({
+        "task": "spread", "pool": "thesis", "returns": {}, "iicr": {}, "identification": {},
+        "eval_pools": {"unseen": {"nom": {}}}})), "eval_pools.unseen.nom lacks mean"),
 ])
 def test_a_missing_or_malformed_file_is_refused_in_one_line_naming_it(collected: Path, capsys, damage, named) -> None:
     damage(collected)

@@ -19,6 +19,7 @@ import torch
 
 from vom_torchrl.data.opponent_dataset import OpponentDataset
 from vom_torchrl.evaluation.curves import mean_and_2se, plot_embeddings, plot_return_curves
+from vom_torchrl.evaluation.eval_pool_table import eval_pool_table, plus_minus
 from vom_torchrl.evaluation.metrics import gap_share, pca_2d
 from vom_torchrl.io import atomic_write_text
 from vom_torchrl.opponents.pool import OpponentPool
@@ -53,10 +54,6 @@ class PipelineResults:
     against_agent: dict[str, AgainstAgent]  # job name -> table 5.3 against that trained agent
     stages: dict[str, float]  # stage -> wall clock (s)
     evaluated: dict[str, dict[str, dict]]  # eval pool -> job name -> its eval.json (stage 5)
-
-
-def _pm(mean: float, err: float, digits: int = 2) -> str:
-    return f"{mean:.{digits}f} ± {err:.{digits}f}"
 
 
 def _arm_seeds(results: PipelineResults) -> dict[str, list[Job]]:
@@ -99,7 +96,8 @@ def returns_table(results: PipelineResults) -> tuple[str, dict]:
         table[arm] = {"mean": mean, "two_se": err, "per_seed": finals[arm], "nom_to_tom_share": shares[0],
                       "nom_to_oracle_id_share": shares[1]}
         cells = " | ".join("" if v is None else f"{v:.0%}" for v in shares)
-        lines.append(f"| {arm} | {arms[arm][0].config.variant} | {_pm(mean, err)} | {len(finals[arm])} | {cells} |")
+        variant = arms[arm][0].config.variant
+        lines.append(f"| {arm} | {variant} | {plus_minus(mean, err)} | {len(finals[arm])} | {cells} |")
     return "\n".join(lines) + "\n", table
 
 
@@ -127,11 +125,11 @@ def embedding_table(results: PipelineResults) -> tuple[str, dict]:
                                  ("against_agent_mean", [a.iicr_mean for a in against])):
                 m, e = mean_and_2se(values)
                 row[name] = {"mean": m, "two_se": e, "per_seed": values}
-            sample = _pm(row["against_agent_sample"]["mean"], row["against_agent_sample"]["two_se"], 3)
-            mean = _pm(row["against_agent_mean"]["mean"], row["against_agent_mean"]["two_se"], 3)
+            sample = plus_minus(row["against_agent_sample"]["mean"], row["against_agent_sample"]["two_se"], 3)
+            mean = plus_minus(row["against_agent_mean"]["mean"], row["against_agent_mean"]["two_se"], 3)
         table[kind] = row
         thesis = f"{THESIS_IICR[task]:.3f}" if kind == "vae" else ""
-        lines.append(f"| {kind} | {len(models)} | {_pm(*held_out, 3)} | {sample} | {mean} | {thesis} |")
+        lines.append(f"| {kind} | {len(models)} | {plus_minus(*held_out, 3)} | {sample} | {mean} | {thesis} |")
     return "\n".join(lines) + "\n", table
 
 
@@ -153,7 +151,7 @@ def identification_table(results: PipelineResults) -> tuple[str, dict]:
         if job.name in results.identified:
             by_arm.setdefault(job.arm, []).append(job)
     thesis_mean, thesis_se = THESIS_IDENTIFICATION[task]
-    thesis = _pm(100 * thesis_mean, 100 * thesis_se, digits=1) + "%"
+    thesis = plus_minus(100 * thesis_mean, 100 * thesis_se, digits=1) + "%"
     lines = [f"| inference arm | agreement with the embedding network's k-means cluster (table 5.4's measure; mean ± "
              f"s.e., {results.config.identification_episodes} episodes per seed) | true-id accuracy, clusters matched "
              f"to members (Hungarian) | seeds | chance (1/k) | thesis, table 5.4 | final KL on replay / on fresh "
@@ -171,9 +169,9 @@ def identification_table(results: PipelineResults) -> tuple[str, dict]:
             trained = sum(_last(_run_dir(j), "inference/kl") for j in jobs) / len(jobs)
             fresh = sum(_last(_run_dir(j), "inference/kl_collected") for j in jobs) / len(jobs)
             row.update({"mean": mean, "se": two_se / 2, "kl_replay": trained, "kl_fresh": fresh})
-            agreement, kl = f"{_pm(100 * mean, 50 * two_se, 1)}%", f"{trained:.2f} / {fresh:.2f}"
+            agreement, kl = f"{plus_minus(100 * mean, 50 * two_se, 1)}%", f"{trained:.2f} / {fresh:.2f}"
         table[arm] = row
-        lines.append(f"| {arm} | {agreement} | {_pm(100 * true_mean, 50 * true_two_se, 1)}% "
+        lines.append(f"| {arm} | {agreement} | {plus_minus(100 * true_mean, 50 * true_two_se, 1)}% "
                      f"| {len(values)} | {1 / len(results.pool):.0%} | {thesis} | {kl} |")
     return "\n".join(lines) + "\n", table
 
@@ -186,15 +184,10 @@ def eval_pool_tables(results: PipelineResults) -> tuple[str, dict]:
     table: dict[str, dict[str, dict[str, Any]]] = {}
     for name, games in results.evaluated.items():
         members = next(iter(games.values()))["members"] if games else 0
-        lines = [f"**Against `{name}`** ({members} member{'s' if members != 1 else ''}, "
-                 f"{results.config.eval_pool_episodes} greedy episodes per member and seed)", "",
-                 "| arm | return there (mean ± 2 s.e.) | against its own pool | seeds | true-id accuracy |",
-                 "|---|---:|---:|---:|---:|"]
         table[name] = {}
         for arm, jobs in arms.items():
             played = [games[j.name] for j in jobs if j.name in games]
             if not played:
-                lines.append(f"| {arm} | not played: it reads its own pool's member ids | | | |")
                 continue
             there = mean_and_2se([g["return"][0] for g in played])
             own = mean_and_2se([results.runs[j.name]["final_eval"]["eval/return_mean"] for j in jobs])
@@ -203,9 +196,9 @@ def eval_pool_tables(results: PipelineResults) -> tuple[str, dict]:
             table[name][arm] = {"mean": there[0], "two_se": there[1], "per_seed": [g["return"][0] for g in played],
                                 "own_pool": list(own),
                                 "true_id_accuracy": None if identified is None else list(identified)}
-            cell = "" if identified is None else f"{_pm(100 * identified[0], 100 * identified[1], 1)}%"
-            lines.append(f"| {arm} | {_pm(*there)} | {_pm(*own)} | {len(played)} | {cell} |")
-        blocks.append("\n".join(lines) + "\n")
+        about = (f"{members} member{'s' if members != 1 else ''}, "
+                 f"{results.config.eval_pool_episodes} greedy episodes per member and seed")
+        blocks.append(eval_pool_table(name, table[name], list(arms), about))
     return "\n".join(blocks), table
 
 

@@ -2,7 +2,8 @@
 
 Kept: the tables (``results.json``, ``report.md``), what was run (``pipeline.yaml``,
 ``provenance.json``) and per arm and seed its ``config.yaml``, ``result.json`` and evaluation curve
-(``curve.csv``: the ``eval/`` rows of its ``metrics.csv``). Left out: checkpoints, datasets,
+(``curve.csv``: the ``eval/`` rows of its ``metrics.csv``), and each game played against another
+pool after training (``eval_pools/POOL/ARM-sSEED.json``). Left out: checkpoints, datasets,
 models, logs and figures, which are large or made again from the run folder.
 """
 
@@ -18,6 +19,7 @@ from vom_torchrl.training.logger import eval_curve_text
 FOLDER_FILES = ("results.json", "report.md", "pipeline.yaml", "provenance.json")
 ARM_FILES = ("config.yaml", "result.json")
 CURVE = "curve.csv"
+EVAL_POOLS = "eval_pools"  # one JSON per game played after training (``eval_pools/POOL/ARM-sSEED.json``)
 
 
 def collect_results(run_folder: Path, dest: Path) -> list[Path]:
@@ -35,6 +37,11 @@ def collect_results(run_folder: Path, dest: Path) -> list[Path]:
     for arm in arms:
         written += [_copy(arm / name, dest / "arms" / arm.name / name) for name in ARM_FILES]
         written.append(atomic_write_text(dest / "arms" / arm.name / CURVE, eval_curve_text(arm / "metrics.csv")))
+    games = sorted((run_folder / EVAL_POOLS).glob("*/*.json")) if (run_folder / EVAL_POOLS).is_dir() else []
+    written += [_copy(game, dest / game.relative_to(run_folder)) for game in games]
+    if (dest / EVAL_POOLS).is_dir():
+        for stale in (p for p in (dest / EVAL_POOLS).glob("*/*.json") if run_folder / p.relative_to(dest) not in games):
+            stale.unlink()
     kept = {arm.name for arm in arms}
     for stale in (p for p in (dest / "arms").iterdir() if p.is_dir() and p.name not in kept):
         shutil.rmtree(stale)

@@ -13,6 +13,7 @@ from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
 from vom_torchrl.errors import VomError, first_line
+from vom_torchrl.evaluation.eval_pool_table import ROW_KEYS
 from vom_torchrl.io import read_manifest, require_keys
 from vom_torchrl.results.collect import CURVE, FOLDER_FILES
 from vom_torchrl.training.checkpoint import REPORTING_KEYS
@@ -118,6 +119,20 @@ def read_arm_run(folder: Path) -> ArmRun:
                   _number(clock, result_path, "wall_clock_s") if clock is not None else None)
 
 
+def _check_eval_pools(pools: Any, path: Path) -> None:
+    """``results.json``'s ``eval_pools`` (pool -> arm -> row), where the run played any: every row
+    with every key its table reads."""
+    if not isinstance(pools, dict) or not all(isinstance(rows, dict) for rows in pools.values()):
+        raise VomError(f"malformed results file {path}: eval_pools is not a mapping of pools to arms")
+    for name, rows in pools.items():
+        for arm, row in rows.items():
+            lacking = [k for k in ROW_KEYS if not isinstance(row, dict) or k not in row]
+            if lacking:
+                raise VomError(f"malformed results file {path}: eval_pools.{name}.{arm} lacks {', '.join(lacking)}")
+            for key in ("mean", "two_se"):
+                _number(row[key], path, f"eval_pools.{name}.{arm}.{key}")
+
+
 def read_task_results(folder: Path) -> TaskResults:
     """Every file of one task's results folder, checked."""
     for name in FOLDER_FILES:
@@ -126,6 +141,7 @@ def read_task_results(folder: Path) -> TaskResults:
     summary = read_manifest(folder / "results.json", "results table")
     require_keys(summary, ("task", "pool", "returns", "iicr", "identification"), "results table",
                  folder / "results.json")
+    _check_eval_pools(summary.get("eval_pools", {}), folder / "results.json")
     pipeline = _yaml(folder / "pipeline.yaml")
     arms = pipeline.get("arms")
     if not isinstance(arms, list) or not arms:

@@ -16,6 +16,7 @@ from typing import Any
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se
+from vom_torchrl.evaluation.eval_pool_table import eval_pool_table, plus_minus
 from vom_torchrl.evaluation.metrics import gap, gap_is_open, gap_share
 from vom_torchrl.results.cross_play import is_cross_play, render_cross_play
 from vom_torchrl.results.read import TaskResults, read_task_results
@@ -58,10 +59,6 @@ def available_gap(task: TaskResults, ceiling: str = CEILING) -> tuple[float, flo
     return gap(mean_and_2se(task.returns(FLOOR)), mean_and_2se(task.returns(ceiling)))
 
 
-def _pm(mean: float, err: float, digits: int = 2) -> str:
-    return f"{mean:.{digits}f} ± {err:.{digits}f}"
-
-
 def gap_sentence(task: TaskResults, ceiling: str = CEILING) -> str:
     found = available_gap(task, ceiling)
     if found is None:
@@ -92,7 +89,7 @@ def _identification(task: TaskResults, arm: str, key: str | None) -> str:
     row = row.get(key) if key else row
     if not isinstance(row, dict) or "mean" not in row or "se" not in row:
         return ""
-    return f"{_pm(100 * row['mean'], 100 * row['se'], 1)}%"
+    return f"{plus_minus(100 * row['mean'], 100 * row['se'], 1)}%"
 
 
 def task_table(task: TaskResults, ceiling: str = CEILING) -> str:
@@ -111,22 +108,25 @@ def task_table(task: TaskResults, ceiling: str = CEILING) -> str:
         values = task.returns(arm)
         variant = next(r.variant for r in task.runs if r.arm == arm)
         part = share(task, arm, ceiling)
-        lines.append(f"| {arm} | {variant} | {_pm(*mean_and_2se(values))} | {' / '.join(f'{v:.2f}' for v in values)} "
+        per_seed = " / ".join(f"{v:.2f}" for v in values)
+        lines.append(f"| {arm} | {variant} | {plus_minus(*mean_and_2se(values))} | {per_seed} "
                      f"| {'' if part is None else f'{part:.0%}'} | {_identification(task, arm, None)} "
                      f"| {_identification(task, arm, 'true_id')} |")
     iicr = task.summary["iicr"].get("vae", {}) if isinstance(task.summary["iicr"], dict) else {}
     sample = iicr.get("against_agent_sample") if isinstance(iicr, dict) else None
     if isinstance(sample, dict) and "mean" in sample:
         lines += ["", f"IICR of the VAE (table 5.3's protocol: last-step sample against the trained agents): "
-                  f"{_pm(sample['mean'], sample['two_se'], 3)} (2 s.e.)."]
+                  f"{plus_minus(sample['mean'], sample['two_se'], 3)} (2 s.e.)."]
     lines += ["", f"Command: `{task.command}`"]
-    return "\n".join(lines) + "\n"
+    played = [eval_pool_table(name, rows, task.arms, "after training; the run's eval_pools game files")
+              for name, rows in task.summary.get("eval_pools", {}).items()]
+    return "\n".join([*lines, *(["", *played] if played else [])]).rstrip("\n") + "\n"
 
 
 def _arm_cell(task: TaskResults, arm: str) -> str:
     """An arm's return (mean ± 2 s.e.), with its share of the available gap where there is one."""
     part = share(task, arm)
-    return _pm(*mean_and_2se(task.returns(arm))) + ("" if part is None else f" ({part:.0%})")
+    return plus_minus(*mean_and_2se(task.returns(arm))) + ("" if part is None else f" ({part:.0%})")
 
 
 def summary_table(tasks: list[TaskResults]) -> str:
@@ -138,7 +138,7 @@ def summary_table(tasks: list[TaskResults]) -> str:
              "|---|---:|---:|---:|---:|---:|"]
     for task in tasks:
         found = available_gap(task)
-        cells = [_pm(*mean_and_2se(task.returns(a))) if task.returns(a) else "" for a in (FLOOR, CEILING)]
+        cells = [plus_minus(*mean_and_2se(task.returns(a))) if task.returns(a) else "" for a in (FLOOR, CEILING)]
         gap_cell = "" if found is None else f"{found[0]:+.2f} ± {found[1]:.2f}" + (
             "" if gap_is_open(found) else " (none)")
         tom = _arm_cell(task, "tom") if task.returns("tom") else ""
@@ -208,6 +208,19 @@ def _merged_iicr(base: TaskResults, extra: TaskResults) -> dict[str, Any]:
     return iicr
 
 
+def _merged_eval_pools(base: TaskResults, extra: TaskResults) -> dict[str, Any]:
+    """The pools played after training, by either folder: ``extra``'s arms join ``base``'s under a
+    pool both played; an arm both played there is refused (its game rows hold no seeds to pool)."""
+    pools = {name: dict(rows) for name, rows in base.summary.get("eval_pools", {}).items()}
+    for name, rows in extra.summary.get("eval_pools", {}).items():
+        twice = sorted(set(rows) & set(pools.get(name, {})))
+        if twice:
+            raise VomError(f"{base.folder} and {extra.folder} both played {', '.join(twice)} against "
+                           f"{name!r} after training: table them apart")
+        pools.setdefault(name, {}).update(rows)
+    return {"eval_pools": pools} if pools else {}
+
+
 def merged(base: TaskResults, extra: TaskResults) -> TaskResults:
     """``base`` with the runs of ``extra``, another folder of the same task and pool: more arms run
     later, at another commit (the tables then read the ceiling of one and the arms of the other), or
@@ -222,7 +235,8 @@ def merged(base: TaskResults, extra: TaskResults) -> TaskResults:
     for arm, row in extra.summary["identification"].items():
         shared = arm in base.arms and arm in extra.arms and arm in identification
         identification[arm] = _pooled_identification(identification[arm], row) if shared else row
-    summary = {**base.summary, "identification": identification, "iicr": _merged_iicr(base, extra)}
+    summary = {**base.summary, "identification": identification, "iicr": _merged_iicr(base, extra),
+               **_merged_eval_pools(base, extra)}
     return replace(base, arms=[*base.arms, *(a for a in extra.arms if a not in base.arms)],
                    runs=[*base.runs, *extra.runs], summary=summary, command=f"{base.command}`; `{extra.command}")
 
