@@ -101,3 +101,17 @@ def test_embeddings_style(tmp_path: Path, caught: list) -> None:
     assert [c.get_label() for c in ax.collections] == ["opponent 0", "opponent 1", "opponent 2"]
     assert all(c.get_sizes()[0] == 10 and c.get_alpha() == 0.7 for c in ax.collections)
     assert ax.get_legend().get_texts()[0].get_fontsize() == 8
+
+
+def test_grouped_points_keep_each_pools_colour_where_an_arm_did_not_play_it(tmp_path: Path, caught: list) -> None:
+    """oracle_id plays no pool of another size: its group lacks that point, and the next label's
+    points keep their own colour and offset."""
+    groups = {"nom": {"own": (-10.0, 1.0), "unseen": (-13.0, 0.5)}, "oracle_id": {"own": (-8.0, 0.4)}}
+    out = curves.plot_grouped_points(groups, tmp_path / "g.png", title="against pools")
+    (ax,) = caught[0].axes
+    assert _png_size(out)[0] > 0 and ax.get_title() == "against pools"
+    own, unseen = ax.containers  # one errorbar per label
+    assert own.lines[0].get_color() == "C0" and unseen.lines[0].get_color() == "C1"
+    assert list(own.lines[0].get_xdata()) == pytest.approx([-0.175, 0.825])  # both arms, first offset
+    assert list(unseen.lines[0].get_ydata()) == [-13.0]  # nom only
+    assert [t.get_text() for t in ax.get_xticklabels()] == ["nom", "oracle_id"]

@@ -208,6 +208,12 @@ def _cmd_results_table(args: argparse.Namespace) -> None:
     print(render_arguments(args), end="")
 
 
+def _cmd_results_figure(args: argparse.Namespace) -> None:
+    from vom_torchrl.results.figures import figure_arguments
+
+    print(f"wrote {figure_arguments(args)}")
+
+
 def _cmd_results_update_docs(args: argparse.Namespace) -> None:
     from pathlib import Path
 
@@ -230,6 +236,12 @@ def _add_results(sub: argparse._SubParsersAction) -> None:
     table = actions.add_parser("table", help="the tables of a results folder (one task, or a recipe's task folders)")
     add_table_arguments(table)
     table.set_defaults(run=_cmd_results_table)
+    figure = actions.add_parser("figure", help="one task's returns against the pools it played after training (PNG)")
+    figure.add_argument("folder", help="one task's results folder, e.g. results/generalisation/speaker_listener")
+    figure.add_argument("--out", required=True, help="the PNG to write, e.g. docs/figures/generalisation.png")
+    figure.add_argument("--with", dest="more", metavar="FOLDER", action="append", default=[],
+                        help="more arms of the same task from another results folder; repeat it for several")
+    figure.set_defaults(run=_cmd_results_figure)
     update = actions.add_parser("update-docs", help="rewrite the generated tables of markdown files from their results")
     update.add_argument("files", nargs="+", help="e.g. README.md docs/replication.md")
     update.set_defaults(run=_cmd_results_update_docs)

@@ -199,6 +199,8 @@ def test_pools_played_after_training_are_tabled_below_the_arms_and_their_games_c
         "iicr": {}, "identification": {}, "eval_pools": {"unseen": _played({"nom": [-12.0]}, {})}}), seeds)
     with pytest.raises(VomError, match="both played nom against 'unseen' after training"):
         render(dest.parent, more=[seeds.parent])
+    assert main(["results", "figure", str(dest), "--out", str(tmp_path / "unseen.png")]) == 0
+    assert (tmp_path / "unseen.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     (run / "eval_pools" / "unseen" / "nom-s0.json").unlink()
     collect_results(run, dest)  # dest stays the run folder's image
     assert not (dest / "eval_pools" / "unseen" / "nom-s0.json").exists()
@@ -221,6 +223,12 @@ def test_a_missing_or_malformed_file_is_refused_in_one_line_naming_it(collected:
     assert main(["results", "table", str(collected.parent)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("vom: error: ") and named in err and "\n" not in err
+
+
+def test_a_figure_of_a_folder_that_played_no_other_pool_is_refused_in_one_line(collected: Path, capsys) -> None:
+    assert main(["results", "figure", str(collected), "--out", str(collected / "f.png")]) == 2
+    assert "holds no pool played after training" in capsys.readouterr().err
+    assert not (collected / "f.png").exists()
 
 
 def test_collect_refuses_an_unfinished_run_folder(tmp_path: Path, capsys) -> None:

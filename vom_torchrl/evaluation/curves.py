@@ -1,4 +1,5 @@
-"""Figures as PNG files: return curves (mean and two standard errors over seeds) and embeddings."""
+"""Figures as PNG files: return curves (mean and two standard errors over seeds), embeddings,
+matrices and grouped bars."""
 
 from __future__ import annotations
 
@@ -21,6 +22,14 @@ def mean_and_2se(values: list[float]) -> tuple[float, float]:
     if len(values) < 2:
         return t.mean().item(), 0.0
     return t.mean().item(), (2 * t.std() / len(values) ** 0.5).item()
+
+
+def _save(fig: plt.Figure, path: str | Path) -> Path:
+    """Every figure's ending: laid out, written atomically at 120 dpi, closed."""
+    fig.tight_layout()
+    out = atomic_write(path, lambda p: fig.savefig(p, dpi=120, format="png"))
+    plt.close(fig)
+    return out
 
 
 def plot_return_curves(
@@ -55,10 +64,7 @@ def plot_return_curves(
     ax.set_title(title)
     ax.grid(alpha=0.3)
     ax.legend(loc="lower right", fontsize=8)
-    fig.tight_layout()
-    out = atomic_write(path, lambda p: fig.savefig(p, dpi=120, format="png"))
-    plt.close(fig)
-    return out
+    return _save(fig, path)
 
 
 def plot_embeddings(points: torch.Tensor, labels: torch.Tensor, path: str | Path, title: str = "") -> Path:
@@ -71,10 +77,7 @@ def plot_embeddings(points: torch.Tensor, labels: torch.Tensor, path: str | Path
     ax.set_ylabel("principal component 2")
     ax.set_title(title)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    out = atomic_write(path, lambda p: fig.savefig(p, dpi=120, format="png"))
-    plt.close(fig)
-    return out
+    return _save(fig, path)
 
 
 def plot_matrix(mean: torch.Tensor, two_se: torch.Tensor, path: str | Path, title: str = "",
@@ -92,7 +95,27 @@ def plot_matrix(mean: torch.Tensor, two_se: torch.Tensor, path: str | Path, titl
     ax.set_ylabel(rows)
     ax.set_title(title)
     fig.colorbar(image, ax=ax, label="greedy return")
-    fig.tight_layout()
-    out = atomic_write(path, lambda p: fig.savefig(p, dpi=120, format="png"))
-    plt.close(fig)
-    return out
+    return _save(fig, path)
+
+
+def plot_grouped_points(groups: dict[str, dict[str, tuple[float, float]]], path: str | Path, title: str = "",
+                        ylabel: str = "greedy episode return") -> Path:
+    """Means with two-standard-error whiskers, side by side per group: ``groups`` maps a group (an
+    arm) to its points (a pool it played -> mean and 2 s.e.). Points, not bars, since returns are
+    negative and their differences small against their size; a point a group lacks is left out, so
+    every label keeps its colour and place."""
+    labels = list(dict.fromkeys(label for points in groups.values() for label in points))
+    step = 0.7 / max(len(labels), 1)
+    fig, ax = plt.subplots(figsize=(max(5.0, 1.2 * len(groups) + 2), 4.2))
+    for i, label in enumerate(labels):
+        at = [g - 0.35 + step * (i + 0.5) for g, name in enumerate(groups) if label in groups[name]]
+        values = [groups[name][label] for name in groups if label in groups[name]]
+        ax.errorbar(at, [m for m, _ in values], yerr=[e for _, e in values], fmt="o", capsize=3, color=f"C{i}",
+                    label=label)
+    ax.set_xticks(range(len(groups)))
+    ax.set_xticklabels(list(groups))
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    return _save(fig, path)

@@ -241,6 +241,15 @@ def merged(base: TaskResults, extra: TaskResults) -> TaskResults:
                    runs=[*base.runs, *extra.runs], summary=summary, command=f"{base.command}`; `{extra.command}")
 
 
+def read_merged(folder: Path, more: Sequence[Path] = ()) -> list[TaskResults]:
+    """``folder``'s tasks, each with the arms of the same task in ``more``'s folders, in order (:func:`merged`)."""
+    tasks = [read_task_results(f) for f in task_folders(folder)]
+    for other in more:
+        extra = {t.task: t for t in (read_task_results(f) for f in task_folders(other))}
+        tasks = [merged(t, extra[t.task]) if t.task in extra else t for t in tasks]
+    return tasks
+
+
 def render_arguments(args: argparse.Namespace) -> str:
     return render(Path(args.folder), args.summary, args.allow_mixed_commits, [Path(m) for m in args.more],
                   args.ceiling)
@@ -254,10 +263,7 @@ def render(folder: Path, summary: bool = False, allow_mixed_commits: bool = Fals
     A folder of cross-play matrices (``results/pools``) prints those."""
     if is_cross_play(folder) or (folder.is_dir() and any(is_cross_play(p) for p in folder.iterdir())):
         return render_cross_play(folder)
-    tasks = [read_task_results(f) for f in task_folders(folder)]
-    for other in more:
-        extra = {t.task: t for t in (read_task_results(f) for f in task_folders(other))}
-        tasks = [merged(t, extra[t.task]) if t.task in extra else t for t in tasks]
+    tasks = read_merged(folder, more)
     _refuse_mixed(tasks, allow_mixed_commits)
     if summary and ceiling != CEILING:
         raise VomError("--summary reads the thesis's ceiling, oracle_id; leave --ceiling out")

@@ -1,0 +1,39 @@
+"""``vom results figure``: the pools a run played after training (``eval_pools``, ``holdout``,
+switching members), drawn from its committed ``results.json`` beside each arm's return against its
+own pool: docs/generalisation.md's figures, made from the same files as its tables."""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Sequence
+from pathlib import Path
+
+from vom_torchrl.errors import VomError
+from vom_torchrl.evaluation.curves import mean_and_2se, plot_grouped_points
+from vom_torchrl.results.read import TaskResults
+from vom_torchrl.results.tables import read_merged
+
+
+def eval_pool_points(task: TaskResults) -> dict[str, dict[str, tuple[float, float]]]:
+    """arm -> {its own pool, then every pool it played after training -> mean and 2 s.e.}."""
+    pools = task.summary.get("eval_pools") or {}
+    if not pools:
+        raise VomError(f"{task.folder} holds no pool played after training (eval_pools): nothing to draw")
+    own = f"own pool ({task.pool})"
+    return {arm: {own: mean_and_2se(task.returns(arm)),
+                  **{name: (rows[arm]["mean"], rows[arm]["two_se"]) for name, rows in pools.items() if arm in rows}}
+            for arm in task.arms}
+
+
+def render_figure(folder: Path, out: Path, more: Sequence[Path] = ()) -> Path:
+    """One task's figure (``folder`` and every ``more`` folder hold that one task)."""
+    tasks = read_merged(folder, more)
+    if len(tasks) != 1:
+        raise VomError(f"{folder} holds {len(tasks)} tasks; give one task's results folder")
+    task = tasks[0]
+    return plot_grouped_points(eval_pool_points(task), out,
+                               title=f"{task.task}: greedy return against pools met and not met in training")
+
+
+def figure_arguments(args: argparse.Namespace) -> Path:
+    return render_figure(Path(args.folder), Path(args.out), [Path(m) for m in args.more])
