@@ -241,6 +241,8 @@ def _add_results(sub: argparse._SubParsersAction) -> None:
     figure.add_argument("--out", required=True, help="the PNG to write, e.g. docs/figures/generalisation.png")
     figure.add_argument("--with", dest="more", metavar="FOLDER", action="append", default=[],
                         help="more arms of the same task from another results folder; repeat it for several")
+    figure.add_argument("--holdout", action="store_true",
+                        help="FOLDER holds one results folder per member left out: the leave-one-out figure")
     figure.set_defaults(run=_cmd_results_figure)
     update = actions.add_parser("update-docs", help="rewrite the generated tables of markdown files from their results")
     update.add_argument("files", nargs="+", help="e.g. README.md docs/replication.md")

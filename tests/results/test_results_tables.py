@@ -225,6 +225,33 @@ def test_a_missing_or_malformed_file_is_refused_in_one_line_naming_it(collected:
     assert err.startswith("vom: error: ") and named in err and "\n" not in err
 
 
+def test_holdout_runs_table_each_member_left_out_beside_the_members_trained_on(tmp_path: Path, capsys) -> None:
+    """``--holdout``: one folder per member K of ``vom run ... holdout=K``; each arm's return against
+    K alone, their mean over the members, and its return against the pool it trained on."""
+    folder = tmp_path / "results" / "generalisation" / "spread_holdout"
+    for member in (0, 1):
+        left_out = {"nom": [-12.0 - member] * 3, "tom": [-9.0 - member, -10.0 - member, -11.0 - member]}
+        run = make_run_folder(tmp_path / f"run{member}", FINALS, summary={
+            "iicr": {}, "identification": {}, "eval_pools": {f"thesis:{member}": _played(left_out, {}),
+                                                             "unseen": _played({"nom": [0.0]}, {})}})
+        (run / "pipeline.yaml").write_text((run / "pipeline.yaml").read_text() + f"holdout: {member}\n")
+        collect_results(run, folder / str(member))
+    assert main(["results", "table", str(folder), "--holdout"]) == 0
+    text = capsys.readouterr().out
+    assert "| arm | member 0 left out | member 1 left out | mean over the members left out (± 2 s.e.) |" in text
+    assert "| nom | -12.00 ± 0.00 | -13.00 ± 0.00 | -12.50 ± 1.00 | -10.00 |" in text
+    assert "| oracle_id | not played: it reads its own pool's member ids |" in text
+    assert "| tom | -10.00 ± 1.15 | -11.00 ± 1.15 | -10.50 ± 1.00 | -7.00 |" in text
+    assert main(["results", "figure", str(folder), "--holdout", "--out", str(tmp_path / "holdout.png")]) == 0
+    assert (tmp_path / "holdout.png").is_file()
+    (folder / "1" / "pipeline.yaml").write_text((folder / "1" / "pipeline.yaml").read_text().replace("holdout: 1",
+                                                                                                    "holdout: 0"))
+    assert main(["results", "table", str(folder), "--holdout"]) == 2
+    assert "both leave member 0 out" in capsys.readouterr().err
+    assert main(["results", "table", str(folder.parent), "--holdout"]) == 2
+    assert "holds no results folder of a holdout run" in capsys.readouterr().err
+
+
 def test_a_figure_of_a_folder_that_played_no_other_pool_is_refused_in_one_line(collected: Path, capsys) -> None:
     assert main(["results", "figure", str(collected), "--out", str(collected / "f.png")]) == 2
     assert "holds no pool played after training" in capsys.readouterr().err

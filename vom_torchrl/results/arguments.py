@@ -18,3 +18,6 @@ def add_table_arguments(parser: argparse.ArgumentParser) -> None:
                              "repeat it for several")
     parser.add_argument("--ceiling", default="oracle_id", metavar="ARM",
                         help="the arm the gap's shares are measured to (default oracle_id; the quick default: tom)")
+    parser.add_argument("--holdout", action="store_true",
+                        help="FOLDER holds one results folder per member left out (vom run ... holdout=K): "
+                             "the leave-one-out table")

@@ -133,6 +133,11 @@ def _check_eval_pools(pools: Any, path: Path) -> None:
                 _number(row[key], path, f"eval_pools.{name}.{arm}.{key}")
 
 
+def read_pipeline(folder: Path) -> dict[str, Any]:
+    """The ``pipeline.yaml`` of one task's results folder: what its ``vom run`` was asked to do."""
+    return _yaml(folder / "pipeline.yaml")
+
+
 def read_task_results(folder: Path) -> TaskResults:
     """Every file of one task's results folder, checked."""
     for name in FOLDER_FILES:
@@ -142,7 +147,7 @@ def read_task_results(folder: Path) -> TaskResults:
     require_keys(summary, ("task", "pool", "returns", "iicr", "identification"), "results table",
                  folder / "results.json")
     _check_eval_pools(summary.get("eval_pools", {}), folder / "results.json")
-    pipeline = _yaml(folder / "pipeline.yaml")
+    pipeline = read_pipeline(folder)
     arms = pipeline.get("arms")
     if not isinstance(arms, list) or not arms:
         raise VomError(f"malformed results file {folder / 'pipeline.yaml'}: arms is {arms!r}")

@@ -19,6 +19,7 @@ from vom_torchrl.evaluation.curves import mean_and_2se
 from vom_torchrl.evaluation.eval_pool_table import eval_pool_table, plus_minus
 from vom_torchrl.evaluation.metrics import gap, gap_is_open, gap_share
 from vom_torchrl.results.cross_play import is_cross_play, render_cross_play
+from vom_torchrl.results.holdout import holdout_table
 from vom_torchrl.results.read import TaskResults, read_task_results
 from vom_torchrl.tasks import TASKS
 
@@ -251,6 +252,10 @@ def read_merged(folder: Path, more: Sequence[Path] = ()) -> list[TaskResults]:
 
 
 def render_arguments(args: argparse.Namespace) -> str:
+    if args.holdout:
+        if args.summary or args.more:
+            raise VomError("--holdout tables one folder of holdout runs; leave --summary and --with out")
+        return holdout_table(Path(args.folder))
     return render(Path(args.folder), args.summary, args.allow_mixed_commits, [Path(m) for m in args.more],
                   args.ceiling)
 
