@@ -181,3 +181,17 @@ def test_identification_reads_the_last_step_of_each_episode() -> None:
     # every inference embedding sits in the next member's cluster: no agreement with the clustering,
     # yet the clusters still name the members one-to-one, and the Hungarian match finds that
     assert shifted.accuracy == 0.0 and shifted.true_id_accuracy == 1.0
+
+
+def test_identification_names_the_member_playing_the_last_step_where_members_switch() -> None:
+    """With switching members the last-step embedding sits on the member that plays then; the
+    member the episode began with is not the label."""
+    n, t = 9, 4
+    first, now = torch.arange(n) % 3, torch.arange(n) // 3  # every (first, now) pair once
+    centres = torch.tensor([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    at_end = (centres[now] + 0.1)[:, None].expand(n, t, 2).clone()
+    playing = torch.cat([first[:, None].expand(n, t - 1), now[:, None]], 1)[..., None]
+    rollout = TensorDict({"opponent_id": playing, ("next", "embedding", "loc"): at_end,
+                          ("next", "inference", "loc"): at_end}, [n, t])
+    result = identification_from_rollout(rollout, pool_size=3, seed=0)
+    assert torch.equal(result.labels, now) and result.true_id_accuracy == 1.0  # against `first`: 1/3

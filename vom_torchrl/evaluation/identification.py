@@ -28,11 +28,15 @@ def identification_from_rollout(rollout: TensorDictBase, pool_size: int, seed: i
 
     Without an embedding network (``embedding_key`` None: a local encoder trained end to end)
     k-means is fitted on the inferred embeddings themselves; table 5.4's agreement is then not
-    defined (None) and the true-id accuracy reads those clusters."""
+    defined (None) and the true-id accuracy reads those clusters.
+
+    The true member is the one playing that last step: where members switch mid-episode
+    (``switch_prob``) the last-step embedding is asked to name the member it is playing now, not
+    the one the episode began with; without switching the two are the same."""
     last = rollout[:, -1]["next"]
     inferred = last[inferred_key]
     embeddings = last[embedding_key] if embedding_key is not None else inferred
-    labels = rollout[:, 0]["opponent_id"].flatten()
+    labels = rollout[:, -1]["opponent_id"].flatten()
     truth, guessed = kmeans_clusters(embeddings, inferred, pool_size, seed)
     agreement = cluster_agreement(truth, guessed) if embedding_key is not None else None
     return Identification(agreement, true_id_accuracy(guessed, labels, pool_size), embeddings, inferred, labels)
