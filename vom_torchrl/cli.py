@@ -224,7 +224,7 @@ def _cmd_results_update_docs(args: argparse.Namespace) -> None:
 
 
 def _add_results(sub: argparse._SubParsersAction) -> None:
-    from vom_torchrl.results.arguments import add_table_arguments
+    from vom_torchrl.results.arguments import add_figure_arguments, add_table_arguments
 
     results = sub.add_parser("results",
                              help="committed results: collect a run folder, print its tables, update the docs")
@@ -237,12 +237,7 @@ def _add_results(sub: argparse._SubParsersAction) -> None:
     add_table_arguments(table)
     table.set_defaults(run=_cmd_results_table)
     figure = actions.add_parser("figure", help="one task's returns against the pools it played after training (PNG)")
-    figure.add_argument("folder", help="one task's results folder, e.g. results/generalisation/speaker_listener")
-    figure.add_argument("--out", required=True, help="the PNG to write, e.g. docs/figures/generalisation.png")
-    figure.add_argument("--with", dest="more", metavar="FOLDER", action="append", default=[],
-                        help="more arms of the same task from another results folder; repeat it for several")
-    figure.add_argument("--holdout", action="store_true",
-                        help="FOLDER holds one results folder per member left out: the leave-one-out figure")
+    add_figure_arguments(figure)
     figure.set_defaults(run=_cmd_results_figure)
     update = actions.add_parser("update-docs", help="rewrite the generated tables of markdown files from their results")
     update.add_argument("files", nargs="+", help="e.g. README.md docs/replication.md")

@@ -1,5 +1,5 @@
 """Figures as PNG files: return curves (mean and two standard errors over seeds), embeddings,
-matrices and grouped bars."""
+matrices and grouped points with their whiskers."""
 
 from __future__ import annotations
 

@@ -26,19 +26,19 @@ def eval_pool_points(task: TaskResults) -> dict[str, dict[str, tuple[float, floa
             for arm in task.arms}
 
 
-def holdout_points(folder: Path) -> dict[str, dict[str, tuple[float, float]]]:
+def holdout_points(runs: list[tuple[int, TaskResults]]) -> dict[str, dict[str, tuple[float, float]]]:
     """arm -> its return against the members it trained on and against the member left out, each
     with 2 s.e. over the holdout runs (the leave-one-out table's last two columns)."""
     return {arm: {"members trained on": found[2], "the member left out": found[1]}
-            for arm, found in left_out_returns(holdout_folders(folder)).items() if found is not None}
+            for arm, found in left_out_returns(runs).items() if found is not None}
 
 
 def render_figure(folder: Path, out: Path, more: Sequence[Path] = (), holdout: bool = False) -> Path:
     """One task's figure (``folder`` and every ``more`` folder hold that one task); with ``holdout``,
     ``folder`` holds one results folder per member left out."""
     if holdout:
-        name = holdout_folders(folder)[0][1].task
-        return plot_grouped_points(holdout_points(folder), out, title=f"{name}: leave one out")
+        runs = holdout_folders(folder)
+        return plot_grouped_points(holdout_points(runs), out, title=f"{runs[0][1].task}: leave one out")
     tasks = read_merged(folder, more)
     if len(tasks) != 1:
         raise VomError(f"{folder} holds {len(tasks)} tasks; give one task's results folder")

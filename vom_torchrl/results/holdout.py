@@ -51,8 +51,9 @@ def left_out_returns(runs: list[tuple[int, TaskResults]]) -> dict[str, tuple[lis
     over the members and 2 s.e. over them; against the members trained on: the mean over the runs
     of each run's mean, 2 s.e. over the runs), or None for an arm that played no member left out."""
     found: dict[str, tuple[list[dict | None], tuple[float, float], tuple[float, float]] | None] = {}
+    games = [_left_out(t, m) for m, t in runs]
     for arm in dict.fromkeys(a for _, t in runs for a in t.arms):
-        rows = [_left_out(t, m).get(arm) for m, t in runs]
+        rows = [game.get(arm) for game in games]
         played = [r["mean"] for r in rows if r is not None]
         trained = mean_and_2se([mean_and_2se(t.returns(arm))[0] for _, t in runs if t.returns(arm)])
         found[arm] = (rows, mean_and_2se(played), trained) if played else None
