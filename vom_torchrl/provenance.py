@@ -1,16 +1,22 @@
 """Which code made a result: the git commit of the checkout ``vom_torchrl`` was imported from.
 
 Every finished run (``result.json``) and every ``vom run`` folder (``provenance.json``) records it,
-so that a table built from committed results can refuse runs made by different code.
+so that a table built from committed results can refuse runs made by different code. Beside it they
+record the CPU kernels torch ran on: the same seed gives the same numbers only on the same kernels
+(a VAE trained on AVX-512 kernels differs from one trained on AVX2 in its last bits, and TOM's
+return after it in the second decimal; docs/performance.md).
 """
 
 from __future__ import annotations
 
+import os
 import shlex
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
+
+import torch
 
 import vom_torchrl
 
@@ -31,6 +37,18 @@ def code_version() -> dict[str, Any]:
     commit = _git("rev-parse", "HEAD")
     dirty = None if commit is None else bool(_git("status", "--porcelain", "--untracked-files=no", "--", "."))
     return {"commit": commit, "dirty": dirty, "vom_torchrl": vom_torchrl.__version__}
+
+
+#: the variables that cap the instruction set of ATen's, MKL's and oneDNN's kernels: set all three
+#: to AVX2 to repeat on an AVX-512 CPU a run made on an AVX2 one
+KERNEL_CAPS = ("ATEN_CPU_CAPABILITY", "MKL_ENABLE_INSTRUCTIONS", "ONEDNN_MAX_CPU_ISA")
+
+
+def cpu_kernels() -> dict[str, Any]:
+    """The instruction set torch's CPU kernels dispatch to ("AVX2", "AVX512", ...), with the caps
+    set in this process's environment."""
+    caps = {name: os.environ[name] for name in KERNEL_CAPS if name in os.environ}
+    return {"cpu_capability": torch.backends.cpu.get_cpu_capability(), **caps}
 
 
 def invoked_command() -> str:

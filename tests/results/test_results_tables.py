@@ -100,6 +100,23 @@ def test_runs_of_two_commits_are_refused_unless_accepted_and_then_said(tmp_path:
     assert "Accepted with --allow-mixed-commits" in capsys.readouterr().out
 
 
+def test_the_cpu_kernels_the_runs_recorded_are_named_beside_the_commit(tmp_path: Path) -> None:
+    """One seed repeats its numbers only on the same kernels: a table says which ones made it, and
+    runs made before the kernels were recorded say nothing."""
+    run = make_run_folder(tmp_path / "run", FINALS)
+    assert ", commit aaaaaaa). " in render(_collected(run, tmp_path / "r0" / "spread").parent)
+    for seed_run in (run / "arms").iterdir():
+        result = json.loads((seed_run / "result.json").read_text())
+        kernels = "AVX2" if seed_run.name == "tom-s2" else "AVX512"
+        (seed_run / "result.json").write_text(json.dumps({**result, "kernels": {"cpu_capability": kernels}}))
+    assert ", commit aaaaaaa, AVX2 and AVX512 kernels). " in render(_collected(run, tmp_path / "r1" / "spread").parent)
+
+
+def _collected(run: Path, dest: Path) -> Path:
+    collect_results(run, dest)
+    return dest
+
+
 def test_arms_of_another_folder_join_the_ceiling_of_one_labelled_by_commit(tmp_path: Path, capsys) -> None:
     """``--with``: NOM and oracle-id from one folder, TOM run later (another commit) in another."""
     ceiling = tmp_path / "results" / "thesis" / "spread"
@@ -211,6 +228,9 @@ def test_pools_played_after_training_are_tabled_below_the_arms_and_their_games_c
     (lambda d: (d / "arms" / "tom-s1" / "result.json").write_text("{not json"), "tom-s1/result.json"),
     (lambda d: (d / "arms" / "tom-s1" / "result.json").write_text('{"final_eval": {}, "code": {"commit": null}}'),
      "tom-s1/result.json"),
+    (lambda d: (d / "arms" / "tom-s1" / "result.json").write_text(json.dumps({
+        "final_eval": {"eval/return_mean": -7.0}, "code": {"commit": COMMIT}, "kernels": "AVX2"})),
+     "tom-s1/result.json: kernels"),
     (lambda d: (d / "arms" / "nom-s0" / "config.yaml").write_text("variant: [unclosed"), "nom-s0/config.yaml"),
     (lambda d: (d / "arms" / "nom-s0" / "curve.csv").write_text("a,b\n1,2\n"), "nom-s0"),
     (lambda d: (d / "provenance.json").write_text("[]"), "provenance.json"),

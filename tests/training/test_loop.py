@@ -334,6 +334,7 @@ def test_restore_plays_the_trained_learner(tiny) -> None:
     again = evaluate(setup.eval_env, setup.policy, 25, config.seed + EVAL_SEED_OFFSET)
     assert again == pytest.approx(result.final_eval)
     assert read_result(result.run_dir)["final_eval"] == pytest.approx(result.final_eval)
+    assert read_result(result.run_dir)["kernels"]["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
     with pytest.raises(VomError, match="no checkpoint.pt in"):
         restore(result.run_dir.parent)
 

@@ -20,7 +20,7 @@ from vom_torchrl.eval.config import EvalConfig
 from vom_torchrl.evaluation.curves import mean_and_2se
 from vom_torchrl.io import atomic_write_text, read_manifest
 from vom_torchrl.evaluation.identification import identification_from_rollout
-from vom_torchrl.provenance import code_version
+from vom_torchrl.provenance import code_version, cpu_kernels
 from vom_torchrl.train.run import restore
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import play_greedy
@@ -67,7 +67,7 @@ def evaluate_run(config: EvalConfig) -> tuple[Path, dict]:
         "trained_pool": own_pool.name, "pool": pool.name, "members": len(pool), "backend": backend, "seed": seed,
         "return": list(mean_and_2se(returns.tolist())),
         "per_member": {str(m): list(mean_and_2se(returns[first == m].tolist())) for m in range(len(pool))},
-        "code": code_version(), "made_with": asdict(config),
+        "code": code_version(), "kernels": cpu_kernels(), "made_with": asdict(config),
     }
     if variant.identifies:
         found = identification_from_rollout(rollout, len(pool), seed, *variant.identification_keys)

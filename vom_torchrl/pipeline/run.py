@@ -59,7 +59,7 @@ from vom_torchrl.pipeline.stages import (
     train_job,
 )
 from vom_torchrl.pipeline.steps import GraphResult, Step, StepFailed, timed
-from vom_torchrl.provenance import code_version, invoked_command
+from vom_torchrl.provenance import code_version, cpu_kernels, invoked_command
 from vom_torchrl.tasks import TaskSpec, get_task
 from vom_torchrl.train.run import check_config
 from vom_torchrl.training.config import TrainConfig
@@ -170,7 +170,8 @@ def record_invocation(out: Path) -> None:
         record = read_manifest(path, "provenance record")
         require_keys(record, ("calls",), "provenance record", path)
         calls = list(record["calls"])
-    calls.append({"command": invoked_command(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **code_version()})
+    calls.append({"command": invoked_command(), "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), **code_version(),
+                  "kernels": cpu_kernels()})
     atomic_write_text(path, json.dumps({"calls": calls}, indent=2) + "\n")
 
 

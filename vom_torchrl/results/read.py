@@ -38,6 +38,7 @@ class ArmRun:
     settings: dict[str, Any]
     opponent_model: str | None  # the model file's stem ("vae-s0"), for arms that read one
     wall_clock_s: float | None = None  # the run's training wall clock, where its result.json records one
+    kernels: str | None = None  # the CPU kernels it trained on ("AVX512"), where its result.json records them
 
 
 @dataclass(frozen=True)
@@ -60,6 +61,11 @@ class TaskResults:
         for run in self.runs:
             found.setdefault(run.commit, []).append(f"{run.arm}-s{run.seed}")
         return found
+
+    @property
+    def kernels(self) -> list[str]:
+        """The CPU kernels the runs recorded: one seed repeats its numbers only on the same ones."""
+        return sorted({run.kernels for run in self.runs if run.kernels is not None})
 
 
 def _yaml(path: Path) -> dict[str, Any]:
@@ -85,6 +91,15 @@ def _commit(code: Any, path: Path) -> str:
         raise VomError(f"malformed results file {path}: code is {code!r}, not a commit record")
     commit = code["commit"] or "unknown"
     return f"{commit}+dirty" if code.get("dirty") else str(commit)
+
+
+def _kernels(result: dict[str, Any], path: Path) -> str | None:
+    kernels = result.get("kernels")
+    if kernels is None:  # runs made before the kernels were recorded
+        return None
+    if not isinstance(kernels, dict) or not isinstance(kernels.get("cpu_capability"), str):
+        raise VomError(f"malformed results file {path}: kernels is {kernels!r}, not a cpu_capability record")
+    return str(kernels["cpu_capability"])
 
 
 def _settings(config: dict[str, Any]) -> dict[str, Any]:
@@ -116,7 +131,8 @@ def read_arm_run(folder: Path) -> ArmRun:
     clock = result.get("wall_clock_s")
     return ArmRun(arm, int(seed), str(config["variant"]), final, _commit(result["code"], result_path),
                   _settings(config), Path(str(model)).stem if model else None,
-                  _number(clock, result_path, "wall_clock_s") if clock is not None else None)
+                  _number(clock, result_path, "wall_clock_s") if clock is not None else None,
+                  _kernels(result, result_path))
 
 
 def _check_eval_pools(pools: Any, path: Path) -> None:

@@ -99,7 +99,8 @@ def task_table(task: TaskResults, ceiling: str = CEILING) -> str:
     fewer = {arm: got for arm, got in per_arm.items() if got != seeds}
     commits = ", ".join(c[:7] if "+" not in c else c[:7] + "+dirty" for c in task.commits)
     head = f"**{task.task}** (pool `{task.pool}`, learner seeds {seeds}"
-    head += "".join(f"; {arm} {got}" for arm, got in fewer.items()) + f", commit {commits}). "
+    kernels = f", {' and '.join(task.kernels)} kernels" if task.kernels else ""
+    head += "".join(f"; {arm} {got}" for arm, got in fewer.items()) + f", commit {commits}{kernels}). "
     head += gap_sentence(task, ceiling)
     lines = [head, "",
              f"| arm | variant | final greedy return (mean ± 2 s.e.) | per seed | share of NOM → {label(ceiling)} | "

@@ -34,7 +34,7 @@ from vom_torchrl.errors import VomError, first_line
 from vom_torchrl.io import atomic_write_text, folder_lock, read_manifest, remove_stale_temp_files
 from vom_torchrl.keys import OPPONENT_ID, REWARD
 from vom_torchrl.opponents.pool import OpponentPool
-from vom_torchrl.provenance import code_version
+from vom_torchrl.provenance import code_version, cpu_kernels
 from vom_torchrl.training.checkpoint import RESUMABLE_KEYS, load_checkpoint, run_identity, save_checkpoint
 from vom_torchrl.training.config import TrainConfig
 from vom_torchrl.training.evaluate import evaluate
@@ -123,7 +123,8 @@ def update_learners(learners: list[Learner], first_update: int, count: int) -> d
 def finish_run(result: TrainResult) -> TrainResult:
     """Mark a run finished: ``result.json`` appears only once its last evaluation is in."""
     summary = {"frames": result.frames, "updates": result.updates, "wall_clock_s": result.wall_clock_s,
-               "eval_s": result.eval_s, "final_eval": result.final_eval, "code": code_version()}
+               "eval_s": result.eval_s, "final_eval": result.final_eval, "code": code_version(),
+               "kernels": cpu_kernels()}
     atomic_write_text(result.run_dir / RESULT, json.dumps(summary, indent=2) + "\n")
     return result
 
