@@ -272,6 +272,28 @@ def test_holdout_runs_table_each_member_left_out_beside_the_members_trained_on(t
     assert "holds no results folder of a holdout run" in capsys.readouterr().err
 
 
+def test_pool_sizes_table_each_arm_against_each_pool_with_the_change_and_draw_it(tmp_path: Path, capsys) -> None:
+    five = _collected(make_run_folder(tmp_path / "run5", FINALS), tmp_path / "r" / "five")
+    bigger = make_run_folder(tmp_path / "run20", {"nom": [-12.0, -13.0, -14.0], "tom": [-8.0, -9.0, -10.0]})
+    results = json.loads((bigger / "results.json").read_text())
+    (bigger / "results.json").write_text(json.dumps({**results, "pool": "scripted"}))
+    other = _collected(bigger, tmp_path / "r" / "scripted")
+    assert main(["results", "table", str(five), "--pool-size", str(other)]) == 0
+    out = capsys.readouterr().out
+    assert "| return against `thesis` (5 members) | return against `scripted` (5 members) |" in out
+    assert "| nom | -10.00 ± 1.15 | -13.00 ± 1.15 | -3.00 ± 1.63 |  |  |" in out
+    assert "| tom | -7.00 ± 1.15 | -9.00 ± 1.15 | -2.00 ± 1.63 | 40.0 ± 2.0% | 40.0 ± 2.0% |" in out
+    assert "| oracle_id | -4.00 ± 1.15 | not run |  |  |  |" in out
+    png = tmp_path / "sizes.png"
+    assert main(["results", "figure", str(five), "--pool-size", str(other), "--out", str(png)]) == 0
+    assert png.stat().st_size > 0
+    for bad in (["--pool-size", str(five)], ["--pool-size", str(other), "--holdout"],
+                ["--pool-size", str(tmp_path / "r")]):
+        assert main(["results", "table", str(five), *bad]) == 2
+        err = capsys.readouterr().err.strip()
+        assert err.startswith("vom: error: ") and "\n" not in err
+
+
 def test_a_figure_of_a_folder_that_played_no_other_pool_is_refused_in_one_line(collected: Path, capsys) -> None:
     assert main(["results", "figure", str(collected), "--out", str(collected / "f.png")]) == 2
     assert "holds no pool played after training" in capsys.readouterr().err

@@ -17,6 +17,11 @@ def plus_minus(mean: float, err: float, digits: int = 2) -> str:
     return f"{mean:.{digits}f} ± {err:.{digits}f}"
 
 
+def percent(fraction: float, err: float) -> str:
+    """A fraction and its error as percentages, one decimal: the identification columns."""
+    return f"{plus_minus(100 * fraction, 100 * err, 1)}%"
+
+
 def eval_pool_table(label: str, rows: dict[str, dict[str, Any]], arms: Sequence[str], about: str = "") -> str:
     """``label``'s table: every arm of ``arms`` in order, its return there beside its return against
     its own pool, and its true-id accuracy there (2 s.e.). An arm without a row did not play:
@@ -30,7 +35,7 @@ def eval_pool_table(label: str, rows: dict[str, dict[str, Any]], arms: Sequence[
             lines.append(f"| {arm} | not played: it reads its own pool's member ids | | | |")
             continue
         ids = row["true_id_accuracy"]
-        cell = "" if ids is None else f"{plus_minus(100 * ids[0], 100 * ids[1], 1)}%"
+        cell = "" if ids is None else percent(*ids)
         lines.append(f"| {arm} | {plus_minus(row['mean'], row['two_se'])} | {plus_minus(*row['own_pool'])} "
                      f"| {len(row['per_seed'])} | {cell} |")
     return "\n".join(lines) + "\n"

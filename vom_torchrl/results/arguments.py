@@ -16,6 +16,9 @@ def _add_source_arguments(parser: argparse.ArgumentParser, folder_help: str) -> 
     parser.add_argument("--holdout", action="store_true",
                         help="FOLDER holds one results folder per member left out (vom run ... holdout=K): "
                              "leave one out")
+    parser.add_argument("--pool-size", dest="pool_sizes", metavar="FOLDER", action="append", default=[],
+                        help="the same task's arms trained and played against another pool (vom run ... pool=many): "
+                             "each arm per pool; repeat it for several")
 
 
 def add_table_arguments(parser: argparse.ArgumentParser) -> None:

@@ -11,7 +11,8 @@ from pathlib import Path
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se, plot_grouped_points
 from vom_torchrl.results.holdout import holdout_folders, left_out_returns
-from vom_torchrl.results.read import TaskResults
+from vom_torchrl.results.pool_size import pool_size_points
+from vom_torchrl.results.read import TaskResults, read_task_results
 from vom_torchrl.results.tables import read_merged
 
 
@@ -33,9 +34,14 @@ def holdout_points(runs: list[tuple[int, TaskResults]]) -> dict[str, dict[str, t
             for arm, found in left_out_returns(runs).items() if found is not None}
 
 
-def render_figure(folder: Path, out: Path, more: Sequence[Path] = (), holdout: bool = False) -> Path:
+def render_figure(folder: Path, out: Path, more: Sequence[Path] = (), holdout: bool = False,
+                  pool_sizes: Sequence[Path] = ()) -> Path:
     """One task's figure (``folder`` and every ``more`` folder hold that one task); with ``holdout``,
-    ``folder`` holds one results folder per member left out."""
+    ``folder`` holds one results folder per member left out; with ``pool_sizes``, ``folder`` and
+    each of them are one task's runs against pools of different sizes."""
+    if pool_sizes:
+        points = pool_size_points([folder, *pool_sizes])
+        return plot_grouped_points(points, out, title=f"{read_task_results(folder).task}: greedy return by pool size")
     if holdout:
         runs = holdout_folders(folder)
         return plot_grouped_points(holdout_points(runs), out, title=f"{runs[0][1].task}: leave one out")
@@ -50,4 +56,7 @@ def render_figure(folder: Path, out: Path, more: Sequence[Path] = (), holdout: b
 def figure_arguments(args: argparse.Namespace) -> Path:
     if args.holdout and args.more:
         raise VomError("--holdout draws one folder of holdout runs; leave --with out")
-    return render_figure(Path(args.folder), Path(args.out), [Path(m) for m in args.more], args.holdout)
+    if args.pool_sizes and (args.more or args.holdout):
+        raise VomError("--pool-size draws one task's folder per pool; leave --with and --holdout out")
+    return render_figure(Path(args.folder), Path(args.out), [Path(m) for m in args.more], args.holdout,
+                         [Path(p) for p in args.pool_sizes])

@@ -62,6 +62,20 @@ class TaskResults:
             found.setdefault(run.commit, []).append(f"{run.arm}-s{run.seed}")
         return found
 
+    def identification(self, arm: str, key: str | None = None) -> dict[str, float] | None:
+        """``arm``'s identification (table 5.4's agreement), or its ``key`` part ("true_id"), where
+        results.json gives it a mean and s.e."""
+        row = self.summary["identification"].get(arm)
+        row = row.get(key) if key and isinstance(row, dict) else row
+        return row if isinstance(row, dict) and "mean" in row and "se" in row else None
+
+    def iicr_against_agents(self) -> dict[str, float] | None:
+        """The VAE's IICR on one last-step sample against the trained agents (table 5.3's protocol)."""
+        iicr = self.summary["iicr"]
+        vae = iicr.get("vae") if isinstance(iicr, dict) else None
+        sample = vae.get("against_agent_sample") if isinstance(vae, dict) else None
+        return sample if isinstance(sample, dict) and "mean" in sample and "two_se" in sample else None
+
     @property
     def kernels(self) -> list[str]:
         """The CPU kernels the runs recorded: one seed repeats its numbers only on the same ones."""

@@ -16,10 +16,11 @@ from typing import Any
 
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se
-from vom_torchrl.evaluation.eval_pool_table import eval_pool_table, plus_minus
+from vom_torchrl.evaluation.eval_pool_table import eval_pool_table, percent, plus_minus
 from vom_torchrl.evaluation.metrics import gap, gap_is_open, gap_share
 from vom_torchrl.results.cross_play import is_cross_play, render_cross_play
 from vom_torchrl.results.holdout import holdout_table
+from vom_torchrl.results.pool_size import pool_size_table
 from vom_torchrl.results.read import TaskResults, read_task_results
 from vom_torchrl.tasks import TASKS
 
@@ -84,13 +85,8 @@ def share(task: TaskResults, arm: str, ceiling: str = CEILING) -> float | None:
 
 
 def _identification(task: TaskResults, arm: str, key: str | None) -> str:
-    row = task.summary["identification"].get(arm)
-    if not isinstance(row, dict):
-        return ""
-    row = row.get(key) if key else row
-    if not isinstance(row, dict) or "mean" not in row or "se" not in row:
-        return ""
-    return f"{plus_minus(100 * row['mean'], 100 * row['se'], 1)}%"
+    row = task.identification(arm, key)
+    return "" if row is None else percent(row["mean"], row["se"])
 
 
 def task_table(task: TaskResults, ceiling: str = CEILING) -> str:
@@ -114,9 +110,8 @@ def task_table(task: TaskResults, ceiling: str = CEILING) -> str:
         lines.append(f"| {arm} | {variant} | {plus_minus(*mean_and_2se(values))} | {per_seed} "
                      f"| {'' if part is None else f'{part:.0%}'} | {_identification(task, arm, None)} "
                      f"| {_identification(task, arm, 'true_id')} |")
-    iicr = task.summary["iicr"].get("vae", {}) if isinstance(task.summary["iicr"], dict) else {}
-    sample = iicr.get("against_agent_sample") if isinstance(iicr, dict) else None
-    if isinstance(sample, dict) and "mean" in sample:
+    sample = task.iicr_against_agents()
+    if sample is not None:
         lines += ["", f"IICR of the VAE (table 5.3's protocol: last-step sample against the trained agents): "
                   f"{plus_minus(sample['mean'], sample['two_se'], 3)} (2 s.e.)."]
     lines += ["", f"Command: `{task.command}`"]
@@ -253,6 +248,10 @@ def read_merged(folder: Path, more: Sequence[Path] = ()) -> list[TaskResults]:
 
 
 def render_arguments(args: argparse.Namespace) -> str:
+    if args.pool_sizes:
+        if args.summary or args.more or args.holdout:
+            raise VomError("--pool-size tables one task's folder per pool; leave --summary, --with and --holdout out")
+        return pool_size_table([Path(args.folder), *map(Path, args.pool_sizes)])
     if args.holdout:
         if args.summary or args.more:
             raise VomError("--holdout tables one folder of holdout runs; leave --summary and --with out")
