@@ -105,14 +105,17 @@ def _cmd_sweep(args: argparse.Namespace) -> None:
 def _cmd_pretrain_pool(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from vom_torchrl.opponents.pool import SHIPPED_POOLS
+    from vom_torchrl.opponents.pool import SHIPPED_POOLS, OpponentPool
     from vom_torchrl.pretraining.maddpg import pool_config, pretrain_pool
     from vom_torchrl.pretraining.report import acceptance_table, agreement_summary
+    from vom_torchrl.tasks import get_task
 
     config = pool_config(args.config, [f"task={args.task}", *args.overrides])
     pool_dir = Path(args.pool_dir) if args.pool_dir else SHIPPED_POOLS
-    verdict = pretrain_pool(config, args.seeds, Path(args.runs), pool_dir, args.name)
-    print(acceptance_table(verdict, [f"seed {s}" for s in args.seeds]), end="")
+    extend = OpponentPool.shipped(get_task(config.task), args.extend) if args.extend else None
+    verdict = pretrain_pool(config, args.seeds, Path(args.runs), pool_dir, args.name, extend)
+    kept = [f"{args.extend} {m['id']} (seed {m.get('seed')})" for m in extend.members] if extend else []
+    print(acceptance_table(verdict, [*kept, *(f"seed {s}" for s in args.seeds)]), end="")
     print(agreement_summary(verdict["agreement"]))
     if not verdict["written"]:
         why = "not every member is competent" if not verdict["accepted"] else "two members act alike"
@@ -313,6 +316,9 @@ def build_parser() -> argparse.ArgumentParser:
     pretrain.add_argument("--pool-dir", default=None, help="write the accepted pool here (default: the package)")
     pretrain.add_argument("--name", default=None,
                           help="the pool file's name (default maddpg; e.g. unseen for teams kept out of training)")
+    pretrain.add_argument("--extend", default=None, metavar="POOL",
+                          help="a shipped pretrained pool of the task whose teams come first, unchanged "
+                               "(e.g. --name many --extend maddpg: the thesis's five teams and one per seed)")
     plot = sub.add_parser("plot", help="return curves of training runs as a PNG, beside reference policies")
     plot.add_argument("runs", nargs="+", help="run folders (each with metrics.csv and config.yaml)")
     plot.add_argument("--out", default="curves.png")

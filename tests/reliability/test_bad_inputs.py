@@ -158,6 +158,13 @@ CASES: list[tuple[str, list[str], str]] = [
     ("pool subset out of range", ["train", "pool=scripted:9"], "cannot take the subset [9]"),
     ("zero budget", ["train", "total_frames=0"], "total_frames must be at least 1, got 0"),
     ("pretrain gamma", ["pretrain-pool", "spread", "gamma=2"], "gamma must be in (0, 1], got 2.0"),
+    ("pretrain a team the extended pool holds",
+     ["pretrain-pool", "predator_prey", "--seeds", "0", "--extend", "maddpg"],
+     "--extend maddpg already holds the teams of seed 0; leave them out of --seeds"),
+    ("pretrain extending no shipped pool", ["pretrain-pool", "predator_prey", "--seeds", "9", "--extend", "nosuch"],
+     "no shipped pool 'nosuch' for task predator_prey"),
+    ("pretrain extending a scripted pool", ["pretrain-pool", "predator_prey", "--seeds", "9", "--extend", "scripted"],
+     "--extend scripted: a predator_prey pool of kind"),
 ]
 
 

@@ -116,6 +116,23 @@ def test_a_named_pool_gets_its_own_file_and_command(tiny_team, tmp_path: Path, e
         pretrain_pool(tiny_team("predator_prey"), [5], tmp_path / "runs", tmp_path / "pools", name="../x")
 
 
+@pytest.mark.slow
+def test_an_extended_pool_keeps_the_other_pools_teams_first_and_unchanged(tiny_team, tmp_path: Path,
+                                                                       every_pool_accepted: None) -> None:
+    """``--name many --extend maddpg``: the extended pool's members, then one team per new seed,
+    judged as one pool; the command that remakes it names both."""
+    pools = tmp_path / "pools" / "predator_prey"
+    pretrain_pool(tiny_team("predator_prey"), [3], tmp_path / "runs", tmp_path / "pools")
+    base = OpponentPool.load(pools / "maddpg.json", PREDATOR_PREY)
+    verdict = pretrain_pool(tiny_team("predator_prey"), [4], tmp_path / "runs", tmp_path / "pools", name="many",
+                            extend=base)
+    assert verdict["written"] and len(verdict["members"]) == 2
+    many = OpponentPool.load(pools / "many.json", PREDATOR_PREY)
+    assert [m["seed"] for m in many.members] == [3, 4] and [m["id"] for m in many.members] == [0, 1]
+    assert all(torch.equal(many.params[k][0], v[0]) for k, v in base.params.items())
+    assert many.command.startswith("vom pretrain-pool predator_prey --seeds 4 --name many --extend maddpg ")
+
+
 def test_acceptance_of_the_scripted_pool_against_random() -> None:
     verdict = acceptance(OpponentPool.shipped(PREDATOR_PREY))
     assert verdict["scripted_mean"] > verdict["random_mean"]

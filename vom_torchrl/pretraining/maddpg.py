@@ -166,14 +166,16 @@ def member_params(run_config: TrainConfig) -> dict[str, torch.Tensor]:
 
 
 def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir: Path | None = None,
-                  name: str | None = None) -> dict[str, Any]:
+                  name: str | None = None, extend: OpponentPool | None = None) -> dict[str, Any]:
     """Train one MADDPG team per seed (resuming finished or killed runs), judge, and write the pool.
 
     The pool is written (to ``pool_dir/TASK/NAME.*``) only if every member is competent and no two
     members act alike (:mod:`vom_torchrl.pretraining.report`); the verdict says why either way and
     lands in the manifest's ``report`` beside the command that regenerates the pool. ``name``
     (default ``maddpg``) gives a pool of other seeds its own file (``unseen``: teams never met in
-    training); it never replaces a pool that pretraining did not make.
+    training); it never replaces a pool that pretraining did not make. ``extend``: a pretrained
+    pool whose members come first, unchanged (``many``: the thesis's five teams and fifteen more),
+    judged with the new ones as one pool; its seeds are refused in ``seeds``.
     """
     name = POOL_NAME if name is None else name
     spec = get_task(config.task)
@@ -187,10 +189,13 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
                        "convention_weight is 0: set it above 0")
     if config.convention_weight:
         get_convention(spec.name, config.convention)  # refused before training: a task without one, a bad name
+    kind = LEARNED_KINDS[1] if team.speaks_code else LEARNED_KINDS[0]
+    if extend is not None:
+        _check_extendable(extend, spec.name, kind, seeds)
     if pool_dir is not None:
         refuse_replacing_another_commands_pool(pool_dir / spec.name / f"{name}.json", spec, PRETRAIN_COMMAND)
-    command = pretrain_command(spec.name, seeds, config, name)
-    members: list[dict[str, Any]] = []
+    command = pretrain_command(spec.name, seeds, config, name, extend)
+    members: list[dict[str, Any]] = [dict(m) for m in extend.members] if extend is not None else []
     params: list[dict[str, torch.Tensor]] = []
     for seed in seeds:
         run_dir = out_dir / f"{spec.name}-s{seed}"
@@ -206,8 +211,13 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
             "frames": result.frames, "updates": result.updates, "wall_clock_s": round(result.wall_clock_s, 1),
             "final_team_return": result.final_eval["eval/return_mean"], "command": command,
         })
-    kind = LEARNED_KINDS[1] if team.speaks_code else LEARNED_KINDS[0]
     stacked = {k: torch.stack([p[k] for p in params]) for k in params[0]}
+    if extend is not None:
+        layout = {k: list(v.shape[1:]) for k, v in stacked.items()}
+        if {k: list(v.shape[1:]) for k, v in extend.params.items()} != layout:
+            raise VomError(f"--extend {extend.name}: its teams' parameters differ from the new teams' ({layout}): "
+                           "it was trained with other network sizes and cannot be extended")
+        stacked = {k: torch.cat([extend.params[k].to(v), v]) for k, v in stacked.items()}
     pool = OpponentPool(spec, kind, stacked, members, command, name=name)
     verdict = acceptance(pool, config.backend)
     agreement = pool_agreement(pool, config.backend)
@@ -221,10 +231,22 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     return verdict
 
 
-def pretrain_command(task: str, seeds: list[int], config: TrainConfig, name: str = POOL_NAME) -> str:
+def _check_extendable(extend: OpponentPool, task: str, kind: str, seeds: list[int]) -> None:
+    """``extend`` is a pretrained pool of ``task``'s kind whose teams none of ``seeds`` trains again."""
+    if extend.task.name != task or extend.kind != kind:
+        raise VomError(f"--extend {extend.name}: a {extend.task.name} pool of kind {extend.kind!r}; "
+                       f"{task}'s teams are {kind!r}")
+    again = sorted(set(seeds) & {m.get("seed") for m in extend.members})
+    if again:
+        raise VomError(f"--extend {extend.name} already holds the teams of seed {', '.join(map(str, again))}; "
+                       "leave them out of --seeds")
+
+
+def pretrain_command(task: str, seeds: list[int], config: TrainConfig, name: str = POOL_NAME,
+                     extend: OpponentPool | None = None) -> str:
     """The command that regenerates the pool: every key that differs from the embedded default."""
     keep, default = {"task", "seed", "variant", "run_dir"}, pool_config()
     changed = [f"{k}={getattr(config, k)}" for k in asdict(config)
                if k not in keep and getattr(config, k) != getattr(default, k)]
-    named = [] if name == POOL_NAME else [f"--name {name}"]
+    named = ([] if name == POOL_NAME else [f"--name {name}"]) + ([] if extend is None else [f"--extend {extend.name}"])
     return " ".join([f"{PRETRAIN_COMMAND} {task} --seeds {' '.join(map(str, seeds))}", *named, *changed])
