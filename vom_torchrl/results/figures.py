@@ -11,8 +11,8 @@ from pathlib import Path
 from vom_torchrl.errors import VomError
 from vom_torchrl.evaluation.curves import mean_and_2se, plot_grouped_points
 from vom_torchrl.results.holdout import holdout_folders, left_out_returns
-from vom_torchrl.results.pool_size import pool_size_points
-from vom_torchrl.results.read import TaskResults, read_task_results
+from vom_torchrl.results.pool_size import pool_size_points, pool_size_results
+from vom_torchrl.results.read import TaskResults
 from vom_torchrl.results.tables import read_merged
 
 
@@ -40,8 +40,8 @@ def render_figure(folder: Path, out: Path, more: Sequence[Path] = (), holdout: b
     ``folder`` holds one results folder per member left out; with ``pool_sizes``, ``folder`` and
     each of them are one task's runs against pools of different sizes."""
     if pool_sizes:
-        points = pool_size_points([folder, *pool_sizes])
-        return plot_grouped_points(points, out, title=f"{read_task_results(folder).task}: greedy return by pool size")
+        tasks = pool_size_results([folder, *pool_sizes])
+        return plot_grouped_points(pool_size_points(tasks), out, title=f"{tasks[0].task}: greedy return by pool size")
     if holdout:
         runs = holdout_folders(folder)
         return plot_grouped_points(holdout_points(runs), out, title=f"{runs[0][1].task}: leave one out")

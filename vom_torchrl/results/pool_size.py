@@ -79,9 +79,8 @@ def pool_size_table(folders: Sequence[Path]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def pool_size_points(folders: Sequence[Path]) -> dict[str, dict[str, tuple[float, float]]]:
-    """arm -> {each pool with its size -> its return there, mean and 2 s.e.}."""
-    tasks = pool_size_results(folders)
+def pool_size_points(tasks: Sequence[TaskResults]) -> dict[str, dict[str, tuple[float, float]]]:
+    """arm -> {each pool with its size -> its return there, mean and 2 s.e.}, of :func:`pool_size_results`."""
     labels = [pool_label(t).replace("`", "") for t in tasks]
     return {arm: {label: mean_and_2se(t.returns(arm)) for label, t in zip(labels, tasks) if t.returns(arm)}
             for arm in dict.fromkeys(a for t in tasks for a in t.arms)}
