@@ -180,15 +180,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     name = POOL_NAME if name is None else name
     spec = get_task(config.task)
     team = get_team(spec.name)
-    bad = [s for s in seeds if not SEED.holds(s)]
-    if bad or len(set(seeds)) != len(seeds):
-        raise VomError(f"--seeds must be distinct, each {SEED}, got {' '.join(map(str, seeds))}")
-    check_plain_name(name, "--name")
-    if config.convention is not None and not config.convention_weight:
-        raise VomError(f"convention={config.convention} names the shaping that convention_weight weighs, and "
-                       "convention_weight is 0: set it above 0")
-    if config.convention_weight:
-        get_convention(spec.name, config.convention)  # refused before training: a task without one, a bad name
+    _refuse_bad_request(config, spec.name, seeds, name)
     kind = LEARNED_KINDS[1] if team.speaks_code else LEARNED_KINDS[0]
     if extend is not None:
         _check_extendable(extend, spec.name, kind, seeds)
@@ -211,14 +203,7 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
             "frames": result.frames, "updates": result.updates, "wall_clock_s": round(result.wall_clock_s, 1),
             "final_team_return": result.final_eval["eval/return_mean"], "command": command,
         })
-    stacked = {k: torch.stack([p[k] for p in params]) for k in params[0]}
-    if extend is not None:
-        layout = {k: list(v.shape[1:]) for k, v in stacked.items()}
-        if {k: list(v.shape[1:]) for k, v in extend.params.items()} != layout:
-            raise VomError(f"--extend {extend.name}: its teams' parameters differ from the new teams' ({layout}): "
-                           "it was trained with other network sizes and cannot be extended")
-        stacked = {k: torch.cat([extend.params[k].to(v), v]) for k, v in stacked.items()}
-    pool = OpponentPool(spec, kind, stacked, members, command, name=name)
+    pool = OpponentPool(spec, kind, _stacked_after(extend, params), members, command, name=name)
     verdict = acceptance(pool, config.backend)
     agreement = pool_agreement(pool, config.backend)
     verdict.update(agreement=agreement, written=verdict["accepted"] and agreement["distinct"] and pool_dir is not None)
@@ -229,6 +214,33 @@ def pretrain_pool(config: TrainConfig, seeds: list[int], out_dir: Path, pool_dir
     if verdict["written"] and pool_dir is not None:  # written implies a folder to write to
         pool.save(pool_dir / spec.name)
     return verdict
+
+
+def _refuse_bad_request(config: TrainConfig, task: str, seeds: list[int], name: str) -> None:
+    """Refuse, before any team trains, seeds that repeat or fall out of range, a name that is not a
+    plain file name, and a convention that is not weighed or that the task does not have."""
+    bad = [s for s in seeds if not SEED.holds(s)]
+    if bad or len(set(seeds)) != len(seeds):
+        raise VomError(f"--seeds must be distinct, each {SEED}, got {' '.join(map(str, seeds))}")
+    check_plain_name(name, "--name")
+    if config.convention is not None and not config.convention_weight:
+        raise VomError(f"convention={config.convention} names the shaping that convention_weight weighs, and "
+                       "convention_weight is 0: set it above 0")
+    if config.convention_weight:
+        get_convention(task, config.convention)  # a task without one, a bad name
+
+
+def _stacked_after(extend: OpponentPool | None, params: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    """The new teams' parameters stacked member-first, after ``extend``'s teams where it is given;
+    an extended pool trained with other network sizes is refused, since its tensors cannot stack."""
+    stacked = {k: torch.stack([p[k] for p in params]) for k in params[0]}
+    if extend is None:
+        return stacked
+    layout = {k: list(v.shape[1:]) for k, v in stacked.items()}
+    if {k: list(v.shape[1:]) for k, v in extend.params.items()} != layout:
+        raise VomError(f"--extend {extend.name}: its teams' parameters differ from the new teams' ({layout}): "
+                       "it was trained with other network sizes and cannot be extended")
+    return {k: torch.cat([extend.params[k].to(v), v]) for k, v in stacked.items()}
 
 
 def _check_extendable(extend: OpponentPool, task: str, kind: str, seeds: list[int]) -> None:
