@@ -183,6 +183,21 @@ def test_the_unseen_predator_team_was_accepted_and_acts_unlike_every_training_te
     assert max(pool_agreement(both)["matrix"][-1][:-1]) <= MAX_AGREEMENT
 
 
+def test_the_many_predator_pool_is_the_thesis_teams_and_fifteen_more_all_accepted_and_distinct() -> None:
+    """The shipped ``many`` predator-prey pool: the ``maddpg`` pool's five teams, weights and all,
+    then fifteen teams of new seeds, every one competent and no two alike by the pool's bar."""
+    from vom_torchrl.pretraining.report import MAX_AGREEMENT
+
+    thesis, many = OpponentPool.shipped(PREDATOR_PREY, "maddpg"), OpponentPool.shipped(PREDATOR_PREY, "many")
+    seeds = [m["seed"] for m in many.members]
+    assert len(many) == 20 and len(set(seeds)) == 20 and seeds[:5] == [m["seed"] for m in thesis.members]
+    assert all(torch.equal(many.params[k][:5], v) for k, v in thesis.params.items())
+    agreement = many.report["agreement"]
+    assert many.report["acceptance"]["accepted"] and len(agreement["matrix"]) == 20
+    assert agreement["distinct"] and agreement["max"] <= MAX_AGREEMENT
+    assert "--name many --extend maddpg" in many.command
+
+
 def _spread_team_observation(agents: torch.Tensor, landmarks: torch.Tensor) -> torch.Tensor:
     """The three spread agents' observations ``[3, 18]`` of absolute positions, in mpe2's layout:
     vel, pos, landmarks relative, the other two agents relative (in agent order), comm."""
