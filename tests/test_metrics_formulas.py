@@ -94,6 +94,7 @@ def test_gap_and_its_two_standard_errors_by_hand() -> None:
     assert gap_is_open(difference)
     assert not gap_is_open(gap((-10.0, 0.8), (-9.2, 0.6)))
     assert not gap_is_open((5.0, 0.0))  # one seed: the error is unknown
+    assert not gap_is_open(gap((-6.0, 0.6), (-10.0, 0.8)))  # a ceiling below its floor: no gap to close
 
 
 def test_mean_and_two_standard_errors_by_hand() -> None:

@@ -85,9 +85,11 @@ def gap(floor: tuple[float, float], ceiling: tuple[float, float]) -> tuple[float
 
 
 def gap_is_open(difference: tuple[float, float]) -> bool:
-    """Whether a (difference, 2 s.e.) is more than two standard errors from zero; a difference
-    whose error is unknown (one seed) is not."""
-    return difference[1] > 0 and abs(difference[0]) > difference[1]
+    """Whether a (ceiling − floor, 2 s.e.) leaves a gap to close: more than two standard errors above
+    zero. A ceiling below its floor is not one (a share of it would read backwards: the arm level
+    with the ceiling would be at 100% for doing worse than the floor), nor is a difference whose
+    error is unknown (one seed)."""
+    return difference[1] > 0 and difference[0] > difference[1]
 
 
 def gap_share(value: float, floor: tuple[float, float], ceiling: tuple[float, float]) -> float | None:
