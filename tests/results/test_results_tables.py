@@ -4,6 +4,7 @@ every damaged input refused in one line, on hand-made folders whose numbers are 
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -281,6 +282,9 @@ def test_holdout_runs_table_each_member_left_out_beside_the_members_trained_on(t
     assert "both leave member 0 out" in capsys.readouterr().err
     assert main(["results", "table", str(folder.parent), "--holdout"]) == 2
     assert "holds no results folder of a holdout run" in capsys.readouterr().err
+    shutil.rmtree(folder / "1")  # one member so far: its mean over members has no error to give
+    assert main(["results", "table", str(folder), "--holdout"]) == 0
+    assert "| nom | -12.00 ± 0.00 | -12.00 (one member: no error over members) | -10.00 |" in capsys.readouterr().out
 
 
 def test_pool_sizes_table_each_arm_against_each_pool_with_the_change_and_draw_it(tmp_path: Path, capsys) -> None:

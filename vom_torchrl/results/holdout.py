@@ -77,5 +77,6 @@ def holdout_table(folder: Path) -> str:
             continue
         rows, over, trained = found
         cells = ["" if r is None else plus_minus(r["mean"], r["two_se"]) for r in rows]
-        lines.append(f"| {arm} | {' | '.join(cells)} | {plus_minus(*over)} | {trained[0]:.2f} |")
+        mean = plus_minus(*over) if len(rows) > 1 else f"{over[0]:.2f} (one member: no error over members)"
+        lines.append(f"| {arm} | {' | '.join(cells)} | {mean} | {trained[0]:.2f} |")
     return "\n".join(lines) + "\n"
