@@ -82,24 +82,21 @@ def test_the_table_gives_the_available_gap_and_each_arms_share_of_it(collected: 
     assert "| spread | -10.00 ± 1.15 | -4.00 ± 1.15 | +6.00 ± 1.63 | -7.00 ± 1.15 (50%) |  |" in summary
 
 
-def test_a_gap_within_two_standard_errors_is_said_and_gets_no_shares(tmp_path: Path) -> None:
-    close = {"nom": [-9.0, -10.0, -11.0], "oracle_id": [-8.0, -9.5, -11.0], "tom": [-6.0, -7.0, -8.0]}
+@pytest.mark.parametrize(("finals", "said", "tom_row"), [
+    ({"nom": [-9.0, -10.0, -11.0], "oracle_id": [-8.0, -9.5, -11.0], "tom": [-6.0, -7.0, -8.0]},
+     "oracle-id is within two standard errors of NOM", "| tom | tom | -7.00 ± 1.15 | -6.00 / -7.00 / -8.00 |  |"),
+    # oracle-id 3 below NOM (2 s.e. 1.63): TOM, level with it, would otherwise read 100% for doing worse than NOM
+    ({"nom": [-9.0, -10.0, -11.0], "oracle_id": [-12.0, -13.0, -14.0], "tom": [-12.0, -13.0, -14.0]},
+     "Available gap (oracle-id − NOM): -3.00 ± 1.63 (2 s.e.): oracle-id is below NOM by more than",
+     "| tom | tom | -13.00 ± 1.15 | -12.00 / -13.00 / -14.00 |  |"),
+])
+def test_a_gap_that_is_not_open_is_said_and_gets_no_shares(tmp_path: Path, finals, said, tom_row) -> None:
+    """A ceiling within two standard errors of NOM, or below it by more, leaves no gap to close."""
     dest = tmp_path / "r" / "spread"
-    collect_results(make_run_folder(tmp_path / "run", close), dest)
+    collect_results(make_run_folder(tmp_path / "run", finals), dest)
     text = render(dest)
-    assert "oracle-id is within two standard errors of NOM" in text
-    assert "| tom | tom | -7.00 ± 1.15 | -6.00 / -7.00 / -8.00 |  |" in text
-
-
-def test_a_ceiling_below_nom_is_said_and_gets_no_shares(tmp_path: Path) -> None:
-    """oracle-id 3 below NOM (2 s.e. 1.63): no gap to close, so no arm gets a share of it (TOM,
-    level with oracle-id, would otherwise read 100% for doing worse than NOM)."""
-    below = {"nom": [-9.0, -10.0, -11.0], "oracle_id": [-12.0, -13.0, -14.0], "tom": [-12.0, -13.0, -14.0]}
-    dest = tmp_path / "r" / "spread"
-    collect_results(make_run_folder(tmp_path / "run", below), dest)
-    text = render(dest)
-    assert "Available gap (oracle-id − NOM): -3.00 ± 1.63 (2 s.e.): oracle-id is below NOM by more than" in text
-    assert "| tom | tom | -13.00 ± 1.15 | -12.00 / -13.00 / -14.00 |  |" in text
+    assert said in text
+    assert tom_row in text
 
 
 def test_runs_of_two_commits_are_refused_unless_accepted_and_then_said(tmp_path: Path, capsys) -> None:

@@ -73,7 +73,7 @@ def gap_sentence(task: TaskResults, ceiling: str = CEILING) -> str:
         return said + ": one seed per arm, so its error is unknown and no share is given."
     if found[0] < -found[1]:
         return said + (f": {label(ceiling)} is below NOM by more than two standard errors, so on this pool "
-                       "knowing the member costs, and no opponent model has a gap to close.")
+                       "there is no gap to close and no share is given.")
     return said + (f": {label(ceiling)} is within two standard errors of NOM, so on this pool no opponent model "
                    "has a measured gap to close.")
 
