@@ -3,8 +3,9 @@
 # every other key are recipes/thesis.yaml's.
 #   vom run TASK --config recipes/thesis_tuned.yaml out=runs/thesis_tuned/TASK "arms=[nom,oracle_id]"
 # Measured and not taken (at equal wall clock, on spread): updates per frame 1/8 and 1/2, the
-# recurrent actor and critics (on speaker-listener too), lr_actor 1e-3; pending: batch 1,024 at
-# gamma 0.9, gamma below 0.9, the annealed Gumbel temperature.
+# recurrent actor and critics (on speaker-listener too), lr_actor 1e-3, batch 1,024 alone and at
+# gamma 0.9 (NOM within 2 s.e. of gamma 0.9 alone: results/tuned_search/spread/gamma_0.9_batch_1024);
+# pending: gamma below 0.9, the annealed Gumbel temperature.
 base: thesis.yaml
 
 train:
