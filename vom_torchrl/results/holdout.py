@@ -77,6 +77,7 @@ def holdout_table(folder: Path) -> str:
             continue
         rows, over, trained = found
         cells = ["" if r is None else plus_minus(r["mean"], r["two_se"]) for r in rows]
-        mean = plus_minus(*over) if len(rows) > 1 else f"{over[0]:.2f} (one member: no error over members)"
+        members_played = sum(r is not None for r in rows)
+        mean = plus_minus(*over) if members_played > 1 else f"{over[0]:.2f} (one member: no error over members)"
         lines.append(f"| {arm} | {' | '.join(cells)} | {mean} | {trained[0]:.2f} |")
     return "\n".join(lines) + "\n"
