@@ -1,0 +1,56 @@
+imports: []
+task: speaker_listener
+backend: vmas
+variant: liam
+learner: gumbel_td3
+pool: cyclic3
+switch_prob: 0.0
+opponent_model: null
+variant_settings:
+  inference:
+    lr: 0.001
+    depth: 3
+    width: 100
+    target_network: false
+    critic_input: embedding
+    warm_start_episodes: 10000
+    warm_start_updates: 10000
+  liam:
+    lr: 0.003
+    action_weight: 0.0
+seed: 4
+num_envs: 100
+total_frames: 160000
+time_limit_s: null
+frames_per_batch: 2500
+warmup_frames: 5000
+updates_per_batch: 125
+batch_size: 256
+replay_capacity: 160000
+actor_update_every: 1
+gamma: 0.9
+tau: 0.01
+lr_actor: 0.001
+lr_critic: 0.001
+depth: 3
+width: 128
+grad_clip: 0.5
+logit_regularization: 0.001
+normalize_rewards: true
+gumbel_temperature: 1.0
+gumbel_temperature_end: null
+gumbel_anneal_frames: 0
+recurrent: false
+recurrent_width: 64
+convention_weight: 0.0
+convention: null
+eval_every: 10000
+eval_episodes: 60
+checkpoint_every: 40000
+run_dir: runs/quick/speaker_listener_liam_obs_lr3e-3_seeds_3_4/arms/liam_obs-s4
+wandb: false
+wandb_project: vom-torchrl
+threads: 1
+compile: false
+device: cpu
+progress: false
