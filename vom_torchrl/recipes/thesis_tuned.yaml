@@ -4,8 +4,9 @@
 #   vom run TASK --config recipes/thesis_tuned.yaml out=runs/thesis_tuned/TASK "arms=[nom,oracle_id]"
 # Measured and not taken (at equal wall clock, on spread): updates per frame 1/8 and 1/2, the
 # recurrent actor and critics (on speaker-listener too), lr_actor 1e-3, batch 1,024 alone and at
-# gamma 0.9 (NOM within 2 s.e. of gamma 0.9 alone: results/tuned_search/spread/gamma_0.9_batch_1024);
-# pending: gamma below 0.9, the annealed Gumbel temperature.
+# gamma 0.9 (NOM within 2 s.e. of gamma 0.9 alone: results/tuned_search/spread/gamma_0.9_batch_1024),
+# gamma 0.8 (the same: results/tuned_search/spread/gamma_0.8) and the Gumbel temperature annealed
+# from 1 to 0.5 (no change: results/tuned_search/spread/gamma_0.9_gumbel_anneal).
 base: thesis.yaml
 
 train:
