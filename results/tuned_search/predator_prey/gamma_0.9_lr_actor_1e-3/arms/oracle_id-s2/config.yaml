@@ -1,0 +1,56 @@
+imports: []
+task: predator_prey
+backend: vmas
+variant: oracle_id
+learner: gumbel_td3
+pool: thesis
+switch_prob: 0.0
+opponent_model: null
+variant_settings:
+  inference:
+    lr: 0.0001
+    depth: 4
+    width: 200
+    target_network: true
+    critic_input: inference
+    warm_start_episodes: 0
+    warm_start_updates: 0
+    update_every: 1
+    grad_clip: 0.2
+    batch_episodes: null
+seed: 2
+num_envs: 50
+total_frames: 1000000
+time_limit_s: 900.0
+frames_per_batch: 2500
+warmup_frames: 10000
+updates_per_batch: 50
+batch_size: 100
+replay_capacity: 1000000
+actor_update_every: 1
+gamma: 0.9
+tau: 0.01
+lr_actor: 0.001
+lr_critic: 0.001
+depth: 4
+width: 200
+grad_clip: 0.5
+logit_regularization: 0.001
+normalize_rewards: true
+gumbel_temperature: 1.0
+gumbel_temperature_end: null
+gumbel_anneal_frames: 0
+recurrent: false
+recurrent_width: 64
+convention_weight: 0.0
+convention: null
+eval_every: 25000
+eval_episodes: 100
+checkpoint_every: 100000
+run_dir: runs/tuned_search/predator_prey/gamma_0.9_lr_actor_1e-3/arms/oracle_id-s2
+wandb: false
+wandb_project: vom-torchrl
+threads: 1
+compile: false
+device: cpu
+progress: false
