@@ -7,6 +7,8 @@
 # gamma 0.9 (NOM within 2 s.e. of gamma 0.9 alone: results/tuned_search/spread/gamma_0.9_batch_1024),
 # gamma 0.8 (the same: results/tuned_search/spread/gamma_0.8) and the Gumbel temperature annealed
 # from 1 to 0.5 (no change: results/tuned_search/spread/gamma_0.9_gumbel_anneal).
+# Pending: lr_actor 1e-3 lifts predator-prey's NOM from -18.11 to -11.78 on this recipe
+# (results/tuned_search/predator_prey/gamma_0.9_lr_actor_1e-3); the other tasks' cells decide it.
 base: thesis.yaml
 
 train:
